@@ -1,0 +1,155 @@
+"""Simulated piezoelectric stack actuator (`PEASimulator`) and the machinery it shares with
+the stick–slip simulator: a fine integration grid under a fixed control period, seeded noise,
+and ``step`` / ``simulate`` through one numba kernel."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workbench.config import to_dict
+from workbench.plants import kernels as K
+from workbench.plants.packing import fine_grid, pack_pea, quantise
+from workbench.plants.params import PEAParams
+from workbench.plants.protocol import (Block, PlantInfo, Sample, check_command, check_commands,
+                                       period_ns)
+from workbench.plants.randomness import RandomStreams
+from workbench.signals import (COMMAND, DISPLACEMENT, PIEZO_VOLTAGE, T_NS, TRUE_DISPLACEMENT,
+                               Channel)
+
+CHUNK = 65536  # commands per kernel call in simulate(); bounds the noise buffers
+
+
+class KernelPlant:
+    """Base of the simulators: subclasses set ``_P``, ``_S0``, the output channels and
+    ``_run``; this class owns time, randomness and the Plant protocol methods."""
+
+    info: PlantInfo
+    _channels: tuple[Channel, ...]  # output columns after command and displacement
+    _sensors: int  # noise draws per sensor sample instant
+    _P: np.ndarray
+    _S0: np.ndarray
+
+    def _setup(self, params: PEAParams, rate_hz: float | None) -> None:
+        self._period_ns = period_ns(rate_hz if rate_hz is not None else params.rate_hz)
+        self._n_sub, self._dt = fine_grid(params, self._period_ns * 1e-9)
+        self._cmd = np.zeros(1)
+        self._out1 = np.zeros((1, 2 + len(self._channels)))
+
+    def _run(self, commands: np.ndarray, out: np.ndarray) -> None:
+        raise NotImplementedError
+
+    # -- Plant protocol -------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Sample:
+        self._seed = seed
+        self._rand = RandomStreams(seed)
+        self._S = self._S0.copy()
+        self._k = 0
+        self._rand.reserve(self._sensors, 0)
+        for sensor_p, sensor_s in self._sensor_offsets():
+            sigma, lsb = self._P[sensor_p + K.SP_SIGMA], self._P[sensor_p + K.SP_LSB]
+            noise = self._rand.normal[self._rand.cursor[0]]
+            self._rand.cursor[0] += 1
+            self._S[sensor_s + K.SS_MEAS] = quantise(self._S[sensor_s + K.SS_FILT]
+                                                     + sigma * noise, lsb)
+        return self._sample(0, self._initial_row())
+
+    def step(self, command_v: float) -> Sample:
+        self._cmd[0] = check_command(command_v)
+        self._rand.reserve(self._sensors * self._n_sub, self._sensors * self._n_sub)
+        self._run(self._cmd, self._out1)
+        self._k += 1
+        return self._sample(self._k * self._period_ns, self._out1[0].tolist())
+
+    def simulate(self, commands_v: np.ndarray) -> Block:
+        commands = check_commands(commands_v)
+        n = commands.shape[0]
+        out = np.empty((n, 2 + len(self._channels)))
+        for start in range(0, n, CHUNK):
+            stop = min(n, start + CHUNK)
+            need = self._sensors * self._n_sub * (stop - start)
+            self._rand.reserve(need, need)
+            self._run(commands[start:stop], out[start:stop])
+        block: Block = {T_NS.name: (self._k + 1 + np.arange(n, dtype=np.int64)) * self._period_ns}
+        for i, channel in enumerate((COMMAND, DISPLACEMENT, *self._channels)):
+            block[channel.name] = out[:, i]
+        self._k += n
+        return block
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- helpers --------------------------------------------------------------------------
+    def _sample(self, t_ns: int, row: list[float]) -> Sample:
+        states = {c.name: row[2 + i] for i, c in enumerate(self._channels)}
+        return Sample(t_ns, row[0], row[1], states)
+
+    def _sensor_offsets(self) -> list[tuple[int, int]]:
+        return [(K.PEA_P, K.PEA_S)]
+
+    def _initial_row(self) -> list[float]:
+        S = self._S
+        return [S[K.S_UPREV], S[K.PEA_S + K.SS_MEAS], S[K.S_X], S[K.S_VA]]
+
+    def _base_info(self, params: PEAParams) -> dict:
+        f_loaded, zeta_loaded = params.mechanics.loaded()
+        fine_hz = 1.0 / self._dt
+        every = self._P[K.PEA_P + K.SP_EVERY]
+        return {
+            **to_dict(params),
+            "derived": {
+                "fine_rate_hz": fine_hz, "substeps": self._n_sub,
+                "sensor_rate_hz": float(fine_hz / every),
+                "loaded_resonance_hz": f_loaded, "loaded_damping": zeta_loaded,
+                "effective_mass_g": params.mechanics.effective_mass_kg() * 1e3,
+            },
+        }
+
+
+def pea_rest_state(params: PEAParams, P: np.ndarray, size: int) -> np.ndarray:
+    """States at rest: command held at ``rest_v`` long enough for creep to settle, virgin
+    hysteresis (h = 0), mechanics and sensor filters at equilibrium."""
+    S = np.zeros(size)
+    rest = params.amplifier.rest_v
+    S[K.S_UPREV] = S[K.S_VA] = rest
+    xs = params.mechanics.gain_um_per_v * rest
+    x = xs
+    for i in range(int(P[K.P_NC])):
+        S[K.S_Z + i] = P[K.P_CG + i] * xs
+        x += S[K.S_Z + i]
+    S[K.S_X] = x
+    S[K.PEA_S + K.SS_FILT] = x
+    return S
+
+
+class PEASimulator(KernelPlant):
+    """A piezo stack on its amplifier, with hysteresis, creep, resonance and a real sensor.
+
+    ``PEASimulator(params, name=..., rate_hz=...)``; presets in `workbench.plants.presets`.
+    """
+
+    _channels = (TRUE_DISPLACEMENT, PIEZO_VOLTAGE)
+    _sensors = 1
+
+    def __init__(self, params: PEAParams, *, name: str = "pea", rate_hz: float | None = None):
+        self.params = params
+        self._setup(params, rate_hz)
+        self._P = pack_pea(params, self._period_ns * 1e-9)
+        self._S0 = pea_rest_state(params, self._P, K.PEA_S + K.SENSOR_S)
+        amp = params.amplifier
+        self.info = PlantInfo(
+            kind="pea-simulator", name=name, rate_hz=1e9 / self._period_ns,
+            command_min_v=amp.command_min_v, command_max_v=amp.command_max_v,
+            slew_v_per_s=amp.slew_v_per_s, rest_v=amp.rest_v, simulated=True,
+            channels=self._channels, parameters=self._base_info(params))
+        self.reset()
+
+    def _run(self, commands: np.ndarray, out: np.ndarray) -> None:
+        r = self._rand
+        K.pea_run(self._P, self._S, commands, out, r.normal, r.uniform, r.cursor)
+

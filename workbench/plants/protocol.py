@@ -1,0 +1,150 @@
+"""The Plant protocol: what every simulator, serial rig and user plugin provides.
+
+A plant is stepped at a fixed control period. ``step(command_v)`` holds the command for one
+period and returns the `Sample` at the period's end; ``simulate(commands)`` does the same for a
+whole array and must give bit-identical results to stepping (the conformance check verifies
+it). Row ``k`` of a simulated block is the sample returned by the ``k``-th step.
+
+Timing convention (also the session-log convention, docs/log-format.md): a sample at ``t_ns``
+carries the measurement available at ``t_ns`` and the command that was held over the period
+ending at ``t_ns``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from workbench.errors import PlantError
+from workbench.signals import COMMAND, DISPLACEMENT, T_NS, Channel
+
+Block = dict[str, np.ndarray]
+"""Columnar samples: ``t_ns`` (int64), ``command``, ``displacement`` and the plant's state
+channels (float64), all of one length."""
+
+
+class Sample(NamedTuple):
+    """One control period's outcome.
+
+    ``t_ns``: time of the measurement since ``reset`` [ns]; ``command_v``: command actually
+    applied over the period that just ended, after clipping and slew limiting [V];
+    ``displacement_um``: displacement as a controller receives it [um]; ``states``: further
+    channels by name (simulators: ``true_displacement`` and other states).
+    """
+
+    t_ns: int
+    command_v: float
+    displacement_um: float
+    states: dict[str, float]
+
+
+@dataclass(frozen=True)
+class PlantInfo:
+    """Static description of a plant, recorded in every session log.
+
+    ``channels`` lists the state channels beyond command and displacement, in the order
+    ``simulate`` returns them. ``parameters`` holds everything needed to rebuild the plant.
+    """
+
+    kind: str
+    name: str
+    rate_hz: float
+    command_min_v: float
+    command_max_v: float
+    slew_v_per_s: float = math.inf
+    rest_v: float = 0.0
+    simulated: bool = True
+    channels: tuple[Channel, ...] = ()
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def period_ns(self) -> int:
+        return period_ns(self.rate_hz)
+
+    def all_channels(self) -> tuple[Channel, ...]:
+        return (T_NS, COMMAND, DISPLACEMENT, *self.channels)
+
+
+@runtime_checkable
+class Plant(Protocol):
+    info: PlantInfo
+
+    def reset(self, seed: int | None = None) -> Sample:
+        """Return to the rest state; the returned sample is the measurement at t = 0."""
+
+    def step(self, command_v: float) -> Sample:
+        """Hold ``command_v`` for one control period and return the sample at its end."""
+
+    def simulate(self, commands_v: np.ndarray) -> Block:
+        """Step through ``commands_v`` (shape (n,) [V]); columns of shape (n,)."""
+
+    def close(self) -> None:
+        """Release hardware or threads; a no-op for simulators."""
+
+
+def period_ns(rate_hz: float) -> int:
+    """The control period on the integer-nanosecond clock every plant and log uses."""
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise PlantError(f"control rate must be a positive number of Hz, got {rate_hz!r}")
+    period = round(1e9 / rate_hz)
+    if period < 1:
+        raise PlantError(f"control rate {rate_hz} Hz is above 1 GHz; choose a slower --rate")
+    return period
+
+
+def check_commands(commands_v: np.ndarray) -> np.ndarray:
+    """Validate a command array at the plant boundary: 1-D, finite."""
+    commands = np.ascontiguousarray(commands_v, dtype=np.float64)
+    if commands.ndim != 1:
+        raise PlantError(f"commands must be a 1-D array, got shape {commands.shape}")
+    if not np.all(np.isfinite(commands)):
+        bad = int(np.flatnonzero(~np.isfinite(commands))[0])
+        raise PlantError(f"command {bad} is {commands[bad]}; commands must be finite volts")
+    return commands
+
+
+def check_command(command_v: float) -> float:
+    value = float(command_v)
+    if not math.isfinite(value):
+        raise PlantError(f"command {command_v!r} is not a finite voltage")
+    return value
+
+
+class SteppedPlant:
+    """Base class giving ``simulate`` and ``close`` in terms of ``step``.
+
+    Subclass it when a plant is naturally stepped (a user's model, a host-paced rig):
+    implement ``info``, ``reset`` and ``step``, and ``simulate`` equals stepping by
+    construction.
+    """
+
+    info: PlantInfo
+
+    def simulate(self, commands_v: np.ndarray) -> Block:
+        commands = check_commands(commands_v)
+        samples = [self.step(float(u)) for u in commands]
+        return block_from_samples(samples, self.info)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def block_from_samples(samples: list[Sample], info: PlantInfo) -> Block:
+    block: Block = {
+        T_NS.name: np.array([s.t_ns for s in samples], dtype=np.int64),
+        COMMAND.name: np.array([s.command_v for s in samples], dtype=np.float64),
+        DISPLACEMENT.name: np.array([s.displacement_um for s in samples], dtype=np.float64),
+    }
+    for channel in info.channels:
+        block[channel.name] = np.array([s.states[channel.name] for s in samples],
+                                       dtype=np.float64)
+    return block
