@@ -23,31 +23,33 @@ QUEUE = 8  # sensor samples in flight; bounds delay_periods + jitter
 P_UMIN, P_UMAX, P_SLEW, P_NSUB = 0, 1, 2, 3
 P_A00, P_A01, P_A10, P_A11, P_AG0, P_AG1 = 4, 5, 6, 7, 8, 9  # amplifier ZOH matrices
 P_ALPHAD, P_BETA, P_GAMMA, P_D = 10, 11, 12, 13  # Bouc–Wen, static gain
-P_M00, P_M01, P_M10, P_M11, P_MG0, P_MG1 = 14, 15, 16, 17, 18, 19  # mechanics ZOH matrices
-P_KINV = 20  # compliance [um/N], for a reaction force on the stack
-P_NC = 21
-P_CA = 22  # creep: 1 - exp(-dt/tau_i), MAX_CREEP entries
+P_M00, P_M01, P_M10, P_M11, P_MG0, P_MG1 = 14, 15, 16, 17, 18, 19  # mechanics, FOH
+P_MR0, P_MR1 = 20, 21  # mechanics: response to the input's ramp over the step
+P_KINV = 22  # compliance [um/N], for a reaction force on the stack
+P_NC = 23
+P_CA = 24  # creep: 1 - exp(-dt/tau_i), MAX_CREEP entries
 P_CG = P_CA + MAX_CREEP  # creep gains
 PEA_P = P_CG + MAX_CREEP
 # --- sensor parameters, relative to a sensor's offset ---
-SP_A, SP_SIGMA, SP_LSB, SP_EVERY, SP_DELAY, SP_JITTER = 0, 1, 2, 3, 4, 5
-SENSOR_P = 6
+SP_A, SP_SIGMA, SP_LSB, SP_EVERY, SP_DELAY, SP_JITTER, SP_R = 0, 1, 2, 3, 4, 5, 6
+SENSOR_P = 7
 # --- friction parameters (stick–slip), relative to its offset ---
 FP_INV_M, FP_FC, FP_FS, FP_VS, FP_S0, FP_S1, FP_S2, FP_DT, FP_ZBA = 0, 1, 2, 3, 4, 5, 6, 7, 8
 FRICTION_P = 9
 
 # --- PEA states (S) ---
-S_UPREV, S_VA, S_VD, S_H, S_X, S_XD, S_COUNT = 0, 1, 2, 3, 4, 5, 6
-S_Z = 7
+S_UPREV, S_VA, S_VD, S_H, S_X, S_XD, S_COUNT, S_XIN, S_XPREV = 0, 1, 2, 3, 4, 5, 6, 7, 8
+S_Z = 9
 PEA_S = S_Z + MAX_CREEP
 # --- sensor states, relative ---
 SS_FILT, SS_MEAS, SS_HEAD, SS_LEN = 0, 1, 2, 3
 SS_ARRIVE = 4
 SS_VALUE = SS_ARRIVE + QUEUE
 SENSOR_S = SS_VALUE + QUEUE
-# --- end-effector states, relative: position [m], velocity [m/s], bristle [m], force [N] ---
-ES_Y, ES_V, ES_Z, ES_F = 0, 1, 2, 3
-EFFECTOR_S = 4
+# --- end-effector states, relative: position [m], velocity [m/s], bristle [m], force [N],
+# position before the last step [m] ---
+ES_Y, ES_V, ES_Z, ES_F, ES_YPREV = 0, 1, 2, 3, 4
+EFFECTOR_S = 5
 
 
 @numba.njit(cache=True, inline="always")
@@ -97,18 +99,25 @@ def _pea_substep(P, S, u, reaction_um):
         S[S_Z + i] = z
         x_in += z
     x_in -= reaction_um
-    x, xd = S[S_X], S[S_XD]
-    S[S_X] = P[P_M00] * x + P[P_M01] * xd + P[P_MG0] * x_in
-    S[S_XD] = P[P_M10] * x + P[P_M11] * xd + P[P_MG1] * x_in
+    # Mechanics with a first-order hold: the input ramps from its previous value to x_in over
+    # the step, which removes the half-step lag a zero-order hold would add.
+    x, xd, w0 = S[S_X], S[S_XD], S[S_XIN]
+    ramp = x_in - w0
+    S[S_X] = P[P_M00] * x + P[P_M01] * xd + P[P_MG0] * w0 + P[P_MR0] * ramp
+    S[S_XD] = P[P_M10] * x + P[P_M11] * xd + P[P_MG1] * w0 + P[P_MR1] * ramp
+    S[S_XIN] = x_in
+    S[S_XPREV] = x
     S[S_COUNT] += 1.0
 
 
 @numba.njit(cache=True, inline="always")
-def _sense(P, po, S, so, x, count, noise, uniform, cursor):
-    """Sensor at parameter offset ``po`` / state offset ``so``: low-pass, then at its sample
-    instants add noise, quantise, and queue the sample with its (jittered) delay; finally
-    deliver every sample that has arrived by fine step ``count``."""
-    S[so + SS_FILT] += P[po + SP_A] * (x - S[so + SS_FILT])
+def _sense(P, po, S, so, x_prev, x, count, noise, uniform, cursor):
+    """Sensor at parameter offset ``po`` / state offset ``so``: low-pass (first-order hold of
+    its input, which moved from ``x_prev`` to ``x``), then at its sample instants add noise,
+    quantise, and queue the sample with its (jittered) delay; finally deliver every sample
+    that has arrived by fine step ``count``."""
+    f = S[so + SS_FILT]
+    S[so + SS_FILT] = f + P[po + SP_A] * (x_prev - f) + P[po + SP_R] * (x - x_prev)
     every = P[po + SP_EVERY]
     if count % every == 0.0:
         value = S[so + SS_FILT] + P[po + SP_SIGMA] * noise[cursor[0]]
@@ -144,7 +153,8 @@ def pea_run(P, S, commands, out, noise, uniform, cursor):
         u = _apply_limits(P, S, commands[k])
         for _ in range(nsub):
             _pea_substep(P, S, u, 0.0)
-            _sense(P, PEA_P, S, PEA_S, S[S_X], S[S_COUNT], noise, uniform, cursor)
+            _sense(P, PEA_P, S, PEA_S, S[S_XPREV], S[S_X], S[S_COUNT], noise, uniform,
+                   cursor)
         out[k, 0] = u
         out[k, 1] = S[PEA_S + SS_MEAS]
         out[k, 2] = S[S_X]
@@ -212,10 +222,12 @@ def stickslip_run(P, S, commands, out, noise, uniform, cursor, po2, so2, fo, eo)
             force = _friction_force(P, fo, S, eo, v_rel)
             S[eo + ES_F] = force
             S[eo + ES_V] += force * inv_m * dt
+            y_prev = S[eo + ES_Y]
             S[eo + ES_Y] += S[eo + ES_V] * dt
             count = S[S_COUNT]
-            _sense(P, PEA_P, S, PEA_S, S[S_X], count, noise, uniform, cursor)
-            _sense(P, po2, S, so2, S[eo + ES_Y] * 1e6, count, noise, uniform, cursor)
+            _sense(P, PEA_P, S, PEA_S, x_old, S[S_X], count, noise, uniform, cursor)
+            _sense(P, po2, S, so2, y_prev * 1e6, S[eo + ES_Y] * 1e6, count, noise, uniform,
+                   cursor)
         out[k, 0] = u
         out[k, 1] = S[PEA_S + SS_MEAS]
         out[k, 2] = S[S_X]
@@ -224,20 +236,42 @@ def stickslip_run(P, S, commands, out, noise, uniform, cursor, po2, so2, fo, eo)
         out[k, 5] = S[eo + ES_Y] * 1e6
 
 
-def zoh_second_order(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretisation (zero-order hold) of x'' = ω²(u − x) − 2ζω x'.
+def foh_second_order(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, ...]:
+    """Exact discretisation of x'' = ω²(w − x) − 2ζω x' for an input w that ramps linearly
+    over each step (first-order hold).
 
-    Returns Φ (2, 2) and Γ (2,) with [x, x']_{k+1} = Φ [x, x']_k + Γ u_k. Exact for any dt,
-    so a 34 kHz resonance is stable on a 40 kHz grid.
+    Returns Φ (2, 2), Γ (2,) and R (2,): [x, x']_{k+1} = Φ [x, x']_k + Γ w_k + R (w_{k+1} − w_k).
+    Exact for any dt, so a 34 kHz resonance is stable on a 40 kHz grid.
     """
-    from scipy.linalg import expm
+    a = np.zeros((4, 4))
+    a[:2, :2] = [[0.0, 1.0], [-omega**2, -2 * zeta * omega]]
+    a[1, 2] = omega**2
+    a[2, 3] = 1.0 / dt  # w' = (w_{k+1} − w_k) / dt, carried by the fourth state
+    m = _expm(a * dt)
+    return m[:2, :2].copy(), m[:2, 2].copy(), m[:2, 3].copy()
 
-    a = np.array([[0.0, 1.0, 0.0], [-omega**2, -2 * zeta * omega, omega**2], [0.0, 0.0, 0.0]])
-    m = expm(a * dt)
-    return m[:2, :2].copy(), m[:2, 2].copy()
+
+def zoh_second_order(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation with the input held over each step (zero-order hold): the
+    amplifier, whose input is the piecewise-constant command."""
+    phi, gamma, _ = foh_second_order(omega, zeta, dt)
+    return phi, gamma
 
 
 def zoh_first_order(bandwidth_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """First-order low-pass in the same [x, x'] form (x' unused and kept at zero)."""
     e = math.exp(-2 * math.pi * bandwidth_hz * dt)
     return np.array([[e, 0.0], [0.0, 0.0]]), np.array([1.0 - e, 0.0])
+
+
+def foh_first_order(bandwidth_hz: float, dt: float) -> tuple[float, float]:
+    """s' = ω(x − s) with x ramping over the step: s_{k+1} = s_k + A (x_k − s_k) + R (x_{k+1} − x_k)."""
+    w = 2 * math.pi * bandwidth_hz
+    a = -math.expm1(-w * dt)
+    return a, 1.0 - a / (w * dt)
+
+
+def _expm(m: np.ndarray) -> np.ndarray:
+    from scipy.linalg import expm
+
+    return expm(m)

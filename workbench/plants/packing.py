@@ -48,9 +48,10 @@ def pack_pea(params: PEAParams, period_s: float) -> np.ndarray:
     P[K.P_ALPHAD] = hys.alpha * mech.gain_um_per_v
     P[K.P_BETA], P[K.P_GAMMA], P[K.P_D] = hys.beta_per_v, hys.gamma_per_v, mech.gain_um_per_v
     f_loaded, zeta_loaded = mech.loaded()
-    phi, gamma = K.zoh_second_order(2 * math.pi * f_loaded, zeta_loaded, dt)
+    phi, gamma, ramp = K.foh_second_order(2 * math.pi * f_loaded, zeta_loaded, dt)
     P[K.P_M00:K.P_M11 + 1] = phi.ravel()
     P[K.P_MG0:K.P_MG1 + 1] = gamma
+    P[K.P_MR0:K.P_MR1 + 1] = ramp
     P[K.P_KINV] = 1.0 / mech.stiffness_n_per_um
     P[K.P_NC] = len(taus)
     for i, tau in enumerate(taus):
@@ -72,7 +73,7 @@ def pack_sensor(sensor: Sensor, dt: float, n_sub: int, *, what: str) -> np.ndarr
         raise ConfigError(f"{what}: delay_periods={sensor.delay_periods} exceeds the "
                           f"{K.QUEUE - 2} sensor periods the model can hold in flight")
     out = np.zeros(K.SENSOR_P)
-    out[K.SP_A] = -math.expm1(-2 * math.pi * sensor.bandwidth_hz * dt)
+    out[K.SP_A], out[K.SP_R] = K.foh_first_order(sensor.bandwidth_hz, dt)
     out[K.SP_SIGMA] = sensor.noise_nm_rms * 1e-3
     out[K.SP_LSB] = sensor.lsb_nm * 1e-3
     out[K.SP_EVERY] = every

@@ -122,7 +122,7 @@ def pea_rest_state(params: PEAParams, P: np.ndarray, size: int) -> np.ndarray:
     for i in range(int(P[K.P_NC])):
         S[K.S_Z + i] = P[K.P_CG + i] * xs
         x += S[K.S_Z + i]
-    S[K.S_X] = x
+    S[K.S_X] = S[K.S_XIN] = S[K.S_XPREV] = x
     S[K.PEA_S + K.SS_FILT] = x
     return S
 
