@@ -1,0 +1,147 @@
+"""Excite a plant and log it: the ``workbench acquire`` stage.
+
+Everything is validated before the output file is opened (plant, excitation against the
+plant's limits, duration, rate, output path), so bad input never leaves a half-written log;
+once the file is open, every exit path finishes it (`SessionWriter`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.errors import ConfigError
+from workbench.excitation import Excitation, Range, prepare, samples_for
+from workbench.logs import SessionWriter, prepare_output
+from workbench.pacing import LoopTimer
+from workbench.plants import Block, make_plant
+from workbench.provenance import stamp
+from workbench.signals import COMMAND, DISPLACEMENT, SAMPLE_TOPIC
+
+BLOCK_S = 0.1  # simulated time per block (and per log message)
+REALTIME_BLOCK_S = 0.01  # finer blocks when paced against the wall clock
+
+
+@dataclass(frozen=True)
+class AcquisitionConfig:
+    plant: str
+    excitation: Excitation
+    duration_s: float
+    out: Path
+    rate_hz: float | None = None
+    plant_args: dict[str, Any] = field(default_factory=dict)
+    seed: int | None = None
+    realtime: bool = False
+    force: bool = False
+
+
+@dataclass
+class AcquisitionSummary:
+    path: Path
+    samples: int
+    duration_s: float
+    rate_hz: float
+    elapsed_s: float
+    command_range_v: tuple[float, float]
+    displacement_range_um: tuple[float, float]
+    clipped: int
+    slew_limited: int
+    file_bytes: int
+    status: str = "completed"
+    pacing: dict[str, float] | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["path"] = str(self.path)
+        return d
+
+
+class _Stats:
+    def __init__(self, limits: Range):
+        self.limits = limits
+        self.samples = self.clipped = self.slew_limited = 0
+        self.u = [math.inf, -math.inf]
+        self.y = [math.inf, -math.inf]
+
+    def add(self, requested: np.ndarray, block: Block) -> None:
+        applied, y = block[COMMAND.name], block[DISPLACEMENT.name]
+        clipped = np.clip(requested, self.limits.lo, self.limits.hi)
+        self.clipped += int(np.count_nonzero(clipped != requested))
+        self.slew_limited += int(np.count_nonzero(np.abs(applied - clipped) > 1e-12))
+        self.samples += applied.size
+        self.u = [min(self.u[0], float(applied.min())), max(self.u[1], float(applied.max()))]
+        self.y = [min(self.y[0], float(y.min())), max(self.y[1], float(y.max()))]
+
+
+def acquire(config: AcquisitionConfig, *,
+            on_block: Callable[[Block, int, int], None] | None = None) -> AcquisitionSummary:
+    """Run ``config``; ``on_block(block, done, total)`` sees every block as it is logged
+    (progress bars, live views)."""
+    plant = make_plant(config.plant, args=config.plant_args, rate_hz=config.rate_hz)
+    try:
+        info = plant.info
+        limits = Range(info.command_min_v, info.command_max_v)
+        total = samples_for(info.rate_hz, config.duration_s)
+        excitation = prepare(config.excitation, limits=limits, rate_hz=info.rate_hz,
+                             duration_s=config.duration_s, seed=config.seed, plant=info.name)
+        prepare_output(config.out, force=config.force)
+        source = excitation.source(rate_hz=info.rate_hz, duration_s=config.duration_s,
+                                   seed=config.seed)
+        session = _session(config, info, excitation, total)
+        block_n = max(1, round((REALTIME_BLOCK_S if config.realtime else BLOCK_S) * info.rate_hz))
+        stats = _Stats(limits)
+        started = time.perf_counter()
+        timer = LoopTimer(round(block_n * info.period_ns)) if config.realtime else None
+        with SessionWriter(config.out, session=session, force=config.force,
+                           streams={SAMPLE_TOPIC: info.all_channels()}) as log:
+            plant.reset(config.seed)
+            while stats.samples < total:
+                requested = source.take(block_n)
+                block = plant.simulate(requested)
+                log.write(SAMPLE_TOPIC, block)
+                stats.add(requested, block)
+                if on_block is not None:
+                    on_block(block, stats.samples, total)
+                if timer is not None:
+                    timer.wait()
+            summary = AcquisitionSummary(
+                path=config.out, samples=stats.samples, duration_s=stats.samples / info.rate_hz,
+                rate_hz=info.rate_hz, elapsed_s=time.perf_counter() - started,
+                command_range_v=tuple(stats.u), displacement_range_um=tuple(stats.y),
+                clipped=stats.clipped, slew_limited=stats.slew_limited, file_bytes=0,
+                pacing=timer.stats() if timer else None)
+            log.close("completed", **{k: v for k, v in summary.as_dict().items()
+                                      if k not in ("path", "file_bytes", "status")})
+        summary.file_bytes = config.out.stat().st_size
+        return summary
+    finally:
+        plant.close()
+
+
+def _session(config: AcquisitionConfig, info, excitation: Excitation, total: int) -> dict:
+    if config.seed is not None and (not isinstance(config.seed, int) or config.seed < 0):
+        raise ConfigError(f"--seed must be a non-negative integer, got {config.seed}")
+    return {
+        "kind": "acquisition",
+        "plant": {"spec": config.plant, "kind": info.kind, "name": info.name,
+                  "simulated": info.simulated, "args": config.plant_args,
+                  "command_range_v": [info.command_min_v, info.command_max_v],
+                  "slew_v_per_s": info.slew_v_per_s if math.isfinite(info.slew_v_per_s) else None,
+                  "rest_v": info.rest_v, "parameters": info.parameters},
+        "excitation": excitation.describe(),
+        "seed": config.seed,
+        "rate_hz": info.rate_hz,
+        "period_ns": info.period_ns,
+        "duration_s": config.duration_s,
+        "samples_planned": total,
+        "realtime": config.realtime,
+        "units": {c.name: c.unit for c in info.all_channels()},
+        **stamp(),
+    }
+

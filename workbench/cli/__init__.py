@@ -1,0 +1,56 @@
+"""``workbench`` command line: parse, build a config, call one stage, print. No logic here.
+
+Each verb lives in a small module with ``add(subparsers)`` registering its parser and a
+``run(args) -> int`` function; this table is the whole routing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import warnings
+
+from workbench import __version__
+from workbench.cli import acquire, logs, plants
+from workbench.errors import WorkbenchError
+
+VERBS = (acquire, logs, plants)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="workbench",
+        description="Identify and control piezoelectric actuators: excite a rig or simulator, "
+                    "log to MCAP, version datasets, train models, run controllers.",
+        epilog="Run `workbench VERB --help` for a verb's options. Docs: docs/plants.md, "
+               "docs/log-format.md.")
+    parser.add_argument("--version", action="version", version=f"workbench {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+    for verb in VERBS:
+        verb.add(sub)
+    return parser
+
+
+def _terminate(signum, frame):  # SIGTERM finishes logs like Ctrl-C does
+    raise KeyboardInterrupt
+
+
+def _warn(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {message}", file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)
+    warnings.showwarning = _warn
+    try:
+        return args.run(args)
+    except WorkbenchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: outputs were closed cleanly", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0

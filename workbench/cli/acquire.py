@@ -1,0 +1,120 @@
+"""``workbench acquire``: excite a plant with a signal and log the session to MCAP."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import secrets
+from pathlib import Path
+
+from workbench.acquisition import AcquisitionConfig, acquire
+from workbench.cli.common import add_plant_options, band, positive_float, print_json, progress, seed
+from workbench.config import parse_assignments
+from workbench.errors import ConfigError
+from workbench.excitation import EXCITATIONS, make_excitation
+
+# command-line flag -> excitation field
+FLAGS = {"amplitude": "amplitude_v", "offset": "offset_v", "frequency": "frequency_hz",
+         "phase": "phase_deg", "band": "band_hz", "rms": "rms_v", "periods": "periods",
+         "sweep": "sweep", "rise": "rise", "delay": "delay_s", "levels": "levels",
+         "hold": "hold_s", "max_hold": "max_hold_s", "components": "components"}
+
+EPILOG = """excitations (defaults fill the plant's command range, 5 % clear at each end):
+  sine         --frequency, --phase (deg, default -90: starts at the minimum)
+  multisine    random-phase, flat spectrum: --band LO:HI, --rms or --amplitude, --periods
+  chirp        --band F0:F1, --sweep linear|log
+  triangle     --frequency                 sawtooth   --frequency, --rise (fraction rising)
+  step         --offset (before), --amplitude (height), --delay
+  staircase    --levels (up then down)     aprbs      --hold, --max-hold (random hold times)
+  mixed-sines  random sines of 000_…: --band (default 0.5:5), --components
+  all take --amplitude (peak deviation, V) and --offset (V).
+
+example:
+  workbench acquire --plant p753 --excitation multisine --band 1:200 --duration 10 \\
+      --rate 10000 --seed 1 --out runs/ms.mcap"""
+
+
+def add(sub) -> None:
+    p = sub.add_parser("acquire", help="excite a plant and log the session (MCAP)",
+                       description=__doc__, epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_plant_options(p)
+    p.add_argument("--excitation", default="multisine", choices=list(EXCITATIONS),
+                   help="input signal (default: %(default)s)")
+    p.add_argument("--duration", type=positive_float, default=10.0, metavar="S",
+                   help="seconds of excitation to log (default: %(default)s)")
+    p.add_argument("--seed", type=seed, metavar="N",
+                   help="seeds the excitation and the simulator's noise; random (and recorded) "
+                        "when omitted")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap", help="session log")
+    p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--realtime", action="store_true",
+                   help="pace a simulator at wall-clock speed, as a real rig runs")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    g = p.add_argument_group("excitation parameters")
+    g.add_argument("--amplitude", type=float, metavar="V")
+    g.add_argument("--offset", type=float, metavar="V")
+    g.add_argument("--frequency", type=positive_float, metavar="HZ")
+    g.add_argument("--phase", type=float, metavar="DEG")
+    g.add_argument("--band", type=band, metavar="LO:HI")
+    g.add_argument("--rms", type=positive_float, metavar="V")
+    g.add_argument("--periods", type=int, metavar="N")
+    g.add_argument("--sweep", choices=["linear", "log"])
+    g.add_argument("--rise", type=float, metavar="FRACTION")
+    g.add_argument("--delay", type=float, metavar="S")
+    g.add_argument("--levels", type=int, metavar="N")
+    g.add_argument("--hold", type=positive_float, metavar="S")
+    g.add_argument("--max-hold", type=positive_float, metavar="S")
+    g.add_argument("--components", type=int, metavar="N")
+    p.set_defaults(run=run)
+
+
+def excitation_from(args) -> object:
+    given = {field: getattr(args, flag) for flag, field in FLAGS.items()
+             if getattr(args, flag) is not None}
+    cls = EXCITATIONS[args.excitation]
+    accepted = {f.name for f in dataclasses.fields(cls)}
+    wrong = [flag for flag, field in FLAGS.items() if field in given and field not in accepted]
+    if wrong:
+        takes = [f"--{flag.replace('_', '-')}" for flag, field in FLAGS.items()
+                 if field in accepted]
+        raise ConfigError(f"{', '.join('--' + w.replace('_', '-') for w in wrong)} does not "
+                          f"apply to --excitation {args.excitation}; it takes {', '.join(takes)}")
+    return make_excitation(args.excitation, **given)
+
+
+def run(args) -> int:
+    config = AcquisitionConfig(
+        plant=args.plant, plant_args=parse_assignments(args.plant_arg, option="--plant-arg"),
+        rate_hz=args.rate, excitation=excitation_from(args), duration_s=args.duration,
+        seed=args.seed if args.seed is not None else secrets.randbelow(2**31),
+        out=args.out, realtime=args.realtime, force=args.force)
+    bar = None
+
+    def on_block(block, done, total):
+        nonlocal bar
+        if bar is None:
+            bar = progress(total, f"acquire {args.plant}")
+        bar.update(done - bar.n)
+
+    try:
+        summary = acquire(config, on_block=on_block)
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.json:
+        print_json(summary.as_dict() | {"seed": config.seed})
+        return 0
+    s = summary
+    print(f"acquired {s.path}")
+    print(f"  plant         {args.plant}, {s.rate_hz:g} Hz control")
+    print(f"  excitation    {args.excitation}, seed {config.seed}")
+    print(f"  samples       {s.samples} ({s.duration_s:.3f} s) in {s.elapsed_s:.2f} s "
+          f"({s.samples / max(s.elapsed_s, 1e-9) / 1e3:.0f} k samples/s)")
+    print(f"  command       {s.command_range_v[0]:.3f} … {s.command_range_v[1]:.3f} V "
+          f"(clipped {s.clipped}, slew-limited {s.slew_limited})")
+    print(f"  displacement  {s.displacement_range_um[0]:.4f} … {s.displacement_range_um[1]:.4f} um")
+    if s.pacing:
+        print(f"  pacing        {s.pacing['overruns']} overruns, worst {s.pacing['worst_late_ms']:.2f} ms late")
+    print(f"  file          {s.file_bytes / 1e6:.2f} MB — inspect: workbench logs info {s.path}")
+    return 0

@@ -1,0 +1,64 @@
+"""Argument helpers shared by verbs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from tqdm import tqdm
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def band(text: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return float(lo), float(hi)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO:HI in Hz, e.g. 1:200, got {text!r}") from None
+
+
+def seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed must be ≥ 0, got {value}")
+    return value
+
+
+def add_plant_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--plant", default="p753", metavar="SPEC",
+                        help="a simulator preset (p753, pk4fyc2, selfsensing250, passd; "
+                             "see `workbench plants list`) or a plugin py:MODULE:CLASS "
+                             "(default: %(default)s)")
+    parser.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a preset parameter (e.g. payload_g=260, "
+                             "sensor.noise_nm_rms=2) or pass a plugin constructor argument; "
+                             "repeatable")
+    parser.add_argument("--rate", type=positive_float, metavar="HZ",
+                        help="control rate; the plant's default when omitted")
+
+
+def progress(total: int, desc: str, unit: str = "sample") -> tqdm:
+    """A progress bar on stderr; silent when stderr is not a terminal (logs, CI)."""
+    return tqdm(total=total, desc=desc, unit=unit, unit_scale=True, file=sys.stderr,
+                disable=None, dynamic_ncols=True, leave=False)
+
+
+def print_json(data: Any) -> None:
+    print(json.dumps(data, indent=2, default=str))

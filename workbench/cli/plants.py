@@ -1,0 +1,59 @@
+"""``workbench plants``: list the simulator presets and show their parameters and sources."""
+
+from __future__ import annotations
+
+from workbench.cli.common import print_json
+from workbench.config import to_dict
+from workbench.errors import UnknownPlantError
+from workbench.plants import PRESETS, make_plant
+
+
+def add(sub) -> None:
+    p = sub.add_parser("plants", help="list simulator presets, show their parameters",
+                       description=__doc__)
+    verbs = p.add_subparsers(dest="plants_verb", metavar="ACTION", required=True)
+    ls = verbs.add_parser("list", help="the presets")
+    ls.set_defaults(run=run_list)
+    show = verbs.add_parser("show", help="a preset's parameters and where they come from")
+    show.add_argument("name")
+    show.add_argument("--json", action="store_true")
+    show.set_defaults(run=run_show)
+
+
+def run_list(args) -> int:
+    for name, preset in PRESETS.items():
+        info = make_plant(name).info
+        print(f"{name:<15} {preset.summary}")
+        print(f"{'':<15} {info.command_min_v:g}…{info.command_max_v:g} V, "
+              f"{info.rate_hz:g} Hz default control rate")
+    print("\nyour own plant: --plant py:MODULE:CLASS (docs/plants.md)")
+    return 0
+
+
+def run_show(args) -> int:
+    preset = PRESETS.get(args.name)
+    if preset is None:
+        raise UnknownPlantError(f"unknown preset {args.name!r}; presets: {', '.join(PRESETS)}")
+    info = make_plant(args.name).info
+    data = {"name": preset.name, "summary": preset.summary, "parameters": to_dict(preset.params),
+            "derived": info.parameters.get("derived"), "sources": preset.sources}
+    if args.json:
+        print_json(data)
+        return 0
+    print(f"{preset.name}: {preset.summary}")
+    _print_tree(data["parameters"], "  ")
+    print("  derived:")
+    _print_tree(data["derived"] or {}, "    ")
+    print("  sources:")
+    for key, text in preset.sources.items():
+        print(f"    {key}: {text}")
+    return 0
+
+
+def _print_tree(d: dict, indent: str) -> None:
+    for k, v in d.items():
+        if isinstance(v, dict):
+            print(f"{indent}{k}:")
+            _print_tree(v, indent + "  ")
+        else:
+            print(f"{indent}{k} = {v:.6g}" if isinstance(v, float) else f"{indent}{k} = {v}")
