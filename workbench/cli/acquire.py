@@ -7,7 +7,6 @@ import dataclasses
 import secrets
 from pathlib import Path
 
-from workbench.acquisition import AcquisitionConfig, acquire
 from workbench.cli.common import add_plant_options, band, positive_float, print_json, progress, seed
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
@@ -84,6 +83,8 @@ def excitation_from(args) -> object:
 
 
 def run(args) -> int:
+    from workbench.acquisition import AcquisitionConfig, acquire  # heavy: numba, mcap, polars
+
     config = AcquisitionConfig(
         plant=args.plant, plant_args=parse_assignments(args.plant_arg, option="--plant-arg"),
         rate_hz=args.rate, excitation=excitation_from(args), duration_s=args.duration,

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.cli.common import print_json
-from workbench.logs import read_log
 
 
 def add(sub) -> None:
@@ -21,6 +20,8 @@ def add(sub) -> None:
 
 
 def describe(path: Path) -> dict:
+    from workbench.logs import read_log
+
     log = read_log(path)
     topics = {}
     for name, topic in log.topics.items():

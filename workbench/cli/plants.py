@@ -5,7 +5,6 @@ from __future__ import annotations
 from workbench.cli.common import print_json
 from workbench.config import to_dict
 from workbench.errors import UnknownPlantError
-from workbench.plants import PRESETS, make_plant
 
 
 def add(sub) -> None:
@@ -21,6 +20,8 @@ def add(sub) -> None:
 
 
 def run_list(args) -> int:
+    from workbench.plants import PRESETS, make_plant
+
     for name, preset in PRESETS.items():
         info = make_plant(name).info
         print(f"{name:<15} {preset.summary}")
@@ -31,6 +32,8 @@ def run_list(args) -> int:
 
 
 def run_show(args) -> int:
+    from workbench.plants import PRESETS, make_plant
+
     preset = PRESETS.get(args.name)
     if preset is None:
         raise UnknownPlantError(f"unknown preset {args.name!r}; presets: {', '.join(PRESETS)}")
