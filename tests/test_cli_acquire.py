@@ -5,6 +5,7 @@ import signal
 import subprocess
 import time
 
+import numpy as np
 import pytest
 from conftest import ROOT, doc_blocks, run_cli, workbench_cmd
 
@@ -137,3 +138,17 @@ def test_kill_9_leaves_a_readable_log(tmp_path):
     d = json.loads(info.stdout)
     assert not d["complete"] and d["topics"]["/samples"]["samples"] > 10_000
     assert "recovered" in info.stderr and "warning" in info.stderr
+
+
+def test_settle_holds_the_first_command_before_logging(tmp_path):
+    out = tmp_path / "s.mcap"
+    run_cli("acquire", "--excitation", "step", "--offset", "30", "--amplitude", "60",
+            "--duration", "1", "--settle", "2", "--seed", "0", "--out", out)
+    log = read_log(out)
+    df = log.frame()
+    assert log.session["settle_s"] == 2.0
+    assert df["t_ns"][0] == 2_000_100_000  # the plant's clock kept running while settling
+    assert df["command"][0] == 30.0
+    # settled: the stack no longer rings from the ramp when logging starts
+    y = df["true_displacement"].to_numpy()[:1000]
+    assert np.ptp(y) < 0.05

@@ -4,24 +4,13 @@ import numpy as np
 import pytest
 
 from workbench.excitation import Range, make_excitation, prepare
+from workbench.metrics import hysteresis_loop as loop_width
 from workbench.plants import PRESETS, make_plant
 
 TARGETS = {  # preset: (travel of a 1 Hz full-range sine [um], loop width [fraction])
     "p753": (15.0, 0.12), "pk4fyc2": (38.5, 0.14), "selfsensing250": (12.0, 0.12),
     "passd": (12.0, 0.12),
 }
-
-
-def loop_width(v: np.ndarray, x: np.ndarray) -> tuple[float, float]:
-    """(peak-to-peak travel, max gap between the rising and falling branches / travel)."""
-    rising = np.gradient(v) > 0
-    grid = np.linspace(v.min() + 0.01 * np.ptp(v), v.max() - 0.01 * np.ptp(v), 400)
-    branch = []
-    for sel in (rising, ~rising):
-        order = np.argsort(v[sel])
-        branch.append(np.interp(grid, v[sel][order], x[sel][order]))
-    travel = float(np.ptp(x))
-    return travel, float(np.max(np.abs(branch[0] - branch[1])) / travel)
 
 
 def full_range_sine(name: str, rate_hz: float = 2000.0, periods: int = 3):

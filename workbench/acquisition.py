@@ -39,6 +39,7 @@ class AcquisitionConfig:
     seed: int | None = None
     realtime: bool = False
     force: bool = False
+    settle_s: float = 0.0  # ramp to the first command and hold it this long before logging
 
 
 @dataclass
@@ -83,6 +84,8 @@ def acquire(config: AcquisitionConfig, *,
             on_block: Callable[[Block, int, int], None] | None = None) -> AcquisitionSummary:
     """Run ``config``; ``on_block(block, done, total)`` sees every block as it is logged
     (progress bars, live views)."""
+    if not (math.isfinite(config.settle_s) and config.settle_s >= 0):
+        raise ConfigError(f"--settle must be ≥ 0 s, got {config.settle_s}")
     plant = make_plant(config.plant, args=config.plant_args, rate_hz=config.rate_hz)
     try:
         info = plant.info
@@ -91,37 +94,58 @@ def acquire(config: AcquisitionConfig, *,
         excitation = prepare(config.excitation, limits=limits, rate_hz=info.rate_hz,
                              duration_s=config.duration_s, seed=config.seed, plant=info.name)
         prepare_output(config.out, force=config.force)
-        source = excitation.source(rate_hz=info.rate_hz, duration_s=config.duration_s,
-                                   seed=config.seed)
         session = _session(config, info, excitation, total)
-        block_n = max(1, round((REALTIME_BLOCK_S if config.realtime else BLOCK_S) * info.rate_hz))
-        stats = _Stats(limits)
-        started = time.perf_counter()
-        timer = LoopTimer(round(block_n * info.period_ns)) if config.realtime else None
         with SessionWriter(config.out, session=session, force=config.force,
                            streams={SAMPLE_TOPIC: info.all_channels()}) as log:
-            plant.reset(config.seed)
-            while stats.samples < total:
-                requested = source.take(block_n)
-                block = plant.simulate(requested)
-                log.write(SAMPLE_TOPIC, block)
-                stats.add(requested, block)
-                if on_block is not None:
-                    on_block(block, stats.samples, total)
-                if timer is not None:
-                    timer.wait()
-            summary = AcquisitionSummary(
-                path=config.out, samples=stats.samples, duration_s=stats.samples / info.rate_hz,
-                rate_hz=info.rate_hz, elapsed_s=time.perf_counter() - started,
-                command_range_v=tuple(stats.u), displacement_range_um=tuple(stats.y),
-                clipped=stats.clipped, slew_limited=stats.slew_limited, file_bytes=0,
-                pacing=timer.stats() if timer else None)
+            summary = _run(config, plant, excitation, total, log, on_block)
             log.close("completed", **{k: v for k, v in summary.as_dict().items()
                                       if k not in ("path", "file_bytes", "status")})
         summary.file_bytes = config.out.stat().st_size
         return summary
     finally:
         plant.close()
+
+
+def _run(config, plant, excitation, total, log, on_block) -> AcquisitionSummary:
+    info = plant.info
+    block_n = max(1, round((REALTIME_BLOCK_S if config.realtime else BLOCK_S) * info.rate_hz))
+    source = excitation.source(rate_hz=info.rate_hz, duration_s=config.duration_s,
+                               seed=config.seed)
+    stats = _Stats(Range(info.command_min_v, info.command_max_v))
+    started = time.perf_counter()
+    timer = LoopTimer(round(block_n * info.period_ns)) if config.realtime else None
+    plant.reset(config.seed)
+    requested = source.take(block_n)
+    for chunk in _settle(info, float(requested[0]), config.settle_s, block_n):
+        plant.simulate(chunk)
+        if timer is not None:
+            timer.wait()
+    while requested.size:
+        block = plant.simulate(requested)
+        log.write(SAMPLE_TOPIC, block)
+        stats.add(requested, block)
+        if on_block is not None:
+            on_block(block, stats.samples, total)
+        if timer is not None:
+            timer.wait()
+        requested = source.take(block_n)
+    return AcquisitionSummary(
+        path=config.out, samples=stats.samples, duration_s=stats.samples / info.rate_hz,
+        rate_hz=info.rate_hz, elapsed_s=time.perf_counter() - started,
+        command_range_v=tuple(stats.u), displacement_range_um=tuple(stats.y),
+        clipped=stats.clipped, slew_limited=stats.slew_limited, file_bytes=0,
+        pacing=timer.stats() if timer else None)
+
+
+def _settle(info, first_v: float, settle_s: float, block_n: int):
+    """Commands that bring the plant from rest to the first excitation value (raised-cosine
+    ramp over up to 0.5 s) and hold it, so creep and transients settle before logging."""
+    total = round(settle_s * info.rate_hz)
+    ramp_n = min(round(0.5 * info.rate_hz), total // 2)
+    ramp = info.rest_v + (first_v - info.rest_v) * (1 - np.cos(np.pi * np.arange(1, ramp_n + 1)
+                                                              / max(ramp_n, 1))) / 2
+    commands = np.concatenate([ramp, np.full(total - ramp_n, first_v)])
+    return [commands[i:i + block_n] for i in range(0, total, block_n)]
 
 
 def _session(config: AcquisitionConfig, info, excitation: Excitation, total: int) -> dict:
@@ -141,6 +165,7 @@ def _session(config: AcquisitionConfig, info, excitation: Excitation, total: int
         "duration_s": config.duration_s,
         "samples_planned": total,
         "realtime": config.realtime,
+        "settle_s": config.settle_s,
         "units": {c.name: c.unit for c in info.all_channels()},
         **stamp(),
     }

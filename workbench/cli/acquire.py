@@ -49,6 +49,9 @@ def add(sub) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--realtime", action="store_true",
                    help="pace a simulator at wall-clock speed, as a real rig runs")
+    p.add_argument("--settle", type=float, default=0.0, metavar="S",
+                   help="before logging, ramp smoothly to the first command and hold it S "
+                        "seconds so creep and transients settle (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     g = p.add_argument_group("excitation parameters")
     g.add_argument("--amplitude", type=float, metavar="V")
@@ -89,7 +92,7 @@ def run(args) -> int:
         plant=args.plant, plant_args=parse_assignments(args.plant_arg, option="--plant-arg"),
         rate_hz=args.rate, excitation=excitation_from(args), duration_s=args.duration,
         seed=args.seed if args.seed is not None else secrets.randbelow(2**31),
-        out=args.out, realtime=args.realtime, force=args.force)
+        out=args.out, realtime=args.realtime, force=args.force, settle_s=args.settle)
     bar = None
 
     def on_block(block, done, total):

@@ -60,14 +60,16 @@ def run_info(args) -> int:
             params = ", ".join(f"{k}={v}" for k, v in exc.items() if k != "kind" and v is not None)
             print(f"  excitation  {exc.get('kind')}: {params}")
         print(f"  seed        {s.get('seed')}")
-        print(f"  rate        {s.get('rate_hz')} Hz")
+        print(f"  rate        {s.get('rate_hz')} Hz"
+              + (f", settled {s['settle_s']} s before logging" if s.get("settle_s") else ""))
         git = s.get("software", {}).get("git", {})
         print(f"  software    workbench {s.get('software', {}).get('workbench')} "
               f"@ {str(git.get('revision'))[:12]}{' (dirty)' if git.get('dirty') else ''}")
     for name, t in d["topics"].items():
         cols = ", ".join(f"{c['name']} [{c['unit']}]" for c in t["columns"])
         rate = f"{t['rate_hz']:.6g} Hz" if t["rate_hz"] else "—"
-        print(f"  {name:<11} {t['samples']} samples, {t['duration_s']:.3f} s at {rate}, "
+        start = f" from t = {t['start_s']:.3f} s" if t["start_s"] else ""
+        print(f"  {name:<11} {t['samples']} samples, {t['duration_s']:.3f} s at {rate}{start}, "
               f"{t['messages']} messages")
         print(f"  {'':<11} {cols}")
     for name, n in d["other_topics"].items():

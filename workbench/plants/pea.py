@@ -96,17 +96,17 @@ class KernelPlant:
         S = self._S
         return [S[K.S_UPREV], S[K.PEA_S + K.SS_MEAS], S[K.S_X], S[K.S_VA]]
 
-    def _base_info(self, params: PEAParams) -> dict:
-        f_loaded, zeta_loaded = params.mechanics.loaded()
+    def _parameters(self, params, pea: PEAParams) -> dict:
+        """Everything that rebuilds this plant, plus the grid and loaded figures it implies."""
+        f_loaded, zeta_loaded = pea.mechanics.loaded()
         fine_hz = 1.0 / self._dt
-        every = self._P[K.PEA_P + K.SP_EVERY]
         return {
             **to_dict(params),
             "derived": {
                 "fine_rate_hz": fine_hz, "substeps": self._n_sub,
-                "sensor_rate_hz": float(fine_hz / every),
+                "sensor_rate_hz": float(fine_hz / self._P[K.PEA_P + K.SP_EVERY]),
                 "loaded_resonance_hz": f_loaded, "loaded_damping": zeta_loaded,
-                "effective_mass_g": params.mechanics.effective_mass_kg() * 1e3,
+                "effective_mass_g": pea.mechanics.effective_mass_kg() * 1e3,
             },
         }
 
@@ -146,7 +146,7 @@ class PEASimulator(KernelPlant):
             kind="pea-simulator", name=name, rate_hz=1e9 / self._period_ns,
             command_min_v=amp.command_min_v, command_max_v=amp.command_max_v,
             slew_v_per_s=amp.slew_v_per_s, rest_v=amp.rest_v, simulated=True,
-            channels=self._channels, parameters=self._base_info(params))
+            channels=self._channels, parameters=self._parameters(params, params))
         self.reset()
 
     def _run(self, commands: np.ndarray, out: np.ndarray) -> None:

@@ -1,9 +1,9 @@
 """Simulator presets standing in for the rigs of the four papers.
 
-Each number says where it comes from: the paper (§/table), a datasheet-class figure, or
-"calibrated" — then it was solved for by ``benchmarks/../tools`` style calibration in
-``tests/test_presets_physics.py``'s measurement protocol (Bouc–Wen α for the loop width of a
-1 Hz full-range sine, static gain d for the travel), or "assumed" where no source gives it.
+Each number says where it comes from: the paper (section or table), a datasheet-class figure,
+"calibrated" — solved for by ``tools/calibrate_presets.py`` (Bouc–Wen α for the loop width of a
+1 Hz full-range sine, static gain d for its travel; the physics tests re-measure both) — or
+"assumed" where no source gives it.
 """
 
 from __future__ import annotations

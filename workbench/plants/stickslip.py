@@ -46,17 +46,8 @@ class StickSlipSimulator(KernelPlant):
             kind="stick-slip-simulator", name=name, rate_hz=1e9 / self._period_ns,
             command_min_v=amp.command_min_v, command_max_v=amp.command_max_v,
             slew_v_per_s=amp.slew_v_per_s, rest_v=amp.rest_v, simulated=True,
-            channels=self._channels, parameters=self._describe())
+            channels=self._channels, parameters=self._parameters(params, pea))
         self.reset()
-
-    def _describe(self) -> dict:
-        from workbench.config import to_dict
-
-        info = self._base_info(self.params.pea)
-        return {"pea": {k: v for k, v in info.items() if k != "derived"},
-                "friction": to_dict(self.params.friction),
-                "end_effector_sensor": to_dict(self.params.end_effector_sensor),
-                "derived": info["derived"]}
 
     def _run(self, commands: np.ndarray, out: np.ndarray) -> None:
         r = self._rand
