@@ -24,6 +24,7 @@ def test_acquire_every_preset_and_read_it_back(plant, tmp_path):
     assert samples["samples"] == 5000 and samples["rate_hz"] == pytest.approx(10000)
     assert info["session"]["plant"]["spec"] == plant and info["session"]["seed"] == 3
     assert info["session"]["software"]["workbench"]
+    assert info["attachments"] == ["config.json"]
     names = [c["name"] for c in samples["columns"]]
     assert names[:4] == ["t_ns", "command", "displacement", "true_displacement"]
     if plant == "passd":

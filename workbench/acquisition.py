@@ -7,6 +7,7 @@ once the file is open, every exit path finishes it (`SessionWriter`).
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -97,6 +98,8 @@ def acquire(config: AcquisitionConfig, *,
         session = _session(config, info, excitation, total)
         with SessionWriter(config.out, session=session, force=config.force,
                            streams={SAMPLE_TOPIC: info.all_channels()}) as log:
+            log.attach("config.json", json.dumps(_resolved(config, excitation), indent=1,
+                                                  default=str).encode(), "application/json")
             summary = _run(config, plant, excitation, total, log, on_block)
             log.close("completed", **{k: v for k, v in summary.as_dict().items()
                                       if k not in ("path", "file_bytes", "status")})
@@ -146,6 +149,13 @@ def _settle(info, first_v: float, settle_s: float, block_n: int):
                                                               / max(ramp_n, 1))) / 2
     commands = np.concatenate([ramp, np.full(total - ramp_n, first_v)])
     return [commands[i:i + block_n] for i in range(0, total, block_n)]
+
+
+def _resolved(config: AcquisitionConfig, excitation: Excitation) -> dict:
+    """The acquisition as one would re-run it: every option, the excitation after scaling."""
+    return {"plant": config.plant, "plant_args": config.plant_args, "rate_hz": config.rate_hz,
+            "excitation": excitation.describe(), "duration_s": config.duration_s,
+            "seed": config.seed, "realtime": config.realtime, "settle_s": config.settle_s}
 
 
 def _session(config: AcquisitionConfig, info, excitation: Excitation, total: int) -> dict:

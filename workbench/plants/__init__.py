@@ -15,10 +15,10 @@ from workbench.plants.params import PEAParams, StickSlipParams
 from workbench.plants.pea import PEASimulator
 from workbench.plants.plugins import load_plugin
 from workbench.plants.presets import PRESETS, Preset
-from workbench.plants.protocol import Block, Plant, PlantInfo, Sample, SteppedPlant
+from workbench.plants.protocol import Block, Plant, PlantBase, PlantInfo, Sample, SteppedPlant
 from workbench.plants.stickslip import StickSlipSimulator
 
-__all__ = ["Block", "Plant", "PlantInfo", "Sample", "SteppedPlant", "PEASimulator",
+__all__ = ["Block", "Plant", "PlantBase", "PlantInfo", "Sample", "SteppedPlant", "PEASimulator",
            "StickSlipSimulator", "PRESETS", "Preset", "make_plant", "check_conformance",
            "check_protocol", "simulator_for"]
 

@@ -10,8 +10,8 @@ from workbench.config import to_dict
 from workbench.plants import kernels as K
 from workbench.plants.packing import fine_grid, pack_pea, quantise
 from workbench.plants.params import PEAParams
-from workbench.plants.protocol import (Block, PlantInfo, Sample, check_command, check_commands,
-                                       period_ns)
+from workbench.plants.protocol import (Block, PlantBase, PlantInfo, Sample, check_command,
+                                       check_commands, period_ns)
 from workbench.plants.randomness import RandomStreams
 from workbench.signals import (COMMAND, DISPLACEMENT, PIEZO_VOLTAGE, T_NS, TRUE_DISPLACEMENT,
                                Channel)
@@ -19,7 +19,7 @@ from workbench.signals import (COMMAND, DISPLACEMENT, PIEZO_VOLTAGE, T_NS, TRUE_
 CHUNK = 65536  # commands per kernel call in simulate(); bounds the noise buffers
 
 
-class KernelPlant:
+class KernelPlant(PlantBase):
     """Base of the simulators: subclasses set ``_P``, ``_S0``, the output channels and
     ``_run``; this class owns time, randomness and the Plant protocol methods."""
 
@@ -40,7 +40,6 @@ class KernelPlant:
 
     # -- Plant protocol -------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> Sample:
-        self._seed = seed
         self._rand = RandomStreams(seed)
         self._S = self._S0.copy()
         self._k = 0
@@ -75,15 +74,6 @@ class KernelPlant:
         self._k += n
         return block
 
-    def close(self) -> None:
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     # -- helpers --------------------------------------------------------------------------
     def _sample(self, t_ns: int, row: list[float]) -> Sample:
         states = {c.name: row[2 + i] for i, c in enumerate(self._channels)}
@@ -95,6 +85,14 @@ class KernelPlant:
     def _initial_row(self) -> list[float]:
         S = self._S
         return [S[K.S_UPREV], S[K.PEA_S + K.SS_MEAS], S[K.S_X], S[K.S_VA]]
+
+    def _info(self, kind: str, name: str, params, pea: PEAParams) -> PlantInfo:
+        amp = pea.amplifier
+        return PlantInfo(
+            kind=kind, name=name, rate_hz=1e9 / self._period_ns,
+            command_min_v=amp.command_min_v, command_max_v=amp.command_max_v,
+            slew_v_per_s=amp.slew_v_per_s, rest_v=amp.rest_v, simulated=True,
+            channels=self._channels, parameters=self._parameters(params, pea))
 
     def _parameters(self, params, pea: PEAParams) -> dict:
         """Everything that rebuilds this plant, plus the grid and loaded figures it implies."""
@@ -141,12 +139,7 @@ class PEASimulator(KernelPlant):
         self._setup(params, rate_hz)
         self._P = pack_pea(params, self._period_ns * 1e-9)
         self._S0 = pea_rest_state(params, self._P, K.PEA_S + K.SENSOR_S)
-        amp = params.amplifier
-        self.info = PlantInfo(
-            kind="pea-simulator", name=name, rate_hz=1e9 / self._period_ns,
-            command_min_v=amp.command_min_v, command_max_v=amp.command_max_v,
-            slew_v_per_s=amp.slew_v_per_s, rest_v=amp.rest_v, simulated=True,
-            channels=self._channels, parameters=self._parameters(params, params))
+        self.info = self._info("pea-simulator", name, params, params)
         self.reset()
 
     def _run(self, commands: np.ndarray, out: np.ndarray) -> None:

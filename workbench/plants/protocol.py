@@ -113,20 +113,10 @@ def check_command(command_v: float) -> float:
     return value
 
 
-class SteppedPlant:
-    """Base class giving ``simulate`` and ``close`` in terms of ``step``.
-
-    Subclass it when a plant is naturally stepped (a user's model, a host-paced rig):
-    implement ``info``, ``reset`` and ``step``, and ``simulate`` equals stepping by
-    construction.
-    """
+class PlantBase:
+    """``close`` (a no-op) and context-manager use, for plants that hold no resources."""
 
     info: PlantInfo
-
-    def simulate(self, commands_v: np.ndarray) -> Block:
-        commands = check_commands(commands_v)
-        samples = [self.step(float(u)) for u in commands]
-        return block_from_samples(samples, self.info)
 
     def close(self) -> None:
         pass
@@ -136,6 +126,20 @@ class SteppedPlant:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class SteppedPlant(PlantBase):
+    """Base class giving ``simulate`` in terms of ``step``.
+
+    Subclass it when a plant is naturally stepped (a user's model, a host-paced rig):
+    implement ``info``, ``reset`` and ``step``, and ``simulate`` equals stepping by
+    construction.
+    """
+
+    def simulate(self, commands_v: np.ndarray) -> Block:
+        commands = check_commands(commands_v)
+        samples = [self.step(float(u)) for u in commands]
+        return block_from_samples(samples, self.info)
 
 
 def block_from_samples(samples: list[Sample], info: PlantInfo) -> Block:

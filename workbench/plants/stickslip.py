@@ -15,7 +15,6 @@ from workbench.plants import kernels as K
 from workbench.plants.packing import pack_friction, pack_pea, pack_sensor
 from workbench.plants.params import StickSlipParams
 from workbench.plants.pea import KernelPlant, pea_rest_state
-from workbench.plants.protocol import PlantInfo
 from workbench.signals import END_EFFECTOR, PIEZO_VOLTAGE, TRUE_DISPLACEMENT, TRUE_END_EFFECTOR
 
 # layout after the stack's own parameters / states
@@ -41,12 +40,7 @@ class StickSlipSimulator(KernelPlant):
                               what="end_effector_sensor")
         self._P = np.concatenate([stack, sensor2, pack_friction(params.friction, self._dt)])
         self._S0 = pea_rest_state(pea, self._P, EO + K.EFFECTOR_S)
-        amp = pea.amplifier
-        self.info = PlantInfo(
-            kind="stick-slip-simulator", name=name, rate_hz=1e9 / self._period_ns,
-            command_min_v=amp.command_min_v, command_max_v=amp.command_max_v,
-            slew_v_per_s=amp.slew_v_per_s, rest_v=amp.rest_v, simulated=True,
-            channels=self._channels, parameters=self._parameters(params, pea))
+        self.info = self._info("stick-slip-simulator", name, params, pea)
         self.reset()
 
     def _run(self, commands: np.ndarray, out: np.ndarray) -> None:
