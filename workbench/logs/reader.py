@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 import polars as pl
 from mcap.exceptions import McapError
-from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Footer, Metadata, Schema
 
 from workbench.errors import LogFormatError
+from workbench.logs.records import RawMessage, iter_records
 from workbench.logs.format import (BLOCK_ENCODING, END_RECORD, SESSION_RECORD, Column,
                                    decode_block, parse_schema)
 from workbench.signals import SAMPLE_TOPIC
@@ -97,11 +97,10 @@ def _read(path: Path, stream, wanted: set[str] | None) -> SessionLog:
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
     complete, failure, records = False, None, 0
-    reader = StreamReader(stream, validate_crcs=True, record_size_limit=1 << 31)
     try:
-        for record in reader.records:
+        for record in iter_records(stream):
             records += 1
-            if isinstance(record, Message):
+            if isinstance(record, RawMessage):
                 topic = by_channel.get(record.channel_id)
                 if topic is not None:
                     topic.parts.append(decode_block(topic.columns, record.data, where=str(path)))
@@ -167,3 +166,23 @@ def _recovery_note(log: SessionLog, failure: Exception | None) -> str:
     reason = f" ({type(failure).__name__})" if failure else ""
     return (f"{log.path} was not finished (the writer was killed?); recovered {what} from its "
             f"complete chunks{reason}")
+
+
+def log_columns(path: str | os.PathLike, topic: str = SAMPLE_TOPIC) -> tuple[Column, ...]:
+    """The columns of ``topic`` without reading the samples (schemas come first in a log)."""
+    path = Path(path)
+    schemas: dict[int, Schema] = {}
+    try:
+        with open(path, "rb") as stream:
+            for record in iter_records(stream):
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel) and record.topic == topic:
+                    if record.message_encoding != BLOCK_ENCODING or record.schema_id not in schemas:
+                        break
+                    return parse_schema(schemas[record.schema_id].data, where=f"{path} {topic}")
+    except FileNotFoundError:
+        raise LogFormatError(f"{path}: no such file") from None
+    except (McapError, EOFError, struct.error, ValueError) as exc:
+        raise LogFormatError(f"{path}: not an MCAP session log ({exc})") from exc
+    raise LogFormatError(f"{path}: no {topic} block topic; is it a workbench session log?")
