@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import hashlib
 import platform
 import subprocess
 import sys
@@ -45,3 +46,12 @@ def software() -> dict[str, object]:
 def stamp() -> dict[str, object]:
     return {"created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "host": platform.node(), "command_line": sys.argv, "software": software()}
+
+
+def sha256_file(path: Path) -> str:
+    """Hex SHA-256 of a file, read in 1 MiB chunks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()

@@ -12,10 +12,11 @@ import sys
 import warnings
 
 from workbench import __version__
-from workbench.cli import acquire, logs, plants
+from workbench.cli import acquire, datasets, imports, logs, plants
+from workbench.cli.common import workspace_parent
 from workbench.errors import WorkbenchError
 
-VERBS = (acquire, logs, plants)
+VERBS = (acquire, imports, datasets, logs, plants)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,8 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
                "docs/log-format.md.")
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+    parents = [workspace_parent()]
     for verb in VERBS:
-        verb.add(sub)
+        verb.add(sub, parents)
     return parser
 
 

@@ -7,7 +7,8 @@ import dataclasses
 import secrets
 from pathlib import Path
 
-from workbench.cli.common import add_plant_options, band, positive_float, print_json, progress, seed
+from workbench.cli.common import (add_plant_options, band, positive_float, print_json, progress,
+                                  seed, workspace)
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
 from workbench.excitation import EXCITATIONS, make_excitation
@@ -33,9 +34,9 @@ example:
       --rate 10000 --seed 1 --out runs/ms.mcap"""
 
 
-def add(sub) -> None:
+def add(sub, parents) -> None:
     p = sub.add_parser("acquire", help="excite a plant and log the session (MCAP)",
-                       description=__doc__, epilog=EPILOG,
+                       description=__doc__, epilog=EPILOG, parents=parents,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_plant_options(p)
     p.add_argument("--excitation", default="multisine", choices=list(EXCITATIONS),
@@ -92,7 +93,8 @@ def run(args) -> int:
         plant=args.plant, plant_args=parse_assignments(args.plant_arg, option="--plant-arg"),
         rate_hz=args.rate, excitation=excitation_from(args), duration_s=args.duration,
         seed=args.seed if args.seed is not None else secrets.randbelow(2**31),
-        out=args.out, realtime=args.realtime, force=args.force, settle_s=args.settle)
+        out=workspace(args).output(args.out), realtime=args.realtime, force=args.force,
+        settle_s=args.settle)
     bar = None
 
     def on_block(block, done, total):

@@ -11,6 +11,22 @@ from typing import Any
 from tqdm import tqdm
 
 
+def workspace_parent() -> argparse.ArgumentParser:
+    """``--workspace DIR`` for every verb: where runs/, datasets/ and models/ live."""
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument("--workspace", metavar="DIR",
+                        help="workspace holding runs/, datasets/, models/ (default: "
+                             "$WORKBENCH_HOME, else the current directory); relative paths "
+                             "are taken from it")
+    return parent
+
+
+def workspace(args):
+    from workbench.workspace import Workspace
+
+    return Workspace.resolve(args.workspace)
+
+
 def positive_float(text: str) -> float:
     try:
         value = float(text)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.cli.common import print_json
+from workbench.cli.common import print_json, workspace
 
 
-def add(sub) -> None:
+def add(sub, parents) -> None:
     p = sub.add_parser("logs", help="inspect session logs", description=__doc__)
     verbs = p.add_subparsers(dest="logs_verb", metavar="ACTION", required=True)
-    info = verbs.add_parser("info", help="channels, sample counts, duration, rates, metadata",
+    info = verbs.add_parser("info", parents=parents, help="channels, sample counts, duration, rates, metadata",
                             description="Print what a session log holds. A log cut short by a "
                                         "crash is read up to its last complete chunk, with a "
                                         "warning saying how much was recovered.")
@@ -43,7 +43,7 @@ def describe(path: Path) -> dict:
 
 
 def run_info(args) -> int:
-    d = describe(args.file)
+    d = describe(workspace(args).input(args.file))
     if args.json:
         print_json(d)
         return 0

@@ -7,13 +7,14 @@ from workbench.config import to_dict
 from workbench.errors import UnknownPlantError
 
 
-def add(sub) -> None:
+def add(sub, parents) -> None:
     p = sub.add_parser("plants", help="list simulator presets, show their parameters",
                        description=__doc__)
     verbs = p.add_subparsers(dest="plants_verb", metavar="ACTION", required=True)
-    ls = verbs.add_parser("list", help="the presets")
+    ls = verbs.add_parser("list", help="the presets", parents=parents)
     ls.set_defaults(run=run_list)
-    show = verbs.add_parser("show", help="a preset's parameters and where they come from")
+    show = verbs.add_parser("show", help="a preset's parameters and where they come from",
+                            parents=parents)
     show.add_argument("name")
     show.add_argument("--json", action="store_true")
     show.set_defaults(run=run_show)

@@ -1,0 +1,149 @@
+"""``workbench datasets``: build immutable dataset versions from session logs and check them."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from workbench.cli.common import positive_float, print_json, workspace
+
+CREATE_EPILOG = """examples:
+  workbench datasets create p753id --from runs/train.mcap
+  workbench datasets create mix --from runs/a.mcap --from runs/b.mcap --split-by log \\
+      --split 0.5,0.25,0.25 --resample 5000
+  workbench datasets create cut --from runs/a.mcap --segment 2:12
+
+Splits are contiguous: within each segment (or, with --split-by log, whole logs in the order
+given) the first fraction trains, the next validates, the last tests; nothing is shuffled.
+Creating again from identical inputs prints the existing version."""
+
+
+def add(sub, parents) -> None:
+    p = sub.add_parser("datasets", help="versioned datasets: create, build, list, show, verify",
+                       description=__doc__)
+    verbs = p.add_subparsers(dest="datasets_verb", metavar="ACTION", required=True)
+    create = verbs.add_parser("create", parents=parents, help="build a version from session logs",
+                              epilog=CREATE_EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    create.add_argument("name")
+    create.add_argument("--from", dest="sources", action="append", required=True,
+                        metavar="LOG", help="a session log (repeatable)")
+    create.add_argument("--split", default="0.7,0.15,0.15", metavar="TRAIN,VAL,TEST")
+    create.add_argument("--split-by", choices=["segment", "log"], default="segment")
+    create.add_argument("--resample", type=positive_float, metavar="HZ")
+    create.add_argument("--segment", action="append", default=[], metavar="START:END",
+                        help="keep only these seconds of each log (repeatable)")
+    create.add_argument("--columns", metavar="A,B,…", help="default: all that every log shares")
+    create.add_argument("--allow-truncated", action="store_true",
+                        help="use what a log cut short by a crash recovered")
+    create.add_argument("--json", action="store_true")
+    create.set_defaults(run=run_create)
+    build = verbs.add_parser("build", parents=parents, help="build from datasets/NAME.toml")
+    build.add_argument("spec", type=Path, metavar="NAME.toml")
+    build.add_argument("--json", action="store_true")
+    build.set_defaults(run=run_build)
+    ls = verbs.add_parser("list", parents=parents, help="datasets and their versions")
+    ls.set_defaults(run=run_list)
+    for name, helptext in (("show", "a version's manifest"), ("verify", "re-hash sources and data")):
+        v = verbs.add_parser(name, parents=parents, help=helptext)
+        v.add_argument("ref", metavar="NAME[@vN]")
+        v.add_argument("--json", action="store_true")
+        v.set_defaults(run=run_show if name == "show" else run_verify)
+
+
+def run_create(args) -> int:
+    from workbench.datasets import BuildConfig, parse_segment, parse_split
+
+    config = BuildConfig(
+        name=args.name, sources=tuple(args.sources), split=parse_split(args.split),
+        split_by=args.split_by, resample_hz=args.resample,
+        segments=tuple(parse_segment(s) for s in args.segment),
+        columns=tuple(c.strip() for c in args.columns.split(",")) if args.columns else None,
+        allow_truncated=args.allow_truncated)
+    return _build(config, args)
+
+
+def run_build(args) -> int:
+    from workbench.datasets import load_toml
+
+    return _build(load_toml(workspace(args).input(args.spec)), args)
+
+
+def _build(config, args) -> int:
+    from workbench.datasets import create
+
+    def on_source(i, n, path):
+        print(f"  reading {path.name} ({i + 1}/{n})", file=sys.stderr)
+
+    result = create(config, workspace(args), on_source=on_source)
+    m = result.manifest
+    if args.json:
+        print_json({"id": result.ref.id, "created": result.created, "path": str(result.ref.path),
+                    "rows": {s: v["rows"] for s, v in m["splits"].items()}})
+        return 0
+    state = "created" if result.created else "unchanged (identical inputs): existing version"
+    print(f"{result.ref.id}  {state}")
+    rows = ", ".join(f"{s} {v['rows']}" for s, v in m["splits"].items())
+    print(f"  {len(m['sources'])} source(s), {m['rate_hz']:g} Hz, rows: {rows}")
+    print(f"  {result.ref.path}")
+    return 0
+
+
+def run_list(args) -> int:
+    from workbench.datasets import Store
+
+    store = Store(workspace(args))
+    names = store.names()
+    if not names:
+        print(f"no datasets in {store.root}")
+    for name in names:
+        for v in store.versions(name):
+            ref = store.resolve(f"{name}@v{v}")
+            m = store.manifest(ref)
+            rows = sum(s["rows"] for s in m["splits"].values())
+            print(f"{ref.id:<24} {rows:>10} rows  {m['rate_hz']:>8g} Hz  "
+                  f"{len(m['sources'])} source(s)  {m['created_utc']}")
+    return 0
+
+
+def run_show(args) -> int:
+    from workbench.datasets import Store
+
+    store = Store(workspace(args))
+    ref = store.resolve(args.ref)
+    m = store.manifest(ref)
+    if args.json:
+        print_json(m)
+        return 0
+    print(f"{ref.id}  ({ref.path})")
+    print(f"  created {m['created_utc']}, rate {m['rate_hz']:g} Hz, fingerprint "
+          f"{m['fingerprint'][:16]}…")
+    for s in m["sources"]:
+        print(f"  source {s['path']}  sha256 {s['sha256'][:16]}…  {s['rows']} rows")
+    for name, split in m["splits"].items():
+        print(f"  {name:<5} {split['rows']:>9} rows in {len(split['segments'])} segment(s)")
+    print("  columns (train statistics):")
+    for c in m["columns"][1:]:
+        st = m["statistics"]["columns"].get(c["name"], {})
+        print(f"    {c['name']:<18} [{c['unit'] or '?'}]  mean {st.get('mean', 0):.6g}  "
+              f"std {st.get('std', 0):.6g}  range {st.get('min', 0):.6g}…{st.get('max', 0):.6g}")
+    return 0
+
+
+def run_verify(args) -> int:
+    from workbench.datasets import Store
+
+    store = Store(workspace(args))
+    ref = store.resolve(args.ref)
+    problems, notes = store.verify(ref)
+    if args.json:
+        print_json({"id": ref.id, "ok": not problems, "problems": problems, "notes": notes})
+    else:
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr)
+        for problem in problems:
+            print(f"MISMATCH: {problem}")
+        if not problems:
+            print(f"{ref.id}: OK (data and sources match the manifest)")
+    return 1 if problems else 0

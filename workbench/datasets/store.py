@@ -1,0 +1,175 @@
+"""Dataset versions on disk: ``datasets/NAME/vN/{manifest.json, data/split=…/part-…parquet}``.
+
+Versions are immutable. A new one is built under a temporary name and renamed into place while
+holding the dataset's lock file, so a crash never leaves half a version and two concurrent
+builds of the same dataset get distinct version numbers (or, when their inputs are identical,
+the same version).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import re
+import shutil
+import uuid
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from workbench.datasets.spec import check_name
+from workbench.errors import ConfigError, LogFormatError
+from workbench.provenance import sha256_file
+from workbench.workspace import Workspace
+
+FORMAT = "workbench-dataset/1"
+VERSION_DIR = re.compile(r"^v(\d+)$")
+
+
+class DatasetNotFound(ConfigError, LookupError):
+    pass
+
+
+@dataclass(frozen=True)
+class VersionRef:
+    name: str
+    version: int
+    path: Path
+
+    @property
+    def id(self) -> str:
+        return f"{self.name}@v{self.version}"
+
+
+class Store:
+    def __init__(self, workspace: Workspace):
+        self.ws = workspace
+        self.root = workspace.datasets
+
+    def names(self) -> list[str]:
+        if not self.root.is_dir():
+            return []
+        return sorted(p.name for p in self.root.iterdir() if p.is_dir() and self.versions(p.name))
+
+    def versions(self, name: str) -> list[int]:
+        folder = self.root / name
+        if not folder.is_dir():
+            return []
+        found = (VERSION_DIR.match(p.name) for p in folder.iterdir())
+        return sorted(int(m.group(1)) for m in found if m)
+
+    def resolve(self, ref: str) -> VersionRef:
+        """``NAME`` (latest) or ``NAME@vN`` -> the version's folder."""
+        name, _, version = ref.partition("@")
+        check_name(name)
+        versions = self.versions(name)
+        if not versions:
+            known = ", ".join(self.names()) or "none yet"
+            raise DatasetNotFound(f"no dataset {name!r} in {self.root} (datasets: {known}); "
+                                  f"create it with `workbench datasets create {name} --from LOG`")
+        if not version:
+            return VersionRef(name, versions[-1], self.root / name / f"v{versions[-1]}")
+        m = VERSION_DIR.match(version)
+        if not m:
+            raise ConfigError(f"{ref!r}: a version is written NAME@vN, e.g. {name}@v1")
+        n = int(m.group(1))
+        if n not in versions:
+            raise DatasetNotFound(f"dataset {name!r} has no version v{n}; it has "
+                                  f"{', '.join(f'v{v}' for v in versions)}")
+        return VersionRef(name, n, self.root / name / f"v{n}")
+
+    def manifest(self, ref: VersionRef) -> dict[str, Any]:
+        path = ref.path / "manifest.json"
+        try:
+            manifest = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise LogFormatError(f"{path}: unreadable manifest ({exc})") from exc
+        if manifest.get("format") != FORMAT:
+            raise LogFormatError(f"{path}: format {manifest.get('format')!r} is not {FORMAT}; "
+                                 "this workbench cannot read it")
+        return manifest
+
+    def find(self, name: str, fingerprint: str) -> VersionRef | None:
+        for v in self.versions(name):
+            ref = VersionRef(name, v, self.root / name / f"v{v}")
+            try:
+                if self.manifest(ref).get("fingerprint") == fingerprint:
+                    return ref
+            except LogFormatError:
+                continue
+        return None
+
+    def staging(self, name: str) -> Path:
+        """A fresh temporary folder beside the versions; stale ones of dead builds go."""
+        folder = self.root / name
+        folder.mkdir(parents=True, exist_ok=True)
+        for old in folder.glob(".tmp-*"):
+            pid = old.name.split("-")[1]
+            if pid.isdigit() and not _alive(int(pid)):
+                shutil.rmtree(old, ignore_errors=True)
+        tmp = folder / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        tmp.mkdir()
+        return tmp
+
+    @contextmanager
+    def locked(self, name: str):
+        folder = self.root / name
+        folder.mkdir(parents=True, exist_ok=True)
+        with open(folder / ".lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+    def publish(self, name: str, staged: Path, manifest: dict[str, Any]) -> tuple[VersionRef, bool]:
+        """Give ``staged`` the next version number, unless an identical version exists.
+
+        Returns (version, created)."""
+        with self.locked(name):
+            existing = self.find(name, manifest["fingerprint"])
+            if existing is not None:
+                shutil.rmtree(staged, ignore_errors=True)
+                return existing, False
+            version = (self.versions(name) or [0])[-1] + 1
+            ref = VersionRef(name, version, self.root / name / f"v{version}")
+            manifest = {**manifest, "id": ref.id, "name": name, "version": version}
+            (staged / "manifest.json").write_text(json.dumps(manifest, indent=1, default=str))
+            os.rename(staged, ref.path)
+            return ref, True
+
+    def verify(self, ref: VersionRef) -> tuple[list[str], list[str]]:
+        """(problems, warnings): data files and sources re-hashed against the manifest."""
+        manifest = self.manifest(ref)
+        problems, notes = [], []
+        for part in manifest["segments"]:
+            path = ref.path / part["file"]
+            if not path.is_file():
+                problems.append(f"{ref.id}: data file {part['file']} is missing")
+            elif sha256_file(path) != part["sha256"]:
+                problems.append(f"{ref.id}: data file {part['file']} changed (SHA-256 mismatch)")
+        listed = {p["file"] for p in manifest["segments"]}
+        for path in sorted((ref.path / "data").rglob("*.parquet")):
+            rel = str(path.relative_to(ref.path))
+            if rel not in listed:
+                problems.append(f"{ref.id}: unexpected data file {rel}")
+        for source in manifest["sources"]:
+            path = self.ws.input(source["path"])
+            if not path.is_file():
+                notes.append(f"source {source['path']} is gone; the version stands on its own")
+            elif sha256_file(path) != source["sha256"]:
+                problems.append(f"{ref.id}: source {source['path']} changed since the build "
+                                "(SHA-256 mismatch); build a new version from it")
+        return problems, notes
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

@@ -1,0 +1,189 @@
+"""Training views of a dataset version: lazy splits, NARMAX regressors, sequence windows.
+
+Everything is vectorised over whole segments, and no row or window ever spans two segments
+(segments are contiguous stretches of one log, so a lag across them would join unrelated
+samples).
+
+Index convention (docs/log-format.md): ``displacement[k]`` is measured at t_k and responds to
+``command[k]`` (held over the period ending at t_k) and earlier. The NARMAX regressors follow
+eq. 2 of `001_…`: ``y(k) = g[y(k−1) … y(k−na), u(k−nk) … u(k−nk−nb)]`` — note nb + 1 input
+terms; `000_…` eq. 1 (``u(k−1) … u(k−nu)``) is nk = 1, nb = nu − 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from workbench.datasets.spec import SPLITS
+from workbench.datasets.store import Store, VersionRef
+from workbench.errors import ConfigError
+from workbench.workspace import Workspace
+
+Segment = dict[str, np.ndarray]
+
+
+@dataclass
+class Split:
+    """One split of a version; reads its Parquet parts only when iterated."""
+
+    name: str
+    files: list[Path]
+    rows: int
+
+    def segments(self, columns: Sequence[str] | None = None) -> Iterator[Segment]:
+        for path in self.files:
+            frame = pl.read_parquet(path, columns=list(columns) if columns else None)
+            yield {c: frame[c].to_numpy() for c in frame.columns}
+
+    def frame(self) -> pl.LazyFrame:
+        return pl.scan_parquet(self.files) if self.files else pl.LazyFrame()
+
+
+class DatasetVersion:
+    """``DatasetVersion.open("p753id@v2")``: manifest, rate, columns, statistics, splits."""
+
+    def __init__(self, ref: VersionRef, manifest: dict[str, Any]):
+        self.ref, self.manifest = ref, manifest
+
+    @classmethod
+    def open(cls, ref: str, workspace: Workspace | None = None) -> DatasetVersion:
+        store = Store(workspace or Workspace.resolve())
+        resolved = store.resolve(ref)
+        return cls(resolved, store.manifest(resolved))
+
+    @property
+    def id(self) -> str:
+        return self.ref.id
+
+    @property
+    def rate_hz(self) -> float:
+        return self.manifest["rate_hz"]
+
+    @property
+    def columns(self) -> dict[str, str]:
+        return {c["name"]: c["unit"] for c in self.manifest["columns"]}
+
+    @property
+    def statistics(self) -> dict[str, dict[str, float]]:
+        return self.manifest["statistics"]["columns"]
+
+    def split(self, name: str) -> Split:
+        if name not in SPLITS:
+            raise ConfigError(f"split {name!r}: choose one of {', '.join(SPLITS)}")
+        parts = [p for p in self.manifest["segments"] if p["split"] == name]
+        return Split(name, [self.ref.path / p["file"] for p in parts], sum(p["rows"] for p in parts))
+
+
+def lagged(segment: Segment, terms: Sequence[tuple[str, int]]) -> np.ndarray:
+    """Rows ``[x_1(k − l_1), x_2(k − l_2), …]`` for every k where all terms exist.
+
+    ``terms`` pairs a column with a lag (negative: a lead). Shape: (n − span, len(terms)),
+    column-major (each column is one contiguous copy, ~3x faster than filling rows).
+    """
+    out = np.empty((len(terms), _rows(segment, terms)))
+    _fill(out, segment, terms)
+    return out.T
+
+
+def _span(terms: Sequence[tuple[str, int]]) -> tuple[int, int]:
+    lags = [lag for _, lag in terms]
+    return max(max(lags), 0), min(min(lags), 0)
+
+
+def _rows(segment: Segment, terms: Sequence[tuple[str, int]]) -> int:
+    first, lead = _span(terms)
+    return max(0, next(iter(segment.values())).size + lead - first)
+
+
+def _fill(out: np.ndarray, segment: Segment, terms: Sequence[tuple[str, int]]) -> None:
+    first, _ = _span(terms)
+    rows = out.shape[1]
+    for j, (name, lag) in enumerate(terms):
+        out[j] = segment[name][first - lag:first - lag + rows]
+
+
+def narx_terms(*, output: str, inputs: Sequence[str], na: int, nb: int, nk: int = 0
+               ) -> list[tuple[str, int]]:
+    """Regressor terms of `001_…` eq. 2: y(k−1…k−na), then each input u(k−nk…k−nk−nb)."""
+    if na < 0 or nb < 0 or nk < 0:
+        raise ConfigError(f"lags must be ≥ 0, got na={na}, nb={nb}, nk={nk}")
+    terms = [(output, i) for i in range(1, na + 1)]
+    for name in inputs:
+        terms += [(name, nk + j) for j in range(nb + 1)]
+    return terms
+
+
+def narx(split: Split, *, output: str = "displacement", inputs: Sequence[str] = ("command",),
+         na: int, nb: int, nk: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """One-step NARMAX training pairs: X (rows, na + len(inputs)·(nb+1)), y (rows,)."""
+    terms = [(output, 0)] + narx_terms(output=output, inputs=inputs, na=na, nb=nb, nk=nk)
+    return _stack(split, terms, 1)
+
+
+def multistep(split: Split, *, output: str = "displacement", inputs: Sequence[str] = ("command",),
+              na: int, nb: int, horizon: int, nk: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Multi-step pairs of `000_…` eq. 2: from y(k) … y(k−na+1) and the commands
+    u(k+horizon−nk) … u(k+1−nk−nb) (the presumed future ones included), the targets
+    y(k+1) … y(k+horizon). Shapes: X (rows, na + len(inputs)·(horizon+nb)), Y (rows, horizon).
+    """
+    if horizon < 1:
+        raise ConfigError(f"horizon must be ≥ 1, got {horizon}")
+    targets = [(output, -h) for h in range(1, horizon + 1)]
+    terms = [(output, i) for i in range(na)]
+    for name in inputs:
+        terms += [(name, nk - h) for h in range(horizon, -nb, -1)]
+    return _stack(split, targets + terms, horizon)
+
+
+def inverse_roles(inputs: Sequence[str] = ("command",), output: str = "displacement"):
+    """The swapped roles of an inverse (feedforward) model: displacement in, command out."""
+    if len(inputs) != 1:
+        raise ConfigError("an inverse model needs a single-input single-output record")
+    return {"output": inputs[0], "inputs": (output,)}
+
+
+def windows(split: Split, *, inputs: Sequence[str], outputs: Sequence[str], length: int,
+            burn_in: int = 0, stride: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Sequence windows for recurrent models: U (n, burn_in + length, len(inputs)) and
+    Y (n, burn_in + length, len(outputs)); the first ``burn_in`` steps warm the state up and
+    are not scored. ``stride`` defaults to ``length`` (windows tile each segment)."""
+    total = burn_in + length
+    stride = stride or length
+    if length < 1 or burn_in < 0 or stride < 1:
+        raise ConfigError(f"need length ≥ 1, burn_in ≥ 0, stride ≥ 1; got {length}, "
+                          f"{burn_in}, {stride}")
+    us, ys = [], []
+    for seg in split.segments([*inputs, *outputs]):
+        n = seg[inputs[0]].size
+        if n < total:
+            continue
+        starts = np.arange(0, n - total + 1, stride)
+        idx = starts[:, None] + np.arange(total)[None, :]
+        us.append(np.stack([seg[c][idx] for c in inputs], axis=-1))
+        ys.append(np.stack([seg[c][idx] for c in outputs], axis=-1))
+    if not us:
+        raise ConfigError(f"split {split.name!r} has no segment of {total} samples "
+                          f"(burn-in {burn_in} + length {length})")
+    return np.concatenate(us), np.concatenate(ys)
+
+
+def _stack(split: Split, terms: list[tuple[str, int]], n_targets: int):
+    names = sorted({name for name, _ in terms})
+    segments = list(split.segments(names))
+    sizes = [_rows(seg, terms) for seg in segments]
+    if not sum(sizes):
+        raise ConfigError(f"split {split.name!r} is too short for these lags")
+    out = np.empty((len(terms), sum(sizes)))
+    at = 0
+    for seg, size in zip(segments, sizes):
+        if size:
+            _fill(out[:, at:at + size], seg, terms)
+            at += size
+    targets = out[0] if n_targets == 1 else out[:n_targets].T
+    return out[n_targets:].T, targets
