@@ -3,7 +3,8 @@ PYTHON ?= python3.11
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-DEMO   ?= runs/demo
+DEMO   ?= demo
+WB     := $(BIN)/workbench
 
 .PHONY: demo test bench clean
 
@@ -15,10 +16,15 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # The main job on the built-in simulator: grows with each capability.
-demo: $(STAMP)
-	$(BIN)/workbench acquire --plant p753 --excitation multisine --band 1:200 \
-	    --duration 10 --rate 10000 --seed 1 --out $(DEMO)/multisine.mcap --force
-	$(BIN)/workbench logs info $(DEMO)/multisine.mcap
+demo: $(STAMP) $(DEMO)/runs/multisine.mcap
+	$(WB) logs info --workspace $(DEMO) runs/multisine.mcap
+	$(WB) datasets create --workspace $(DEMO) p753-demo --from runs/multisine.mcap
+	$(WB) datasets verify --workspace $(DEMO) p753-demo
+
+# made once: a second `make demo` reuses it (and so the dataset version built from it)
+$(DEMO)/runs/multisine.mcap: | $(STAMP)
+	$(WB) acquire --workspace $(DEMO) --plant p753 --excitation multisine --band 1:200 \
+	    --duration 10 --rate 10000 --seed 1 --settle 2 --out runs/multisine.mcap --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -27,4 +33,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) $(DEMO) .pytest_cache
