@@ -24,7 +24,7 @@ demo: $(STAMP) $(DEMO)/runs/multisine.mcap
 # made once: a second `make demo` reuses it (and so the dataset version built from it)
 $(DEMO)/runs/multisine.mcap: | $(STAMP)
 	$(WB) acquire --workspace $(DEMO) --plant p753 --excitation multisine --band 1:200 \
-	    --duration 10 --rate 10000 --seed 1 --settle 2 --out runs/multisine.mcap --force
+	    --duration 10 --rate 10000 --seed 1 --out runs/multisine.mcap --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

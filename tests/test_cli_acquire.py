@@ -21,7 +21,9 @@ def test_acquire_every_preset_and_read_it_back(plant, tmp_path):
     info = json.loads(run_cli("logs", "info", out, "--json").stdout)
     samples = info["topics"]["/samples"]
     assert info["complete"] and info["status"] == "completed"
-    assert samples["samples"] == 5000 and samples["rate_hz"] == pytest.approx(10000)
+    # the rest state, 1 s of settling (the default), then the excitation
+    assert samples["samples"] == 1 + 10_000 + 5000 and samples["rate_hz"] == pytest.approx(10000)
+    assert info["session"]["phases_ns"]["excitation"] == [10_001 * 100_000, 15_000 * 100_000]
     assert info["session"]["plant"]["spec"] == plant and info["session"]["seed"] == 3
     assert info["session"]["software"]["workbench"]
     assert info["attachments"] == ["config.json"]
@@ -53,7 +55,7 @@ def test_plugin_from_the_docs_runs_through_the_cli(tmp_path):
             "--excitation", "triangle", "--frequency", "2", "--duration", "1",
             "--out", "mine.mcap", cwd=tmp_path)
     log = read_log(tmp_path / "mine.mcap")
-    assert log.frame().height == 5000
+    assert log.frame().height == 1 + 5000 + 5000  # rest, settling, excitation at 5 kHz
     assert log.session["plant"]["args"] == {"tau_s": 0.005}
 
 
@@ -141,15 +143,20 @@ def test_kill_9_leaves_a_readable_log(tmp_path):
     assert "recovered" in info.stderr and "warning" in info.stderr
 
 
-def test_settle_holds_the_first_command_before_logging(tmp_path):
+def test_logs_start_at_rest_and_settle_smoothly(tmp_path):
     out = tmp_path / "s.mcap"
     run_cli("acquire", "--excitation", "step", "--offset", "30", "--amplitude", "60",
             "--duration", "1", "--settle", "2", "--seed", "0", "--out", out)
     log = read_log(out)
     df = log.frame()
     assert log.session["settle_s"] == 2.0
-    assert df["t_ns"][0] == 2_000_100_000  # the plant's clock kept running while settling
-    assert df["command"][0] == 30.0
-    # settled: the stack no longer rings from the ramp when logging starts
-    y = df["true_displacement"].to_numpy()[:1000]
+    assert df["t_ns"][0] == 0 and df["command"][0] == 0.0  # the rest state
+    start = log.session["phases_ns"]["excitation"][0]
+    assert start == 2_000_100_000
+    u = df["command"].to_numpy()
+    k = int(np.searchsorted(df["t_ns"].to_numpy(), start))
+    assert np.all(np.abs(np.diff(u[:k])) < 0.1)  # a ramp, no jump
+    assert np.all(u[5000:k] == 30.0)
+    # settled: the stack no longer rings from the ramp when the excitation starts
+    y = df["true_displacement"].to_numpy()[k - 1000:k]
     assert np.ptp(y) < 0.05

@@ -57,7 +57,8 @@ def test_matlab_structure_with_time(tmp_path):
     t, u, y = _record()
     savemat(tmp_path / "sim.mat", {"ans": {"time": t, "signals": {"values": np.column_stack([u, y])}}})
     _import(tmp_path / "sim.mat", tmp_path / "sim.mcap", time="ans.time",
-            columns={"command": "ans.signals.values[0]", "displacement": "ans.signals.values[1]"})
+            columns={"command": "ans.signals.values[0]", "displacement": "ans.signals.values[1]"},
+            units={"ans.signals.values[0]": "V", "ans.signals.values[1]": "um"})
     df = read_log(tmp_path / "sim.mcap").frame()
     assert np.allclose(df["displacement"].to_numpy(), y)
 

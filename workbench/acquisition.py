@@ -1,5 +1,10 @@
 """Excite a plant and log it: the ``workbench acquire`` stage.
 
+A log holds the whole session as the plant saw it: the rest state at t = 0, the settling phase
+(a raised-cosine ramp to the excitation's first command, then a hold — no jump that would
+excite the stage's dynamics or a model's extrapolation), then the excitation. The session
+metadata gives each phase's time span.
+
 Everything is validated before the output file is opened (plant, excitation against the
 plant's limits, duration, rate, output path), so bad input never leaves a half-written log;
 once the file is open, every exit path finishes it (`SessionWriter`).
@@ -22,6 +27,7 @@ from workbench.excitation import Excitation, Range, prepare, samples_for
 from workbench.logs import SessionWriter, prepare_output
 from workbench.pacing import LoopTimer
 from workbench.plants import Block, make_plant
+from workbench.plants.protocol import block_from_samples
 from workbench.provenance import stamp
 from workbench.signals import COMMAND, DISPLACEMENT, SAMPLE_TOPIC
 
@@ -40,14 +46,15 @@ class AcquisitionConfig:
     seed: int | None = None
     realtime: bool = False
     force: bool = False
-    settle_s: float = 0.0  # ramp to the first command and hold it this long before logging
+    settle_s: float = 1.0  # ramp to the first command and hold it this long (logged)
 
 
 @dataclass
 class AcquisitionSummary:
     path: Path
-    samples: int
-    duration_s: float
+    samples: int  # every logged row: rest, settling, excitation
+    excitation_samples: int
+    duration_s: float  # of the excitation
     rate_hz: float
     elapsed_s: float
     command_range_v: tuple[float, float]
@@ -110,6 +117,7 @@ def acquire(config: AcquisitionConfig, *,
 
 
 def _run(config, plant, excitation, total, log, on_block) -> AcquisitionSummary:
+    """Log the rest state, the settling ramp and hold, then the excitation."""
     info = plant.info
     block_n = max(1, round((REALTIME_BLOCK_S if config.realtime else BLOCK_S) * info.rate_hz))
     source = excitation.source(rate_hz=info.rate_hz, duration_s=config.duration_s,
@@ -117,38 +125,56 @@ def _run(config, plant, excitation, total, log, on_block) -> AcquisitionSummary:
     stats = _Stats(Range(info.command_min_v, info.command_max_v))
     started = time.perf_counter()
     timer = LoopTimer(round(block_n * info.period_ns)) if config.realtime else None
-    plant.reset(config.seed)
+    rest = plant.reset(config.seed)
+    log.write(SAMPLE_TOPIC, block_from_samples([rest], info))
     requested = source.take(block_n)
-    for chunk in _settle(info, float(requested[0]), config.settle_s, block_n):
-        plant.simulate(chunk)
+    settle = _settle(info, float(requested[0]), config.settle_s, block_n)
+    planned = 1 + sum(c.size for c in settle) + total
+    logged = 1
+    for chunk in settle:
+        block = plant.simulate(chunk)
+        log.write(SAMPLE_TOPIC, block)
+        logged += chunk.size
+        if on_block is not None:
+            on_block(block, logged, planned)
         if timer is not None:
             timer.wait()
     while requested.size:
         block = plant.simulate(requested)
         log.write(SAMPLE_TOPIC, block)
         stats.add(requested, block)
+        logged += requested.size
         if on_block is not None:
-            on_block(block, stats.samples, total)
+            on_block(block, logged, planned)
         if timer is not None:
             timer.wait()
         requested = source.take(block_n)
     return AcquisitionSummary(
-        path=config.out, samples=stats.samples, duration_s=stats.samples / info.rate_hz,
+        path=config.out, samples=logged, excitation_samples=stats.samples,
+        duration_s=stats.samples / info.rate_hz,
         rate_hz=info.rate_hz, elapsed_s=time.perf_counter() - started,
         command_range_v=tuple(stats.u), displacement_range_um=tuple(stats.y),
         clipped=stats.clipped, slew_limited=stats.slew_limited, file_bytes=0,
         pacing=timer.stats() if timer else None)
 
 
-def _settle(info, first_v: float, settle_s: float, block_n: int):
+def _settle(info, first_v: float, settle_s: float, block_n: int) -> list[np.ndarray]:
     """Commands that bring the plant from rest to the first excitation value (raised-cosine
-    ramp over up to 0.5 s) and hold it, so creep and transients settle before logging."""
+    ramp over up to 0.5 s) and hold it, so creep and transients settle before the excitation."""
     total = round(settle_s * info.rate_hz)
     ramp_n = min(round(0.5 * info.rate_hz), total // 2)
     ramp = info.rest_v + (first_v - info.rest_v) * (1 - np.cos(np.pi * np.arange(1, ramp_n + 1)
                                                               / max(ramp_n, 1))) / 2
     commands = np.concatenate([ramp, np.full(total - ramp_n, first_v)])
     return [commands[i:i + block_n] for i in range(0, total, block_n)]
+
+
+def _phases(info, settle_s: float, total: int) -> dict[str, list[int]]:
+    """First and last t_ns of each phase of the log."""
+    n_settle = round(settle_s * info.rate_hz)
+    p = info.period_ns
+    return {"rest": [0, 0], "settle": [p, n_settle * p] if n_settle else [],
+            "excitation": [(n_settle + 1) * p, (n_settle + total) * p]}
 
 
 def _resolved(config: AcquisitionConfig, excitation: Excitation) -> dict:
@@ -176,6 +202,7 @@ def _session(config: AcquisitionConfig, info, excitation: Excitation, total: int
         "samples_planned": total,
         "realtime": config.realtime,
         "settle_s": config.settle_s,
+        "phases_ns": _phases(info, config.settle_s, total),
         "units": {c.name: c.unit for c in info.all_channels()},
         **stamp(),
     }

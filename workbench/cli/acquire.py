@@ -50,9 +50,10 @@ def add(sub, parents) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--realtime", action="store_true",
                    help="pace a simulator at wall-clock speed, as a real rig runs")
-    p.add_argument("--settle", type=float, default=0.0, metavar="S",
-                   help="before logging, ramp smoothly to the first command and hold it S "
-                        "seconds so creep and transients settle (default: %(default)s)")
+    p.add_argument("--settle", type=float, default=1.0, metavar="S",
+                   help="after the rest state, ramp smoothly to the first command and hold it, "
+                        "S seconds in all, before the excitation; logged, so every log starts "
+                        "at rest (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     g = p.add_argument_group("excitation parameters")
     g.add_argument("--amplitude", type=float, metavar="V")
@@ -115,7 +116,8 @@ def run(args) -> int:
     print(f"acquired {s.path}")
     print(f"  plant         {args.plant}, {s.rate_hz:g} Hz control")
     print(f"  excitation    {args.excitation}, seed {config.seed}")
-    print(f"  samples       {s.samples} ({s.duration_s:.3f} s) in {s.elapsed_s:.2f} s "
+    print(f"  samples       {s.samples}: rest, {args.settle:g} s settling, {s.excitation_samples} "
+          f"of excitation ({s.duration_s:.3f} s); {s.elapsed_s:.2f} s "
           f"({s.samples / max(s.elapsed_s, 1e-9) / 1e3:.0f} k samples/s)")
     print(f"  command       {s.command_range_v[0]:.3f} … {s.command_range_v[1]:.3f} V "
           f"(clipped {s.clipped}, slew-limited {s.slew_limited})")
