@@ -33,6 +33,7 @@ from workbench.signals import COMMAND, DISPLACEMENT, SAMPLE_TOPIC
 
 BLOCK_S = 0.1  # simulated time per block (and per log message)
 REALTIME_BLOCK_S = 0.01  # finer blocks when paced against the wall clock
+RAMP_S = 0.1  # settling ramp: smooth for the stage (ms dynamics), short for a model to follow
 
 
 @dataclass(frozen=True)
@@ -160,9 +161,9 @@ def _run(config, plant, excitation, total, log, on_block) -> AcquisitionSummary:
 
 def _settle(info, first_v: float, settle_s: float, block_n: int) -> list[np.ndarray]:
     """Commands that bring the plant from rest to the first excitation value (raised-cosine
-    ramp over up to 0.5 s) and hold it, so creep and transients settle before the excitation."""
+    ramp over up to RAMP_S) and hold it, so creep and transients settle before the excitation."""
     total = round(settle_s * info.rate_hz)
-    ramp_n = min(round(0.5 * info.rate_hz), total // 2)
+    ramp_n = min(round(RAMP_S * info.rate_hz), total // 2)
     ramp = info.rest_v + (first_v - info.rest_v) * (1 - np.cos(np.pi * np.arange(1, ramp_n + 1)
                                                               / max(ramp_n, 1))) / 2
     commands = np.concatenate([ramp, np.full(total - ramp_n, first_v)])

@@ -21,3 +21,22 @@ def hysteresis_loop(input_v: np.ndarray, output_um: np.ndarray, *,
         branches.append(np.interp(grid, input_v[sel][order], output_um[sel][order]))
     travel = float(np.ptp(output_um))
     return travel, float(np.max(np.abs(branches[0] - branches[1])) / travel)
+
+
+def errors(predicted: np.ndarray, measured: np.ndarray) -> dict[str, float]:
+    """RMSE, MAE, MAX (absolute), NRMSE and fit of ``predicted`` against ``measured``.
+
+    NRMSE is the RMSE over the measured range (max − min) — a scale a reader of the papers'
+    µm tables can place; fit % = 100·(1 − ‖e‖/‖y − ȳ‖) is the system-identification figure.
+    """
+    e = np.asarray(predicted, dtype=np.float64) - np.asarray(measured, dtype=np.float64)
+    if e.size == 0:
+        return {"rmse": float("nan"), "mae": float("nan"), "max": float("nan"),
+                "nrmse": float("nan"), "fit_percent": float("nan"), "samples": 0}
+    rmse = float(np.sqrt(np.mean(e**2)))
+    span = float(np.ptp(measured))
+    dev = float(np.linalg.norm(measured - np.mean(measured)))
+    return {"rmse": rmse, "mae": float(np.mean(np.abs(e))), "max": float(np.max(np.abs(e))),
+            "nrmse": rmse / span if span > 0 else float("inf"),
+            "fit_percent": 100.0 * (1.0 - float(np.linalg.norm(e)) / dev) if dev > 0 else float("nan"),
+            "samples": int(e.size)}

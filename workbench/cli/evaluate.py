@@ -1,0 +1,52 @@
+"""``workbench evaluate``: one-step and free-run accuracy of a model on logs or a dataset split."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from workbench.cli.common import print_json, workspace
+
+
+def add(sub, parents) -> None:
+    p = sub.add_parser("evaluate", help="one-step and free-run errors of a model",
+                       description=__doc__, parents=parents)
+    p.add_argument("model", type=Path, metavar="models/NAME")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--log", type=Path, action="append", metavar="FILE.mcap",
+                     help="a session log (repeatable: one table row each, e.g. sines of "
+                          "several frequencies)")
+    src.add_argument("--dataset", metavar="NAME[@vN]")
+    p.add_argument("--split", default="test", choices=["train", "val", "test"])
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from workbench.datasets import DatasetVersion
+    from workbench.evaluation import evaluate, from_dataset, from_log
+    from workbench.models.artifacts import load
+
+    ws = workspace(args)
+    model = load(ws.input(args.model))
+    if args.log:
+        records = [from_log(model, ws.input(p)) for p in args.log]
+    else:
+        records = from_dataset(model, DatasetVersion.open(args.dataset, ws), args.split)
+    result = evaluate(model, records)
+    unit = model.artifact["dataset"]["columns"].get(
+        model.config.roles[1] if hasattr(model.config, "roles") else "displacement", "")
+    result = {"model": str(args.model), "family": model.family,
+              "trained_on": model.artifact["dataset"]["id"], "unit": unit, **result}
+    if args.json:
+        print_json(result)
+        return 0
+    print(f"{args.model} ({model.family}, trained on {result['trained_on']}); errors in {unit}")
+    print(f"  {'record':<28} {'':<16} {'RMS':>10} {'MAX':>10} {'NRMSE %':>8} {'fit %':>7}")
+    for row in result["records"] + [{"record": "all", "label": "", **{
+            k: result[k] for k in ("one_step", "free_run")}}]:
+        for kind in ("free_run", "one_step"):
+            e = row[kind]
+            print(f"  {row['record'][:28]:<28} {kind.replace('_', '-') + ' ' + row['label'][:9]:<16} "
+                  f"{e['rmse']:>10.4g} {e['max']:>10.4g} {100 * e['nrmse']:>8.3f} "
+                  f"{e['fit_percent']:>7.2f}")
+    return 0

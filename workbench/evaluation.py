@@ -1,0 +1,103 @@
+"""``workbench evaluate``: a model judged on records it was (normally) not trained on.
+
+Each record is run twice: one step ahead from measured history, and in free run (the model
+fed only its own outputs after the first few measured samples) — the accuracy a controller
+relies on. A session log is run from its start (the plant at rest) and scored on its
+excitation phase; a dataset segment is run from its start and scored after the lags fill.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.datasets import DatasetVersion
+from workbench.errors import ConfigError
+from workbench.logs import read_log
+from workbench.metrics import errors
+
+
+@dataclass
+class EvalRecord:
+    name: str
+    inputs: np.ndarray
+    outputs: np.ndarray
+    score_from: int
+    label: str = ""
+
+
+def roles(model) -> tuple[str, str]:
+    config = model.config
+    return config.roles if hasattr(config, "roles") else ("command", "displacement")
+
+
+def _span(model) -> int:
+    config = model.config
+    return config.lags().span if hasattr(config, "lags") else getattr(config, "span", 0)
+
+
+def from_log(model, path: Path) -> EvalRecord:
+    log = read_log(path)
+    frame = log.frame()
+    inp, out = roles(model)
+    for c in (inp, out):
+        if c not in frame.columns:
+            raise ConfigError(f"{path}: no channel {c!r}; the model needs {inp} and {out}")
+    t = frame["t_ns"].to_numpy()
+    rate = (t.size - 1) / ((t[-1] - t[0]) * 1e-9) if t.size > 1 else math.nan
+    if abs(rate - model.rate_hz) > 1e-3 * model.rate_hz:
+        raise ConfigError(f"{path}: sampled at {rate:.6g} Hz but the model was identified at "
+                          f"{model.rate_hz:.6g} Hz; resample the log into a dataset "
+                          "(datasets create --resample) or identify at this rate")
+    phases = log.session.get("phases_ns", {}).get("excitation")
+    start = int(np.searchsorted(t, phases[0])) if phases else 0
+    return EvalRecord(path.name, frame[inp].to_numpy(), frame[out].to_numpy(),
+                      max(start, _span(model)), _label(log.session))
+
+
+def from_dataset(model, ds: DatasetVersion, split: str) -> list[EvalRecord]:
+    if abs(ds.rate_hz - model.rate_hz) > 1e-3 * model.rate_hz:
+        raise ConfigError(f"dataset {ds.id} is at {ds.rate_hz:g} Hz, the model at "
+                          f"{model.rate_hz:g} Hz")
+    inp, out = roles(model)
+    records = []
+    for i, seg in enumerate(ds.split(split).segments([inp, out])):
+        records.append(EvalRecord(f"{ds.id}:{split}:{i}", seg[inp], seg[out], _span(model)))
+    if not records:
+        raise ConfigError(f"dataset {ds.id} has no {split} split")
+    return records
+
+
+def _label(session: dict[str, Any]) -> str:
+    exc = session.get("excitation") or {}
+    if exc.get("kind") in ("sine", "triangle", "sawtooth"):
+        return f"{exc['kind']} {exc.get('frequency_hz'):g} Hz"
+    if exc.get("kind") in ("multisine", "chirp", "mixed-sines"):
+        lo, hi = exc.get("band_hz", (None, None))
+        return f"{exc['kind']} {lo:g}–{hi:g} Hz" if lo is not None else exc["kind"]
+    return exc.get("kind", "")
+
+
+def evaluate(model, records: list[EvalRecord]) -> dict[str, Any]:
+    rows, free_all, one_all, meas_all = [], [], [], []
+    for r in records:
+        if r.inputs.size <= r.score_from + 1:
+            raise ConfigError(f"{r.name}: {r.inputs.size} samples are too few for this model's "
+                              f"lags ({r.score_from})")
+        free = model.simulate(r.inputs, y_init=r.outputs)
+        one = model.predict(r.inputs, r.outputs)
+        if not np.all(np.isfinite(free)):
+            raise ConfigError(f"{r.name}: the model's free run diverged (non-finite output)")
+        s = slice(r.score_from, None)
+        rows.append({"record": r.name, "label": r.label, "one_step": errors(one[s], r.outputs[s]),
+                     "free_run": errors(free[s], r.outputs[s])})
+        free_all.append(free[s])
+        one_all.append(one[s])
+        meas_all.append(r.outputs[s])
+    measured = np.concatenate(meas_all)
+    return {"free_run": errors(np.concatenate(free_all), measured),
+            "one_step": errors(np.concatenate(one_all), measured), "records": rows}

@@ -1,0 +1,86 @@
+"""Linear ARX baseline (scikit-learn least squares) with the NARMAX lag convention:
+``y(k) = Σ a_i y(k−i) + Σ b_j u(k−nk−j) + c``, i = 1…na, j = 0…nb (`001_…` eq. 2 made
+linear). Every table compares the neural models against it."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numba
+import numpy as np
+from sklearn.linear_model import LinearRegression
+
+from workbench.datasets import lagged, narx_terms
+from workbench.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ArxConfig:
+    na: int = 3
+    nb: int = 2
+    nk: int = 0
+
+    def __post_init__(self) -> None:
+        if self.na < 0 or self.nb < 0 or self.nk < 0:
+            raise ConfigError(f"ARX lags must be ≥ 0, got {self}")
+
+    @property
+    def span(self) -> int:
+        return max(self.na, self.nk + self.nb)
+
+
+@numba.njit(cache=True)
+def _simulate(a, b, c, nk, u, y):
+    na, nb1 = a.size, b.size
+    start = max(na, nk + nb1 - 1)
+    for k in range(start, u.size):
+        acc = c
+        for i in range(na):
+            acc += a[i] * y[k - 1 - i]
+        for j in range(nb1):
+            acc += b[j] * u[k - nk - j]
+        y[k] = acc
+    return y
+
+
+@dataclass
+class ArxModel:
+    config: ArxConfig
+    a: np.ndarray = field(repr=False)
+    b: np.ndarray = field(repr=False)
+    c: float = 0.0
+    rate_hz: float = 0.0
+    family: str = "arx"
+
+    @classmethod
+    def fit(cls, *, config: ArxConfig, segments: list[tuple[np.ndarray, np.ndarray]],
+            rate_hz: float) -> ArxModel:
+        terms = [("y", 0)] + narx_terms(output="y", inputs=["u"], na=config.na, nb=config.nb,
+                                        nk=config.nk)
+        rows = [lagged({"u": u, "y": y}, terms) for u, y in segments]
+        rows = np.concatenate([r for r in rows if r.size])
+        reg = LinearRegression().fit(rows[:, 1:], rows[:, 0])
+        coef = reg.coef_
+        return cls(config, coef[:config.na].copy(), coef[config.na:].copy(),
+                   float(reg.intercept_), rate_hz)
+
+    def simulate(self, u: np.ndarray, *, y_init: np.ndarray) -> np.ndarray:
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        y = np.zeros(u.size)
+        span = self.config.span
+        y[:span] = y_init[:span]
+        return _simulate(self.a, self.b, self.c, self.config.nk, u, y)
+
+    def predict(self, u: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
+        if steps_ahead != 1:
+            raise ConfigError("ARX predicts one step ahead here; use simulate() for a free run")
+        terms = narx_terms(output="y", inputs=["u"], na=self.config.na, nb=self.config.nb,
+                           nk=self.config.nk)
+        rows = lagged({"u": np.asarray(u, float), "y": np.asarray(y, float)}, terms)
+        out = np.asarray(y, dtype=np.float64).copy()
+        out[out.size - rows.shape[0]:] = rows @ np.concatenate([self.a, self.b]) + self.c
+        return out
+
+    def describe(self) -> dict:
+        return {"family": self.family, "config": asdict(self.config), "rate_hz": self.rate_hz,
+                "a": self.a.tolist(), "b": self.b.tolist(), "c": self.c}

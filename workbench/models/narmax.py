@@ -1,0 +1,182 @@
+"""NARMAX MLP (`001_…` eq. 3–6, `004_…` eq. 2): the model, its fast free-run, its torch twin.
+
+`NarmaxModel` holds numpy parameters and runs through the numba kernels (simulation,
+one-step prediction, a controller's step); `TorchNarmax` is the same function in torch, for
+Adam training with backpropagation through time and as the reference the fast path is tested
+against. See `workbench.models.features` for the two regressor forms.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+
+from workbench.errors import ConfigError
+from workbench.models import narmax_kernels as NK
+from workbench.models.features import Lags, Scales
+
+
+@dataclass(frozen=True)
+class NarmaxConfig:
+    na: int = 3
+    nb: int = 2
+    nk: int = 0
+    hidden: int = 10
+    form: str = "hysteretic"
+    creep_taus_s: tuple[float, ...] = (0.1, 1.0, 10.0)  # output creep bank; () for none
+
+    def lags(self) -> Lags:
+        return Lags(self.na, self.nb, self.nk, self.form)
+
+    def __post_init__(self) -> None:
+        self.lags()
+        if self.hidden < 1:
+            raise ConfigError(f"hidden must be ≥ 1, got {self.hidden}")
+        if any(not (math.isfinite(t) and t > 0) for t in self.creep_taus_s):
+            raise ConfigError(f"creep time constants must be positive seconds: {self.creep_taus_s}")
+
+
+@dataclass
+class NarmaxModel:
+    """Shape conventions: commands u (n,) and outputs y (n,) in the record's units."""
+
+    config: NarmaxConfig
+    scales: Scales
+    rate_hz: float
+    theta: np.ndarray = field(repr=False)
+    family: str = "narmax"
+
+    # -- structure ------------------------------------------------------------------------
+    @property
+    def lags(self) -> Lags:
+        return self.config.lags()
+
+    @property
+    def n_params(self) -> int:
+        return n_params(self.config)
+
+    def kernel_args(self) -> tuple:
+        c, lags = self.config, self.lags
+        hysteretic = c.form == "hysteretic"
+        return (c.hidden, lags.width, c.na, lags.output_map(self.scales),
+                1.0 if hysteretic else 0.0, hysteretic, lags.static_columns(),
+                self.scales.dy_std / self.scales.y_std if hysteretic else 1.0,
+                creep_poles(c.creep_taus_s, self.rate_hz))
+
+    @property
+    def creep_gains(self) -> np.ndarray:
+        return self.theta[self.theta.size - len(self.config.creep_taus_s):]
+
+    # -- inference ------------------------------------------------------------------------
+    def simulate(self, u: np.ndarray, *, y_init: np.ndarray) -> np.ndarray:
+        """Free run: the first na outputs are taken from ``y_init`` (measured), the rest are
+        the model's own; the record is taken to start settled (at rest). Shape: u (n,),
+        y_init (≥ na,) -> (n,)."""
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        na, n = self.config.na, u.size
+        if n <= na:
+            raise ConfigError(f"a free run needs more than {na} samples, got {n}")
+        s = self.scales
+        y0 = (np.asarray(y_init[:na], dtype=np.float64) - s.y_mean) / s.y_std
+        Y = np.zeros(n)
+        Y[:na] = y0
+        ca = self.kernel_args()[-1]
+        Z = NK.creep_states(np.ascontiguousarray(Y[:na]), self.creep_gains, ca,
+                            np.full(ca.size, Y[0]))
+        Z = np.concatenate([Z, np.zeros((n - na, Z.shape[1]))])
+        out = np.empty(n - na)
+        NK.simulate(self.theta, *self.kernel_args(), self.lags.exogenous(u, s), Y, Z,
+                    np.zeros(1, np.int64), n, False, out, np.empty((1, 1)))
+        return np.concatenate([np.asarray(y_init[:na], dtype=np.float64),
+                               out * s.y_std + s.y_mean])
+
+    def predict(self, u: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
+        """k-step-ahead predictions from measured history (first ``span`` samples copied)."""
+        if steps_ahead < 1:
+            raise ConfigError("steps_ahead must be ≥ 1 (use simulate() for a free run)")
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        s, na = self.scales, self.config.na
+        L = na + steps_ahead
+        if u.size < L:
+            raise ConfigError(f"need at least {L} samples")
+        Yn = (y - s.y_mean) / s.y_std
+        ca = self.kernel_args()[-1]
+        Z = NK.creep_states(Yn, self.creep_gains, ca, np.full(ca.size, Yn[0]))
+        starts = np.arange(0, u.size - L + 1, dtype=np.int64)
+        out = np.empty(starts.size * steps_ahead)
+        NK.simulate(self.theta, *self.kernel_args(), self.lags.exogenous(u, s), Yn, Z, starts,
+                    L, False, out, np.empty((1, 1)))
+        pred = y.copy()
+        pred[L - 1:] = out.reshape(-1, steps_ahead)[:, -1] * s.y_std + s.y_mean
+        return pred
+
+    def describe(self) -> dict:
+        return {"family": self.family, "config": asdict(self.config),
+                "scales": self.scales.as_dict(), "rate_hz": self.rate_hz,
+                "creep_gains": self.creep_gains.tolist(), "parameters": self.n_params}
+
+
+def n_params(config: NarmaxConfig) -> int:
+    d = config.lags().width
+    return config.hidden * d + 2 * config.hidden + 1 + len(config.creep_taus_s)
+
+
+def creep_poles(taus_s: tuple[float, ...], rate_hz: float) -> np.ndarray:
+    return np.exp(-1.0 / (np.asarray(taus_s, dtype=np.float64) * rate_hz)) if taus_s else \
+        np.zeros(0)
+
+
+def initial_theta(config: NarmaxConfig, seed: int) -> np.ndarray:
+    """Small random weights (Nguyen–Widrow-like scale), zero output and creep gains."""
+    rng = np.random.default_rng(seed)
+    d, h = config.lags().width, config.hidden
+    return np.concatenate([rng.normal(0, 0.5 / np.sqrt(d), h * d), np.zeros(h),
+                           rng.normal(0, 0.1, h), [0.0], np.zeros(len(config.creep_taus_s))])
+
+
+class TorchNarmax(torch.nn.Module):
+    """The same model in torch (float64), for Adam/BPTT training and as the reference."""
+
+    def __init__(self, model: NarmaxModel):
+        super().__init__()
+        c, d = model.config, model.lags.width
+        h, nc = c.hidden, len(c.creep_taus_s)
+        t = torch.as_tensor(model.theta, dtype=torch.float64)
+        self.W1 = torch.nn.Parameter(t[:h * d].reshape(h, d).clone())
+        self.b1 = torch.nn.Parameter(t[h * d:h * d + h].clone())
+        self.W2 = torch.nn.Parameter(t[h * d + h:h * d + 2 * h].clone())
+        self.b2 = torch.nn.Parameter(t[h * d + 2 * h:h * d + 2 * h + 1].clone())
+        self.c = torch.nn.Parameter(t[h * d + 2 * h + 1:].clone())
+        args = model.kernel_args()
+        self.na = c.na
+        self.register_buffer("A", torch.as_tensor(args[3]))
+        self.skip, self.eq, self.oscale = args[4], bool(args[5]), args[7]
+        self.static = [int(i) for i in args[6]]
+        self.register_buffer("ca", torch.as_tensor(args[8]))
+
+    def theta(self) -> np.ndarray:
+        return torch.cat([self.W1.reshape(-1), self.b1, self.W2, self.b2, self.c]).detach().numpy()
+
+    def net(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(x @ self.W1.T + self.b1) @ self.W2 + self.b2
+
+    def forward(self, X: torch.Tensor, hist: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Free run. Shapes: X (B, T, D − na) exogenous; hist (B, na) creep-free outputs,
+        newest first; z (B, nc) creep states -> (B, T) normalised outputs."""
+        outs = []
+        for k in range(X.shape[1]):
+            x = torch.cat([hist @ self.A.T, X[:, k]], dim=1)
+            out = self.net(x)
+            if self.eq:
+                rest = torch.zeros_like(x)
+                rest[:, self.static] = x[:, self.static]
+                out = out - self.net(rest)
+            ync = self.skip * hist[:, 0] + self.oscale * out
+            z = self.ca * z + (1 - self.ca) * ync[:, None]
+            outs.append(ync + z @ self.c)
+            hist = torch.cat([ync[:, None], hist[:, :-1]], dim=1)
+        return torch.stack(outs, dim=1)

@@ -1,0 +1,136 @@
+"""``workbench train``: fit one model family on a dataset version and write its artifact.
+
+The choice of family is a visible table (`FAMILIES`); each entry validates its options into
+a frozen config, trains, and returns the model with its report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from workbench.datasets import DatasetVersion
+from workbench.errors import ConfigError
+from workbench.models import artifacts
+from workbench.models.arx import ArxConfig, ArxModel
+from workbench.models.gru import GruConfig
+from workbench.models.narmax import NarmaxConfig
+from workbench.training.adam import AdamConfig
+from workbench.training.gru_fit import GruFitConfig, fit_gru
+from workbench.training.narmax_adam import fit_narmax_adam
+from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
+from workbench.training.records import Records
+from workbench.workspace import Workspace
+
+Progress = Callable[[str, int, float, float], None]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    family: str
+    dataset: str
+    out: Path
+    options: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    force: bool = False
+
+
+def _take(cls, options: dict[str, Any], family: str):
+    """Build ``cls`` from the options it knows; the rest stay for the next consumer."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    mine = {k: options.pop(k) for k in list(options) if k in names}
+    try:
+        return cls(**mine)
+    except TypeError as exc:
+        raise ConfigError(f"train {family}: {exc}") from exc
+
+
+def _parse_narmax(options, seed):
+    config = _take(NarmaxConfig, options, "narmax")
+    algorithm = options.pop("algorithm", "lm")
+    loss = options.pop("loss", "simulation")
+    if algorithm not in ("lm", "adam") or loss not in ("simulation", "one-step"):
+        raise ConfigError("--algorithm is lm or adam; --loss is simulation or one-step")
+    fit = _take(NarmaxFitConfig, options, "narmax")
+    fit = dataclasses.replace(fit, seed=seed, windows=fit.windows if loss == "simulation" else ())
+    window = options.pop("window", 200) if loss == "simulation" else config.na + 1
+    batch = options.pop("batch", 64)
+    adam = dataclasses.replace(_take(AdamConfig, options, "narmax"), seed=seed)
+    return config, algorithm, fit, window, batch, adam
+
+
+def _fit_narmax(ds, train, val, parsed, progress):
+    config, algorithm, fit, window, batch, adam = parsed
+    if algorithm == "lm":
+        return fit_narmax(config, fit, train, val, stats=ds.statistics, progress=progress)
+    model, _ = fit_narmax(config, dataclasses.replace(fit, windows=(), max_iter=0), train, val,
+                          stats=ds.statistics)
+    report = fit_narmax_adam(model, train, val, window=window, batch=batch, adam=adam,
+                             progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
+    return model, report
+
+
+def _parse_arx(options, seed):
+    return _take(ArxConfig, options, "arx")
+
+
+def _fit_arx(ds, train, val, config, progress):
+    model = ArxModel.fit(config=config, segments=list(zip(train.inputs, train.outputs)),
+                         rate_hz=train.rate_hz)
+    return model, {"solver": "least squares (scikit-learn)"}
+
+
+def _parse_gru(options, seed):
+    config = _take(GruConfig, options, "gru")
+    max_iter = options.pop("max_iter", None)
+    adam = _take(AdamConfig, options, "gru")
+    fit = _take(GruFitConfig, options, "gru")
+    adam = dataclasses.replace(adam, seed=seed, max_iter=max_iter or fit.adam.max_iter)
+    return config, dataclasses.replace(fit, adam=adam)
+
+
+def _fit_gru(ds, train, val, parsed, progress):
+    config, fit = parsed
+    if config.inverse:
+        inp, out = config.roles
+        train = Records.from_split(ds, "train", input=inp, output=out)
+        val = Records.from_split(ds, "val", input=inp, output=out)
+    return fit_gru(config, fit, train, val,
+                   progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
+
+
+FAMILIES = {"narmax": (_parse_narmax, _fit_narmax), "arx": (_parse_arx, _fit_arx),
+            "gru": (_parse_gru, _fit_gru)}
+
+
+def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | None = None) -> dict:
+    if config.family not in FAMILIES:
+        raise ConfigError(f"unknown model family {config.family!r}; choose "
+                          f"{', '.join(FAMILIES)}")
+    out = workspace.output(config.out)
+    if out.exists() and not config.force:
+        raise ConfigError(f"{out} exists; choose another --out or pass --force to replace it")
+    parse, fit = FAMILIES[config.family]
+    options = dict(config.options)
+    parsed = parse(options, config.seed)
+    if options:
+        raise ConfigError(f"train {config.family}: options not used by this family: "
+                          f"{', '.join('--' + k.replace('_', '-') for k in sorted(options))}")
+    ds = DatasetVersion.open(config.dataset, workspace)
+    train_records = Records.from_split(ds, "train")
+    val_records = Records.from_split(ds, "val")
+    torch.manual_seed(config.seed)
+    started = time.perf_counter()
+    model, report = fit(ds, train_records, val_records, parsed, progress)
+    report = {**report, "seconds": time.perf_counter() - started, "seed": config.seed,
+              "train_samples": train_records.samples, "val_samples": val_records.samples}
+    dataset = {"id": ds.id, "fingerprint": ds.manifest["fingerprint"], "rate_hz": ds.rate_hz,
+               "columns": ds.columns, "path": workspace.relative(ds.ref.path)}
+    artifacts.save(model, out, dataset=dataset, report=report, force=config.force)
+    return {"out": str(out), "family": config.family, "dataset": ds.id, "report": report}
