@@ -41,12 +41,13 @@ def run(args) -> int:
         print_json(result)
         return 0
     print(f"{args.model} ({model.family}, trained on {result['trained_on']}); errors in {unit}")
-    print(f"  {'record':<28} {'':<16} {'RMS':>10} {'MAX':>10} {'NRMSE %':>8} {'fit %':>7}")
+    print(f"  {'record':<24} {'signal':<20} {'':<9} {'RMS':>10} {'MAX':>10} {'NRMSE %':>8} "
+          f"{'fit %':>7}")
     for row in result["records"] + [{"record": "all", "label": "", **{
             k: result[k] for k in ("one_step", "free_run")}}]:
         for kind in ("free_run", "one_step"):
             e = row[kind]
-            print(f"  {row['record'][:28]:<28} {kind.replace('_', '-') + ' ' + row['label'][:9]:<16} "
-                  f"{e['rmse']:>10.4g} {e['max']:>10.4g} {100 * e['nrmse']:>8.3f} "
-                  f"{e['fit_percent']:>7.2f}")
+            print(f"  {row['record'][:24]:<24} {row['label'][:20]:<20} "
+                  f"{kind.replace('_', '-'):<9} {e['rmse']:>10.4g} {e['max']:>10.4g} "
+                  f"{100 * e['nrmse']:>8.3f} {e['fit_percent']:>7.2f}")
     return 0

@@ -27,6 +27,7 @@ import numpy as np
 from workbench.errors import ConfigError
 
 FORMS = ("hysteretic", "paper")
+MAX_LAG = 256
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,9 @@ class Lags:
         if self.na < 1 or self.nb < 0 or self.nk < 0:
             raise ConfigError(f"need na ≥ 1, nb ≥ 0, nk ≥ 0; got na={self.na}, nb={self.nb}, "
                               f"nk={self.nk}")
+        if max(self.na, self.nb, self.nk) > MAX_LAG:
+            raise ConfigError(f"lags above {MAX_LAG} samples (na={self.na}, nb={self.nb}, "
+                              f"nk={self.nk}) are not a NARMAX model; resample to a lower rate")
         if self.form == "hysteretic" and self.nb < 1:
             raise ConfigError("the hysteretic form needs nb ≥ 1 (the input increment)")
 

@@ -1,0 +1,61 @@
+"""Identification end to end on the p753 simulator, small and seeded."""
+
+import json
+
+import pytest
+from conftest import run_cli
+
+from workbench.datasets import BuildConfig, create
+from workbench.errors import ConfigError
+from workbench.training.run import TrainConfig, train
+from workbench.workspace import Workspace
+
+
+@pytest.fixture(scope="module")
+def ws(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ident")
+    for name, seed, duration, rate in (("train", 11, 5, 10000), ("test", 12, 1, 10000),
+                                       ("slow", 12, 1, 5000)):
+        run_cli("acquire", "--plant", "p753", "--excitation", "multisine", "--band", "1:200",
+                "--duration", duration, "--rate", rate, "--seed", seed, "--out",
+                f"runs/{name}.mcap", "--workspace", root)
+    ws = Workspace.resolve(root)
+    create(BuildConfig(name="id", sources=("runs/train.mcap",)), ws)
+    return ws
+
+
+def _evaluate(ws, model, log="runs/test.mcap"):
+    out = run_cli("evaluate", model, "--log", log, "--json", "--workspace", ws.root)
+    return json.loads(out.stdout)
+
+
+def test_narmax_beats_arx_in_free_run(ws):
+    train(TrainConfig("narmax", "id", "models/n", {"hidden": 8, "windows": (200, 2000),
+                                                   "max_iter": 40}), ws)
+    train(TrainConfig("arx", "id", "models/a"), ws)
+    narmax, arx = _evaluate(ws, "models/n"), _evaluate(ws, "models/a")
+    assert {"rmse", "nrmse", "max"} <= set(narmax["free_run"]) and "rmse" in narmax["one_step"]
+    assert narmax["free_run"]["nrmse"] < 0.01
+    assert arx["free_run"]["rmse"] > 3 * narmax["free_run"]["rmse"]
+    assert narmax["unit"] == "um" and narmax["trained_on"] == "id@v1"
+    table = run_cli("evaluate", "models/n", "--log", "runs/test.mcap", "--workspace", ws.root)
+    assert "free-run" in table.stdout and "multisine 1–200 Hz" in table.stdout
+
+
+def test_bad_input_is_named(ws):
+    with pytest.raises(ConfigError, match="longest segment"):
+        train(TrainConfig("gru", "id", "models/long", {"window": 100_000}), ws)
+    with pytest.raises(ConfigError, match="lags above 256"):
+        train(TrainConfig("narmax", "id", "models/long", {"na": 40000, "nb": 2}), ws)
+    with pytest.raises(ConfigError, match="not used by this family: --hidden"):
+        train(TrainConfig("arx", "id", "models/x", {"hidden": 3}), ws)
+    with pytest.raises(ConfigError, match="no dataset 'nope'"):
+        train(TrainConfig("arx", "nope", "models/x"), ws)
+    train(TrainConfig("arx", "id", "models/a2"), ws)
+    bad = run_cli("evaluate", "models/a2", "--log", "runs/slow.mcap", "--workspace", ws.root,
+                  check=False)
+    assert bad.returncode == 2 and "sampled at 5000 Hz but the model was identified at 10000" \
+        in bad.stderr
+    exists = run_cli("train", "arx", "--dataset", "id", "--out", "models/a2", "--workspace",
+                     ws.root, check=False)
+    assert exists.returncode == 2 and "--force" in exists.stderr
