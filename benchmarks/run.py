@@ -14,6 +14,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 import bench_datasets  # noqa: E402
+import bench_identification  # noqa: E402
 import bench_logs  # noqa: E402
 import bench_memory  # noqa: E402
 import bench_simulation  # noqa: E402
@@ -23,7 +24,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="skip the 1-hour memory run")
     args = parser.parse_args()
-    suites = [bench_simulation, bench_logs, bench_datasets] + ([] if args.quick else [bench_memory])
+    suites = [bench_simulation, bench_logs, bench_datasets]
+    suites += [] if args.quick else [bench_memory, bench_identification]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}")
     print(f"{'benchmark':<38} {'value':>14}  {'budget':<13} {'ratio':>8}  baseline")

@@ -59,3 +59,42 @@ def test_bad_input_is_named(ws):
     exists = run_cli("train", "arx", "--dataset", "id", "--out", "models/a2", "--workspace",
                      ws.root, check=False)
     assert exists.returncode == 2 and "--force" in exists.stderr
+
+
+def _backlash_csv(path, n, fs, seed, kind, noise):
+    """A hysteretic SISO record in other units (N in, mm out) from another tool."""
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    if kind == "random":  # random-phase multisine, 0.1–20 Hz: smooth, rich, many reversals
+        f = np.arange(1, 201) * 0.1
+        x = np.sin(2 * np.pi * f[:, None] * t[None, :] + rng.uniform(0, 2 * np.pi, f.size)[:, None])
+        u = x.sum(axis=0)
+        u *= 8 / np.max(np.abs(u))
+    else:
+        u = 4 * np.sin(2 * np.pi * 0.9 * t) + 2 * np.sin(2 * np.pi * 3.7 * t)
+    y, b = np.zeros(n), 0.0
+    for k in range(1, n):
+        b = min(max(b, u[k] - 0.5), u[k] + 0.5)
+        y[k] = 0.9 * y[k - 1] + 0.1 * b
+    y_mm = y * 1e-3 + noise * rng.normal(size=n) * 1e-3
+    np.savetxt(path, np.column_stack([t, u, y_mm]), delimiter=",", header="time_s,drive_n,pos_mm",
+               comments="", fmt="%.10g")
+
+
+def test_an_imported_record_in_other_units_is_identified(tmp_path):
+    """Acceptance: a CSV record (N -> mm, 750 Hz, noisy) is identified with free-run NRMSE
+    <= 3 % on a fresh noise-free record of another excitation."""
+    _backlash_csv(tmp_path / "train.csv", 15000, 750.0, 0, "random", noise=0.02)
+    _backlash_csv(tmp_path / "test.csv", 3000, 750.0, 1, "sines", noise=0.0)
+    for name in ("train", "test"):
+        run_cli("import", tmp_path / f"{name}.csv", "--out", f"runs/{name}.mcap", "--time",
+                "time_s", "--command", "drive_n", "--displacement", "pos_mm", "--workspace",
+                tmp_path)
+    run_cli("datasets", "create", "ext", "--from", "runs/train.mcap", "--workspace", tmp_path)
+    run_cli("train", "narmax", "--dataset", "ext", "--out", "models/ext", "--creep", "none",
+            "--workspace", tmp_path)
+    result = json.loads(run_cli("evaluate", "models/ext", "--log", "runs/test.mcap", "--json",
+                                "--workspace", tmp_path).stdout)
+    assert result["unit"] == "mm"
+    assert result["free_run"]["nrmse"] <= 0.03

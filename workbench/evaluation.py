@@ -31,13 +31,13 @@ class EvalRecord:
 
 
 def roles(model) -> tuple[str, str]:
-    config = model.config
-    return config.roles if hasattr(config, "roles") else ("command", "displacement")
+    """(input column, output column) of a model."""
+    return model.config.roles
 
 
 def _span(model) -> int:
     config = model.config
-    return config.lags().span if hasattr(config, "lags") else getattr(config, "span", 0)
+    return config.lags().span if hasattr(config, "lags") else config.span
 
 
 def from_log(model, path: Path) -> EvalRecord:

@@ -33,8 +33,7 @@ def run(args) -> int:
     else:
         records = from_dataset(model, DatasetVersion.open(args.dataset, ws), args.split)
     result = evaluate(model, records)
-    unit = model.artifact["dataset"]["columns"].get(
-        model.config.roles[1] if hasattr(model.config, "roles") else "displacement", "")
+    unit = model.artifact["dataset"]["columns"].get(model.config.roles[1], "")
     result = {"model": str(args.model), "family": model.family,
               "trained_on": model.artifact["dataset"]["id"], "unit": unit, **result}
     if args.json:

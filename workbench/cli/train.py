@@ -13,8 +13,14 @@ FAMILY_HELP = """families:
           simulation-error training; default form 'hysteretic' with an output creep bank
           (--form paper --creep none is the paper's network exactly)
   arx     linear ARX baseline (least squares)
+  multistep  000_ eq. 2, 4: one pass predicts y(k+1..k+np) from presumed future commands
+  cascade hysteresis submodel (fixed-frequency --hysteresis-dataset) feeding a dynamic
+          submodel (varied-frequency --dataset), 001_ 2
   gru     GRU layer + fully connected + regression output (003_ 2.5); --inverse for the
           displacement -> command feedforward model
+  inverse end-effector motion estimator F and its inverse trained through F (004_ eq. 9-13);
+          the dataset needs an end_effector channel (passd)
+  feedforward  MFNN2 of 000_: reference and histories -> initial command
 
 examples:
   workbench train narmax --dataset p753id@v1 --out models/narmax
@@ -26,7 +32,8 @@ def add(sub, parents) -> None:
     p = sub.add_parser("train", help="identify a model family on a dataset version",
                        description=__doc__, epilog=FAMILY_HELP, parents=parents,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("family", choices=["narmax", "arx", "gru"])
+    p.add_argument("family", choices=["narmax", "multistep", "cascade", "gru", "inverse",
+                                      "feedforward", "arx"])
     p.add_argument("--dataset", required=True, metavar="NAME[@vN]")
     p.add_argument("--out", type=Path, required=True, metavar="models/NAME")
     p.add_argument("--seed", type=seed, default=0)
@@ -37,11 +44,17 @@ def add(sub, parents) -> None:
     g.add_argument("--nb", type=int, help="input lags (nb + 1 input terms)")
     g.add_argument("--nk", type=int, help="input delay")
     g.add_argument("--hidden", type=int, help="hidden neurons / GRU units")
-    g.add_argument("--form", choices=["hysteretic", "paper"], help="NARMAX regressor form")
+    g.add_argument("--form", choices=["hysteretic", "increment", "paper"],
+                   help="NARMAX regressor form")
     g.add_argument("--creep", metavar="TAU,…|none",
                    help="NARMAX output creep bank time constants in s (default 0.1,1,10)")
     g.add_argument("--inverse", action="store_true", default=None,
                    help="GRU: displacement -> command")
+    g.add_argument("--horizon", type=int, help="multistep: predicted steps np (000_: 3)")
+    g.add_argument("--ny", type=int, help="feedforward: displacement lags")
+    g.add_argument("--nu", type=int, help="feedforward: command lags")
+    g.add_argument("--hysteresis-dataset", metavar="NAME[@vN]",
+                   help="cascade: fixed-frequency data for the hysteresis submodel")
     t = p.add_argument_group("training")
     t.add_argument("--algorithm", choices=["lm", "adam"], help="NARMAX solver (default lm)")
     t.add_argument("--loss", choices=["simulation", "one-step"],
@@ -60,7 +73,8 @@ def add(sub, parents) -> None:
 def options(args) -> dict:
     out = {}
     for name in ("na", "nb", "nk", "hidden", "form", "inverse", "algorithm", "loss", "max_iter",
-                 "patience", "lr", "l2", "window", "burn_in", "batch"):
+                 "patience", "lr", "l2", "window", "burn_in", "batch", "horizon", "ny", "nu",
+                 "hysteresis_dataset"):
         value = getattr(args, name)
         if value is not None:
             out[name] = value

@@ -24,8 +24,10 @@ import torch
 
 from workbench.errors import ConfigError, LogFormatError
 from workbench.models.arx import ArxConfig, ArxModel
+from workbench.models.composite import CascadeModel, InverseMotionModel
 from workbench.models.features import Scales
 from workbench.models.gru import GruConfig, GruModel, GruScales
+from workbench.models.lagged import LaggedConfig, LaggedModel
 from workbench.models.narmax import NarmaxConfig, NarmaxModel
 from workbench.provenance import software
 
@@ -46,7 +48,28 @@ def _gru(doc, w):
     return GruModel(GruConfig(**doc["config"]), GruScales(**doc["scales"]), doc["rate_hz"], w)
 
 
-FAMILIES = {"narmax": _narmax, "arx": _arx, "gru": _gru}
+def _lagged(doc, w):
+    c = doc["config"]
+    config = LaggedConfig(c["kind"], tuple(tuple(t) for t in c["terms"]),
+                          tuple(tuple(t) for t in c["targets"]), tuple(c["base"]), c["hidden"],
+                          c.get("meta", {}))
+    return LaggedModel(config, w["x_mean"], w["x_std"], w["t_std"], w["W1"], w["b1"], w["W2"],
+                       w["b2"], doc["rate_hz"])
+
+
+def _cascade(doc, w):
+    return CascadeModel(_narmax(doc["hysteresis"], {"theta": w["hysteresis.theta"]}),
+                        _narmax(doc["dynamic"], {"theta": w["dynamic.theta"]}))
+
+
+def _inverse(doc, w):
+    return InverseMotionModel(_narmax(doc["estimator"], {"theta": w["estimator.theta"]}),
+                              w["W1"], w["b1"], w["W2"], float(w["b2"][0]), w["x_mean"],
+                              w["x_std"])
+
+
+FAMILIES = {"narmax": _narmax, "arx": _arx, "gru": _gru, "multistep": _lagged,
+            "feedforward": _lagged, "cascade": _cascade, "inverse": _inverse}
 
 
 def _weights(model) -> dict[str, np.ndarray]:
@@ -57,6 +80,16 @@ def _weights(model) -> dict[str, np.ndarray]:
             return {"a": model.a, "b": model.b, "c": np.array([model.c])}
         case GruModel():
             return model.weights
+        case LaggedModel():
+            return {k: getattr(model, k) for k in ("W1", "b1", "W2", "b2", "x_mean", "x_std",
+                                                   "t_std")}
+        case CascadeModel():
+            return {"hysteresis.theta": model.hysteresis.theta,
+                    "dynamic.theta": model.dynamic.theta}
+        case InverseMotionModel():
+            return {"estimator.theta": model.estimator.theta, "W1": model.W1, "b1": model.b1,
+                    "W2": model.W2, "b2": np.array([model.b2]), "x_mean": model.x_mean,
+                    "x_std": model.x_std}
     raise TypeError(f"no artifact layout for {type(model).__name__}")
 
 

@@ -19,10 +19,16 @@ class ArxConfig:
     na: int = 3
     nb: int = 2
     nk: int = 0
+    input: str = "command"
+    output: str = "displacement"
 
     def __post_init__(self) -> None:
         if self.na < 0 or self.nb < 0 or self.nk < 0:
             raise ConfigError(f"ARX lags must be ≥ 0, got {self}")
+
+    @property
+    def roles(self) -> tuple[str, str]:
+        return self.input, self.output
 
     @property
     def span(self) -> int:

@@ -4,6 +4,8 @@ Two forms of the same lag window (`001_…` eq. 2):
 
 - ``paper``: ``[y(k−1) … y(k−na), u(k−nk) … u(k−nk−nb)]``, each normalised, output y(k) —
   eq. 3–6 exactly.
+- ``increment``: the same coordinates without |Δu| and without the vanishing increment — for a
+  dynamic (non-hysteretic) map, whose equilibrium y = G(1)·u must stay unique.
 - ``hysteretic`` (default): the same lags in increment coordinates,
   ``[y(k−1), Δy(k−1) … Δy(k−na+1), u(k−nk), Δu(k−nk) … Δu(k−nk−nb+1), |Δu|(…)]``, and the
   output as an increment of y(k−1) that vanishes when every increment does. Why:
@@ -26,7 +28,7 @@ import numpy as np
 
 from workbench.errors import ConfigError
 
-FORMS = ("hysteretic", "paper")
+FORMS = ("hysteretic", "increment", "paper")
 MAX_LAG = 256
 
 
@@ -42,12 +44,14 @@ class Scales:
     dy_std: float
 
     @classmethod
-    def fit(cls, u: np.ndarray, y: np.ndarray, stats: dict | None = None) -> Scales:
+    def fit(cls, u: np.ndarray, y: np.ndarray, stats: dict | None = None,
+            roles: tuple[str, str] = ("command", "displacement")) -> Scales:
         """From the dataset's training statistics where given, increments from the data."""
-        um = stats["command"]["mean"] if stats else float(u.mean())
-        us = stats["command"]["std"] if stats else float(u.std())
-        ym = stats["displacement"]["mean"] if stats else float(y.mean())
-        ys = stats["displacement"]["std"] if stats else float(y.std())
+        inp, out = roles
+        um = stats[inp]["mean"] if stats else float(u.mean())
+        us = stats[inp]["std"] if stats else float(u.std())
+        ym = stats[out]["mean"] if stats else float(y.mean())
+        ys = stats[out]["std"] if stats else float(y.std())
         du, dy = float(np.diff(u).std()), float(np.diff(y).std())
         for name, value in (("command", us), ("displacement", ys), ("command increment", du),
                             ("displacement increment", dy)):
@@ -70,14 +74,14 @@ class Lags:
     def __post_init__(self) -> None:
         if self.form not in FORMS:
             raise ConfigError(f"form must be one of {', '.join(FORMS)}, got {self.form!r}")
-        if self.na < 1 or self.nb < 0 or self.nk < 0:
-            raise ConfigError(f"need na ≥ 1, nb ≥ 0, nk ≥ 0; got na={self.na}, nb={self.nb}, "
-                              f"nk={self.nk}")
+        if self.na < (0 if self.form == "paper" else 1) or self.nb < 0 or self.nk < 0:
+            raise ConfigError(f"need na ≥ 1 (≥ 0 in the paper form), nb ≥ 0, nk ≥ 0; got "
+                              f"na={self.na}, nb={self.nb}, nk={self.nk}")
         if max(self.na, self.nb, self.nk) > MAX_LAG:
             raise ConfigError(f"lags above {MAX_LAG} samples (na={self.na}, nb={self.nb}, "
                               f"nk={self.nk}) are not a NARMAX model; resample to a lower rate")
-        if self.form == "hysteretic" and self.nb < 1:
-            raise ConfigError("the hysteretic form needs nb ≥ 1 (the input increment)")
+        if self.form != "paper" and self.nb < 1:
+            raise ConfigError(f"the {self.form} form needs nb ≥ 1 (the input increment)")
 
     @property
     def span(self) -> int:
@@ -89,13 +93,17 @@ class Lags:
         return 1 + 2 * self.nb if self.form == "hysteretic" else self.nb + 1
 
     @property
+    def incremental(self) -> bool:
+        return self.form != "paper"
+
+    @property
     def width(self) -> int:
         return self.na + self.n_exogenous
 
     def output_map(self, s: Scales) -> np.ndarray:
         """A (na, na): regressor output coordinates = A @ [y_n(k−1), …, y_n(k−na)]."""
         A = np.eye(self.na)
-        if self.form == "hysteretic":
+        if self.incremental:
             g = s.y_std / s.dy_std
             for i in range(1, self.na):
                 A[i, i - 1], A[i, i] = g, -g
@@ -125,5 +133,6 @@ class Lags:
             d = np.diff(padded, prepend=padded[0]) * (s.u_std / s.du_std)
             for j in range(self.nb):
                 out[1 + j] = lag(self.nk + j, d)
-                out[1 + self.nb + j] = np.abs(out[1 + j])
+                if self.form == "hysteretic":
+                    out[1 + self.nb + j] = np.abs(out[1 + j])
         return np.ascontiguousarray(out.T)

@@ -30,6 +30,10 @@ class GruConfig:
             raise ConfigError(f"hidden must be ≥ 1, got {self.hidden}")
 
     @property
+    def span(self) -> int:
+        return 0  # no lags: a GRU is scored from its first sample
+
+    @property
     def roles(self) -> tuple[str, str]:
         """(input column, output column)."""
         return ("displacement", "command") if self.inverse else ("command", "displacement")

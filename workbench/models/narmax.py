@@ -27,6 +27,12 @@ class NarmaxConfig:
     hidden: int = 10
     form: str = "hysteretic"
     creep_taus_s: tuple[float, ...] = (0.1, 1.0, 10.0)  # output creep bank; () for none
+    input: str = "command"
+    output: str = "displacement"
+
+    @property
+    def roles(self) -> tuple[str, str]:
+        return self.input, self.output
 
     def lags(self) -> Lags:
         return Lags(self.na, self.nb, self.nk, self.form)
@@ -37,6 +43,8 @@ class NarmaxConfig:
             raise ConfigError(f"hidden must be ≥ 1, got {self.hidden}")
         if any(not (math.isfinite(t) and t > 0) for t in self.creep_taus_s):
             raise ConfigError(f"creep time constants must be positive seconds: {self.creep_taus_s}")
+        if self.creep_taus_s and self.na < 1:
+            raise ConfigError("a creep bank needs na ≥ 1; pass --creep none with na = 0")
 
 
 @dataclass
@@ -60,10 +68,10 @@ class NarmaxModel:
 
     def kernel_args(self) -> tuple:
         c, lags = self.config, self.lags
-        hysteretic = c.form == "hysteretic"
+        hysteretic, incremental = c.form == "hysteretic", lags.incremental
         return (c.hidden, lags.width, c.na, lags.output_map(self.scales),
-                1.0 if hysteretic else 0.0, hysteretic, lags.static_columns(),
-                self.scales.dy_std / self.scales.y_std if hysteretic else 1.0,
+                1.0 if incremental else 0.0, hysteretic, lags.static_columns(),
+                self.scales.dy_std / self.scales.y_std if incremental else 1.0,
                 creep_poles(c.creep_taus_s, self.rate_hz))
 
     @property

@@ -85,7 +85,7 @@ def simulate(theta, H, D, na, A, skip, eq, static, oscale, ca, X, Yinit, Zinit, 
                 for m in static:
                     xr[m] = x[m]
                 out -= _net(theta, H, D, xr, hr, gr)
-            ync = skip * hist[0] + oscale * out
+            ync = oscale * out + (skip * hist[0] if na > 0 else 0.0)
             yk = ync
             for q in range(nc):
                 z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
@@ -106,8 +106,9 @@ def simulate(theta, H, D, na, A, skip, eq, static, oscale, ca, X, Yinit, Zinit, 
                         s[H * D + j] -= oscale * gr[j]
                         s[H * D + H + j] -= oscale * hr[j]
                     s[H * D + 2 * H] = 0.0
-                for p in range(P):
-                    s[p] += skip * S[0, p]
+                if na > 0:
+                    for p in range(P):
+                        s[p] += skip * S[0, p]
                 for i in range(na):
                     dfdx = 0.0
                     for j in range(H):
@@ -130,10 +131,12 @@ def simulate(theta, H, D, na, A, skip, eq, static, oscale, ca, X, Yinit, Zinit, 
                     J[row, pm + q] += z[q]
                 for i in range(na - 1, 0, -1):
                     S[i, :] = S[i - 1, :]
-                S[0, :] = s
+                if na > 0:
+                    S[0, :] = s
             for i in range(na - 1, 0, -1):
                 hist[i] = hist[i - 1]
-            hist[0] = ync
+            if na > 0:
+                hist[0] = ync
             row += 1
     return row
 
@@ -191,12 +194,13 @@ def step(theta, H, D, na, A, skip, eq, static, oscale, ca, x_exo, hist, z, x, xr
         for m in static:
             xr[m] = x[m]
         out -= _net(theta, H, D, xr, h, g)
-    ync = skip * hist[0] + oscale * out
+    ync = oscale * out + (skip * hist[0] if na > 0 else 0.0)
     y = ync
     for q in range(nc):
         z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
         y += theta[pm + q] * z[q]
     for i in range(na - 1, 0, -1):
         hist[i] = hist[i - 1]
-    hist[0] = ync
+    if na > 0:
+        hist[0] = ync
     return y

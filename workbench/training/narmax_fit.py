@@ -132,7 +132,7 @@ def fit_narmax(config: NarmaxConfig, fit: NarmaxFitConfig, train: Records, val: 
     """Train on ``train``, stop early on ``val``; returns the model and a training report."""
     train.require(config.lags().span + 1, what="NARMAX")
     u, y = train.joined()
-    scales = Scales.fit(u, y, stats)
+    scales = Scales.fit(u, y, stats, config.roles)
     model = NarmaxModel(config, scales, train.rate_hz, initial_theta(config, fit.seed))
     nc = len(config.creep_taus_s)
     report: dict = {"stages": []}

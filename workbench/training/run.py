@@ -22,7 +22,10 @@ from workbench.models.arx import ArxConfig, ArxModel
 from workbench.models.gru import GruConfig
 from workbench.models.narmax import NarmaxConfig
 from workbench.training.adam import AdamConfig
+from workbench.models.lagged import feedforward_config, multistep_config
+from workbench.training.composite_fit import InverseFitConfig, fit_cascade, fit_inverse_motion
 from workbench.training.gru_fit import GruFitConfig, fit_gru
+from workbench.training.lagged_fit import LaggedFitConfig, fit_lagged
 from workbench.training.narmax_adam import fit_narmax_adam
 from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 from workbench.training.records import Records
@@ -97,16 +100,75 @@ def _parse_gru(options, seed):
 
 def _fit_gru(ds, train, val, parsed, progress):
     config, fit = parsed
-    if config.inverse:
-        inp, out = config.roles
-        train = Records.from_split(ds, "train", input=inp, output=out)
-        val = Records.from_split(ds, "val", input=inp, output=out)
     return fit_gru(config, fit, train, val,
                    progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
 
 
+def _parse_lagged(kind):
+    def parse(options, seed):
+        hidden = options.pop("hidden", 10)
+        if kind == "multistep":
+            config = multistep_config(na=options.pop("na", 3), nb=options.pop("nb", 2),
+                                      horizon=options.pop("horizon", 3), nk=options.pop("nk", 0),
+                                      hidden=hidden)
+        else:
+            config = feedforward_config(ny=options.pop("ny", 3), nu=options.pop("nu", 2),
+                                        hidden=hidden)
+        fit = _take(LaggedFitConfig, options, kind)
+        adam = dataclasses.replace(_take(AdamConfig, options, kind), seed=seed)
+        return config, dataclasses.replace(fit, adam=dataclasses.replace(
+            fit.adam, **{k: getattr(adam, k) for k in ("lr", "l2", "seed")},
+            max_iter=options.pop("max_iter", fit.adam.max_iter)))
+    return parse
+
+
+def _fit_lagged(ds, train, val, parsed, progress):
+    config, fit = parsed
+    return fit_lagged(config, fit, train, val,
+                      progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
+
+
+def _parse_cascade(options, seed):
+    hys_ds = options.pop("hysteresis_dataset", None)
+    if not hys_ds:
+        raise ConfigError("train cascade needs --hysteresis-dataset NAME@vN (a fixed-frequency "
+                          "record, e.g. a 1 Hz sine) besides --dataset (varied frequencies)")
+    hidden = options.pop("hidden", 5)
+    hys = NarmaxConfig(na=options.pop("na", 3), nb=options.pop("nb", 2), hidden=hidden)
+    dyn = NarmaxConfig(na=options.pop("dyn_na", 2), nb=options.pop("dyn_nb", 1), nk=1,
+                       hidden=hidden, form="increment", creep_taus_s=())
+    fit = dataclasses.replace(_take(NarmaxFitConfig, options, "cascade"), seed=seed)
+    return hys, dyn, fit, hys_ds
+
+
+def _fit_cascade(ds, train, val, parsed, progress, workspace=None):
+    hys_config, dyn_config, fit, hys_ds = parsed
+    hys = DatasetVersion.open(hys_ds, workspace)
+    pair = (Records.from_split(hys, "train"), Records.from_split(hys, "val"))
+    model, report = fit_cascade(hys_config, dyn_config, fit, pair, (train, val),
+                                progress=progress)
+    report["hysteresis_dataset"] = hys.id
+    return model, report
+
+
+def _parse_inverse(options, seed):
+    config = NarmaxConfig(na=options.pop("na", 2), nb=options.pop("nb", 2),
+                          hidden=options.pop("hidden", 10), creep_taus_s=(),
+                          input="displacement", output="end_effector")
+    fit = dataclasses.replace(_take(NarmaxFitConfig, options, "inverse"), seed=seed)
+    inv = InverseFitConfig(hidden=options.pop("inverse_hidden", 10))
+    return config, fit, inv
+
+
+def _fit_inverse(ds, train, val, parsed, progress):
+    config, fit, inv = parsed
+    return fit_inverse_motion(config, fit, inv, train, val, progress=progress)
+
+
 FAMILIES = {"narmax": (_parse_narmax, _fit_narmax), "arx": (_parse_arx, _fit_arx),
-            "gru": (_parse_gru, _fit_gru)}
+            "gru": (_parse_gru, _fit_gru), "multistep": (_parse_lagged("multistep"), _fit_lagged),
+            "feedforward": (_parse_lagged("feedforward"), _fit_lagged),
+            "cascade": (_parse_cascade, _fit_cascade), "inverse": (_parse_inverse, _fit_inverse)}
 
 
 def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | None = None) -> dict:
@@ -123,11 +185,14 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
         raise ConfigError(f"train {config.family}: options not used by this family: "
                           f"{', '.join('--' + k.replace('_', '-') for k in sorted(options))}")
     ds = DatasetVersion.open(config.dataset, workspace)
-    train_records = Records.from_split(ds, "train")
-    val_records = Records.from_split(ds, "val")
+    model_config = parsed[0] if isinstance(parsed, tuple) else parsed
+    inp, out_col = getattr(model_config, "roles", ("command", "displacement"))
+    train_records = Records.from_split(ds, "train", input=inp, output=out_col)
+    val_records = Records.from_split(ds, "val", input=inp, output=out_col)
     torch.manual_seed(config.seed)
     started = time.perf_counter()
-    model, report = fit(ds, train_records, val_records, parsed, progress)
+    extra = {"workspace": workspace} if config.family == "cascade" else {}
+    model, report = fit(ds, train_records, val_records, parsed, progress, **extra)
     report = {**report, "seconds": time.perf_counter() - started, "seed": config.seed,
               "train_samples": train_records.samples, "val_samples": val_records.samples}
     dataset = {"id": ds.id, "fingerprint": ds.manifest["fingerprint"], "rate_hz": ds.rate_hz,
