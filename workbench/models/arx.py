@@ -4,6 +4,7 @@ linear). Every table compares the neural models against it."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass, field
 
 import numba
@@ -67,8 +68,21 @@ class ArxModel:
         rows = np.concatenate([r for r in rows if r.size])
         reg = LinearRegression().fit(rows[:, 1:], rows[:, 0])
         coef = reg.coef_
-        return cls(config, coef[:config.na].copy(), coef[config.na:].copy(),
-                   float(reg.intercept_), rate_hz)
+        model = cls(config, coef[:config.na].copy(), coef[config.na:].copy(),
+                    float(reg.intercept_), rate_hz)
+        radius = model.spectral_radius()
+        if radius >= 1.0:
+            warnings.warn(f"the identified ARX model is unstable (a pole at |z| = {radius:.4f}); "
+                          "its free run will diverge — the data may not be persistently "
+                          "exciting (a few sines are not; use a multisine or APRBS)",
+                          stacklevel=2)
+        return model
+
+    def spectral_radius(self) -> float:
+        """Largest pole magnitude of 1 − Σ a_i z^{−i} (free-run stability)."""
+        if self.a.size == 0:
+            return 0.0
+        return float(np.max(np.abs(np.roots(np.concatenate([[1.0], -self.a])))))
 
     def simulate(self, u: np.ndarray, *, y_init: np.ndarray) -> np.ndarray:
         u = np.ascontiguousarray(u, dtype=np.float64)
@@ -89,4 +103,5 @@ class ArxModel:
 
     def describe(self) -> dict:
         return {"family": self.family, "config": asdict(self.config), "rate_hz": self.rate_hz,
+                "spectral_radius": self.spectral_radius(),
                 "a": self.a.tolist(), "b": self.b.tolist(), "c": self.c}

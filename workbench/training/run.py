@@ -115,10 +115,12 @@ def _parse_lagged(kind):
             config = feedforward_config(ny=options.pop("ny", 3), nu=options.pop("nu", 2),
                                         hidden=hidden)
         fit = _take(LaggedFitConfig, options, kind)
-        adam = dataclasses.replace(_take(AdamConfig, options, kind), seed=seed)
-        return config, dataclasses.replace(fit, adam=dataclasses.replace(
-            fit.adam, **{k: getattr(adam, k) for k in ("lr", "l2", "seed")},
-            max_iter=options.pop("max_iter", fit.adam.max_iter)))
+        given = {k: options.pop(k) for k in ("lr", "l2", "max_iter", "patience") if k in options}
+        try:
+            adam = dataclasses.replace(fit.adam, seed=seed, **given)
+        except TypeError as exc:
+            raise ConfigError(f"train {kind}: {exc}") from exc
+        return config, dataclasses.replace(fit, adam=adam)
     return parse
 
 
@@ -155,8 +157,12 @@ def _parse_inverse(options, seed):
     config = NarmaxConfig(na=options.pop("na", 2), nb=options.pop("nb", 2),
                           hidden=options.pop("hidden", 10), creep_taus_s=(),
                           input="displacement", output="end_effector")
+    max_iter = options.pop("max_iter", None)  # caps F's LM stages and F⁻¹'s Adam alike
     fit = dataclasses.replace(_take(NarmaxFitConfig, options, "inverse"), seed=seed)
     inv = InverseFitConfig(hidden=options.pop("inverse_hidden", 10))
+    if max_iter is not None:
+        fit = dataclasses.replace(fit, max_iter=max_iter)
+        inv = dataclasses.replace(inv, adam=dataclasses.replace(inv.adam, max_iter=max_iter * 20))
     return config, fit, inv
 
 

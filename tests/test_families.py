@@ -1,0 +1,82 @@
+"""The other families train, save, load and evaluate end to end (tiny and fast), and behave
+as their structure says."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from workbench.models import artifacts
+from workbench.workspace import Workspace
+
+
+@pytest.fixture(scope="module")
+def ws(tmp_path_factory):
+    root = tmp_path_factory.mktemp("families")
+    acq = ["acquire", "--plant", "p753", "--rate", "5000", "--workspace", root]
+    run_cli(*acq, "--excitation", "sine", "--frequency", "1", "--amplitude", "40", "--offset",
+            "50", "--duration", "3", "--seed", "1", "--out", "runs/hys.mcap")
+    run_cli(*acq, "--excitation", "mixed-sines", "--band", "1:50", "--amplitude", "40",
+            "--offset", "50", "--duration", "4", "--seed", "2", "--out", "runs/dyn.mcap")
+    run_cli(*acq, "--excitation", "mixed-sines", "--band", "1:50", "--amplitude", "30",
+            "--offset", "50", "--duration", "1", "--seed", "3", "--out", "runs/test.mcap")
+    run_cli("acquire", "--plant", "passd", "--excitation", "mixed-sines", "--band", "1:20",
+            "--amplitude", "50", "--offset", "50", "--duration", "4", "--seed", "4", "--out",
+            "runs/passd.mcap", "--workspace", root)
+    for name in ("hys", "dyn", "passd"):
+        run_cli("datasets", "create", name, "--from", f"runs/{name}.mcap", "--workspace", root)
+    return Workspace.resolve(root)
+
+
+def _train_eval(ws, family, *options, log="runs/test.mcap", dataset="dyn"):
+    run_cli("train", family, "--dataset", dataset, "--out", f"models/{family}", *options,
+            "--workspace", ws.root, timeout=600)
+    out = run_cli("evaluate", f"models/{family}", "--log", log, "--json", "--workspace", ws.root)
+    return json.loads(out.stdout), artifacts.load(ws.models / family)
+
+
+def test_multistep_predicts_its_horizon_in_one_pass(ws):
+    result, model = _train_eval(ws, "multistep", "--horizon", "3", "--max-iter", "800")
+    assert model.family == "multistep" and model.W2.shape[0] == 3
+    assert result["one_step"]["nrmse"] < 0.01
+
+
+def test_feedforward_maps_a_reference_to_commands(ws):
+    result, model = _train_eval(ws, "feedforward", "--max-iter", "800")
+    assert model.config.roles == ("displacement", "command") and result["unit"] == "V"
+    assert result["one_step"]["nrmse"] < 0.03
+
+
+def test_cascade_uses_both_datasets(ws):
+    result, model = _train_eval(ws, "cascade", "--hysteresis-dataset", "hys", "--max-iter", "20",
+                                "--windows", "200")
+    assert model.family == "cascade"
+    assert model.artifact["hysteresis"]["config"]["form"] == "hysteretic"
+    assert model.artifact["dynamic"]["config"]["form"] == "increment"
+    assert np.isfinite(result["free_run"]["rmse"])
+
+
+def test_inverse_motion_pair_on_the_stick_slip_device(ws):
+    result, model = _train_eval(ws, "inverse", "--max-iter", "20", "--windows", "200",
+                                dataset="passd", log="runs/passd.mcap")
+    assert model.config.roles == ("displacement", "end_effector")
+    rows = np.array([[2.0, 2.0, 2.0, 1.0, 1.0]])  # r_ef, y_ef lags, y lags
+    assert np.isfinite(model.stack_target(rows)).all()
+    assert result["one_step"]["rmse"] < 0.05
+
+
+def test_gru_inverse_model(ws):
+    result, model = _train_eval(ws, "gru", "--inverse", "--hidden", "8", "--max-iter", "150",
+                                "--window", "256", "--burn-in", "64")
+    assert model.config.roles == ("displacement", "command")
+    assert np.isfinite(result["free_run"]["rmse"])
+
+
+def test_cascade_without_its_second_dataset_is_refused(ws):
+    bad = run_cli("train", "cascade", "--dataset", "dyn", "--out", "models/c2", "--workspace",
+                  ws.root, check=False)
+    assert bad.returncode == 2 and "--hysteresis-dataset" in bad.stderr
+    bad = run_cli("train", "inverse", "--dataset", "dyn", "--out", "models/i2", "--workspace",
+                  ws.root, check=False)
+    assert bad.returncode == 2 and "no column 'end_effector'" in bad.stderr
