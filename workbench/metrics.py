@@ -40,3 +40,23 @@ def errors(predicted: np.ndarray, measured: np.ndarray) -> dict[str, float]:
             "nrmse": rmse / span if span > 0 else float("inf"),
             "fit_percent": 100.0 * (1.0 - float(np.linalg.norm(e)) / dev) if dev > 0 else float("nan"),
             "samples": int(e.size)}
+
+
+def tracking(reference: np.ndarray, measured: np.ndarray, rate_hz: float) -> dict[str, float]:
+    """Tracking errors of `003_…` eq. 1, e = r − y, in the displacement unit.
+
+    ``iae`` = Σ|e|·Δt (unit·s), ``mean_iae`` = IAE/N, ``rrmse`` = 100·sqrt(Σe² / Σr²) %.
+    The paper prints Σr under the root, which is not scale-free (and undefined for a
+    reference through zero); Σr² is the usual relative RMSE and the one used here.
+    """
+    r = np.asarray(reference, dtype=np.float64)
+    e = r - np.asarray(measured, dtype=np.float64)
+    if e.size == 0:
+        return {k: float("nan") for k in ("mae", "rmse", "max", "iae", "mean_iae", "rrmse")} | {
+            "samples": 0}
+    iae = float(np.sum(np.abs(e)) / rate_hz)
+    r2 = float(np.sum(r * r))
+    return {"mae": float(np.mean(np.abs(e))), "rmse": float(np.sqrt(np.mean(e * e))),
+            "max": float(np.max(np.abs(e))), "iae": iae, "mean_iae": iae / e.size,
+            "rrmse": 100.0 * float(np.sqrt(np.sum(e * e) / r2)) if r2 > 0 else float("nan"),
+            "samples": int(e.size)}

@@ -12,11 +12,11 @@ import sys
 import warnings
 
 from workbench import __version__
-from workbench.cli import acquire, datasets, evaluate, imports, logs, plants, train
+from workbench.cli import acquire, datasets, evaluate, imports, logs, metrics, plants, train, trial
 from workbench.cli.common import workspace_parent
 from workbench.errors import WorkbenchError
 
-VERBS = (acquire, imports, datasets, train, evaluate, logs, plants)
+VERBS = (acquire, imports, datasets, train, evaluate, trial, metrics, logs, plants)
 
 
 def build_parser() -> argparse.ArgumentParser:

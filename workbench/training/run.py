@@ -202,6 +202,8 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
     report = {**report, "seconds": time.perf_counter() - started, "seed": config.seed,
               "train_samples": train_records.samples, "val_samples": val_records.samples}
     dataset = {"id": ds.id, "fingerprint": ds.manifest["fingerprint"], "rate_hz": ds.rate_hz,
-               "columns": ds.columns, "path": workspace.relative(ds.ref.path)}
+               "columns": ds.columns, "path": workspace.relative(ds.ref.path),
+               "ranges": {name: [st["min"], st["max"]] for name, st in
+                          ds.manifest["statistics"]["columns"].items() if "min" in st}}
     artifacts.save(model, out, dataset=dataset, report=report, force=config.force)
     return {"out": str(out), "family": config.family, "dataset": ds.id, "report": report}

@@ -1,0 +1,177 @@
+"""Controllers: the NMPC's derivatives and Algorithm 2, the PID tuner, closed-loop tracking on
+the p753 simulator, and trial logs that end safely."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from workbench.control import nmpc_kernels as K
+from workbench.control.base import Limits
+from workbench.control.pid import PidConfig, PidController
+from workbench.control.predictor import NarmaxState
+from workbench.control.tuning import autotune_pid
+from workbench.logs import read_log
+from workbench.models import narmax_kernels as NK
+from workbench.models.features import Scales
+from workbench.models.narmax import NarmaxConfig, NarmaxModel, initial_theta
+from workbench.plants import make_plant
+from workbench.trials import closed_loop
+
+
+@pytest.fixture(params=["hysteretic", "paper"])
+def state(request):
+    """A NARMAX model with random weights and creep gains, at a state with history."""
+    config = NarmaxConfig(form=request.param, na=3, nb=2)
+    theta = initial_theta(config, seed=3)
+    rng = np.random.default_rng(4)
+    theta[-3:] = [0.02, 0.01, 0.03]
+    theta[config.hidden * config.lags().width + config.hidden:][:config.hidden] = \
+        rng.normal(0, 0.5, config.hidden)
+    model = NarmaxModel(config, Scales(50.0, 15.0, 6.0, 2.0, 0.3, 0.02), 10_000.0, theta)
+    st = NarmaxState(model)
+    st.reset(0.5, 10.0)
+    for k in range(30):
+        st.measured(0.5 + 0.01 * k)
+        st.commanded(10.0 + 0.3 * k)
+    st.measured(0.8)
+    return st
+
+
+def _predict(st, U, want):
+    n2, nu = 7, U.size
+    y, dY, d2 = np.zeros(n2), np.zeros((n2, nu)), np.zeros((n2, nu, nu))
+    K.predict(*st.args(), st.hist, st.z, st.upast, U, n2, want, y, dY, d2,
+              K.workspace(st.na, st.ca.size, st.D, nu, n2, st.upast.size))
+    return y, dY, d2
+
+
+def test_nmpc_predictor_is_the_model_and_its_derivatives_are_exact(state):
+    st, U = state, np.random.default_rng(5).normal(0.2, 0.3, 5)
+    y, dY, d2 = _predict(st, U, 2)
+    m = st.model
+    H, D, na, A, skip, eq, static, osc, ca = m.kernel_args()
+    u = np.concatenate([st.upast[::-1], st.upast[0] + np.cumsum(np.r_[U, np.zeros(2)])])
+    X = m.lags.exogenous(u, m.scales)[st.upast.size:]
+    hist, z = st.hist.copy(), st.z.copy()
+    scratch = (np.empty(D), np.empty(D), np.empty(H), np.empty(H))
+    ref = [NK.step(m.theta, H, D, na, A, skip, eq, static, osc, ca, X[j], hist, z, *scratch)
+           for j in range(7)]
+    np.testing.assert_allclose(y, ref, rtol=0, atol=1e-12)  # eq. 12 is the model's recursion
+    eps = 1e-6
+    E = np.eye(U.size) * eps
+    fd = np.stack([(_predict(st, U + E[i], 0)[0] - _predict(st, U - E[i], 0)[0]) / (2 * eps)
+                   for i in range(U.size)], axis=1)
+    fd2 = np.stack([(_predict(st, U + E[i], 1)[1] - _predict(st, U - E[i], 1)[1]) / (2 * eps)
+                    for i in range(U.size)], axis=2)
+    np.testing.assert_allclose(dY, fd, atol=1e-7 * np.abs(dY).max())
+    np.testing.assert_allclose(d2, fd2, atol=1e-6 * np.abs(d2).max() + 1e-12)
+    assert np.all(dY[0, 1:] == 0) and np.all(dY[1, 2:] == 0)  # causal
+
+
+def test_algorithm2_lowers_the_criterion_within_its_iteration_cap(state):
+    st = state
+    target = _predict(st, np.full(7, 0.5), 0)[0]
+    at_truth = 0.01 * 7 * (0.5 / st.s.u_std) ** 2  # J at the U that made the target
+    for max_iter, bound in ((1, None), (5, at_truth)):
+        ints, floats = K.pack(st, 0, max_iter, 0.01, 0.0, 1e12)
+        U, yhat, out = np.zeros(7), np.zeros(7), np.array([0, 0, 1e-3, 0, 0.0])
+        J0 = float(np.sum((target - _predict(st, U, 0)[0]) ** 2))
+        K.solve(st.theta, st.Wh, st.ca, ints, floats, st.hist, st.z, st.upast, target, U,
+                yhat, out)
+        assert out[1] <= max_iter and out[4] >= 1
+        assert out[0] < (0.5 * J0 if bound is None else bound)
+        np.testing.assert_allclose(yhat, _predict(st, U, 0)[0], atol=1e-12)
+
+
+def test_pid_anti_windup_recovers_from_saturation():
+    limits = Limits(0.0, 10.0)
+    pid = PidController(PidConfig(kp=1.0, ki=1000.0), limits, 1000.0)
+    pid.reset(measurement=0.0, command=0.0)
+    for _ in range(500):  # an unreachable reference saturates the output
+        u = pid.step(reference=[100.0], measurement=0.0)
+    assert u == 10.0 and pid.internals["saturated"] == 1.0
+    assert pid.internals["integral"] < 20.0  # back-calculation held the integral near the limit
+    steps = 0
+    while pid.step(reference=[0.0], measurement=5.0) >= 10.0:
+        steps += 1
+    assert steps < 20  # leaves saturation at once when the error reverses
+
+
+def test_autotuned_pid_tracks_and_beats_its_starting_point():
+    make = lambda: make_plant("p753", rate_hz=10_000)  # noqa: E731
+    t = np.arange(1, 3001) / 10_000
+    ref = 4 * np.sin(2 * np.pi * 20 * t - np.pi / 2) + 4
+    report = autotune_pid(make, ref, seed=2, max_evals=40)
+    plant = make()
+    pid = PidController(report.config, Limits.of(plant.info), 10_000)
+    result = closed_loop(plant, pid, ref, seed=3)
+    e = ref - result.columns["displacement"][1:]
+    rms = float(np.sqrt(np.mean(e[500:] ** 2)))
+    start = PidController(PidConfig(kp=0.1 / report.static_gain_um_per_v,
+                                    ki=2 * np.pi * 50 / report.static_gain_um_per_v),
+                          Limits.of(plant.info), 10_000)
+    e0 = ref - closed_loop(plant, start, ref, seed=3).columns["displacement"][1:]
+    assert 0.1 < report.static_gain_um_per_v < 0.2  # p753: ~15 um over 120 V
+    assert rms < 0.05 and rms < 0.3 * float(np.sqrt(np.mean(e0[500:] ** 2)))
+
+
+@pytest.fixture(scope="module")
+def ws(tmp_path_factory):
+    root = tmp_path_factory.mktemp("control")
+    run_cli("acquire", "--plant", "p753", "--excitation", "multisine", "--band", "1:200",
+            "--duration", "6", "--rate", "10000", "--seed", "11", "--out", "runs/id.mcap",
+            "--workspace", root)
+    run_cli("datasets", "create", "id", "--from", "runs/id.mcap", "--workspace", root)
+    run_cli("train", "narmax", "--dataset", "id", "--out", "models/m", "--workspace", root,
+            timeout=600)
+    return root
+
+
+def _trial(ws, controller, *extra, frequency=50, check=True):
+    return run_cli("trial", "--plant", "p753", "--controller", controller, "--model", "models/m",
+                   "--reference", "sine", "--frequency", frequency, "--amplitude", "4",
+                   "--offset", "4", "--duration", "0.2", "--rate", "10000", "--seed", "1",
+                   "--out", f"runs/{controller}.mcap", "--force", "--json", *extra,
+                   "--workspace", ws, check=check, timeout=300)
+
+
+def test_nmpc_tracks_a_50hz_sine_better_than_the_tuned_pid(ws):
+    pid = json.loads(_trial(ws, "pid").stdout)
+    nmpc = json.loads(_trial(ws, "nmpc").stdout)
+    assert pid["status"] == nmpc["status"] == "completed"
+    assert nmpc["rmse"] < 0.5 * pid["rmse"]  # measured, as the rig reports it
+    assert nmpc["metrics_true"]["rmse"] < 0.03
+    assert pid["controller"]["tuning"]["evaluations"] > 10
+    log = read_log(ws / "runs" / "nmpc.mcap")
+    frame = log.frame()
+    assert {"reference", "ctl.iterations", "ctl.damping", "ctl.predicted"} <= set(frame.columns)
+    assert frame["ctl.iterations"].max() <= 5
+    assert log.session["controller"]["config"]["n2"] == 7 and log.end["status"] == "completed"
+    metrics = json.loads(run_cli("metrics", "runs/nmpc.mcap", "--json", "--workspace",
+                                 ws).stdout)
+    assert metrics["rmse"] == pytest.approx(nmpc["rmse"])
+    assert set(metrics) >= {"mae", "rmse", "max", "iae", "mean_iae", "rrmse"}
+
+
+def test_a_diverging_trial_stops_safely_with_a_complete_log(ws):
+    # a PID far too weak to follow: the error leaves the --divergence bound
+    out = _trial(ws, "pid", "--set", "kp=0.01", "--set", "ki=0", "--divergence", "0.5",
+                 check=False)
+    assert out.returncode == 3
+    summary = json.loads(out.stdout)
+    assert summary["status"] == "diverged" and "stayed above" in summary["reason"]
+    log = read_log(ws / "runs" / "pid.mcap")
+    assert log.complete and log.end["status"] == "diverged"
+    command = log.frame()["command"].to_numpy()
+    assert command[-1] == 0.0  # brought back to the rest value
+
+
+def test_a_model_from_another_rate_is_refused(ws):
+    out = run_cli("trial", "--plant", "p753", "--rate", "5000", "--controller", "nmpc",
+                  "--model", "models/m", "--reference", "sine", "--frequency", "10",
+                  "--amplitude", "4", "--offset", "4", "--duration", "0.1", "--out",
+                  "runs/x.mcap", "--workspace", ws, check=False)
+    assert out.returncode == 2 and "identified at 10000 Hz" in out.stderr
+    assert not (ws / "runs" / "x.mcap").exists()

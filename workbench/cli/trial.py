@@ -1,0 +1,154 @@
+"""``workbench trial``: run a controller in closed loop on a plant and log the trial (MCAP).
+
+The loop runs as fast as possible on a simulator (``--realtime`` paces it at wall-clock
+speed, overruns counted). The log holds reference, measurement, command and the controller's
+internals; it starts at rest, ramps the reference to its first value over ``--settle``
+seconds, and the metrics score the tracking phase after it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import secrets
+from pathlib import Path
+
+from workbench.cli.acquire import excitation_from
+from workbench.cli.common import (add_plant_options, band, positive_float, print_json, progress,
+                                  seed, workspace)
+from workbench.config import parse_assignments
+
+EPILOG = """references (levels in the displacement unit, um):
+  sine --frequency --amplitude --offset     triangle --frequency     step --target (or
+  --offset/--amplitude/--delay)     staircase --levels     mixed-sines --band --components
+  multisine, chirp, sawtooth, aprbs as in `workbench acquire`;  file:PATH.csv (columns
+  reference and optionally t_s).  Without --amplitude/--offset a shape fills the model's
+  training range; a reference beyond it is clipped, with a warning.
+
+controllers:
+  pid     auto-tuned by minimising the IAE on a twin of the plant (another noise seed),
+          for this reference; --set kp=… ki=… kd=… skips the tuning
+  nmpc    NMPC solved by Levenberg–Marquardt (001_… Algorithm 2); --model (narmax);
+          --set n1= n2= nu= rho= max_iter= eps= lam0=
+  dlmpc   dynamic-linearised NN MPC (004_… eq. 4–6); --model (narmax); --set ny= rho=
+
+example (001_…'s 10 Hz test):
+  workbench trial --plant p753 --controller nmpc --model models/m --reference sine \\
+      --frequency 10 --amplitude 4 --offset 4 --duration 2 --rate 10000 --out runs/nmpc10.mcap"""
+
+
+def add(sub, parents) -> None:
+    p = sub.add_parser("trial", help="run a controller in closed loop and log the trial",
+                       description=__doc__, epilog=EPILOG, parents=parents,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_plant_options(p)
+    add_controller_options(p)
+    add_reference_options(p)
+    p.add_argument("--duration", type=positive_float, default=2.0, metavar="S",
+                   help="seconds of tracking (default: %(default)s)")
+    p.add_argument("--settle", type=float, default=0.2, metavar="S",
+                   help="ramp the reference from rest to its first value and hold, S seconds "
+                        "before the tracking phase (default: %(default)s)")
+    p.add_argument("--seed", type=seed, metavar="N", help="the simulator's noise seed "
+                   "(random and recorded when omitted)")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
+    p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--realtime", action="store_true", help="pace the loop at wall-clock speed")
+    p.add_argument("--divergence", type=positive_float, metavar="UM",
+                   help="stop safely when |r − y| stays above this for 5 ms (default: the "
+                        "reference's span + 1 um)")
+    p.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
+    p.set_defaults(run=run)
+
+
+def add_controller_options(p) -> None:
+    p.add_argument("--controller", required=True, metavar="NAME",
+                   help="pid, nmpc or dlmpc (see below)")
+    p.add_argument("--model", type=Path, metavar="models/NAME",
+                   help="identified model the controller predicts with")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller option (repeatable), e.g. --set rho=0.1")
+
+
+def add_reference_options(p) -> None:
+    g = p.add_argument_group("reference")
+    g.add_argument("--reference", default="sine", metavar="KIND",
+                   help="sine, triangle, step, staircase, mixed-sines, … or file:PATH.csv")
+    g.add_argument("--amplitude", type=float, metavar="UM")
+    g.add_argument("--offset", type=float, metavar="UM")
+    g.add_argument("--target", type=float, metavar="UM", help="step: the final position")
+    g.add_argument("--frequency", type=positive_float, metavar="HZ")
+    g.add_argument("--phase", type=float, metavar="DEG")
+    g.add_argument("--band", type=band, metavar="LO:HI")
+    g.add_argument("--delay", type=float, metavar="S")
+    g.add_argument("--levels", type=int, metavar="N")
+    g.add_argument("--components", type=int, metavar="N")
+    for flag in ("rms", "periods", "sweep", "rise", "hold", "max_hold"):
+        p.set_defaults(**{flag: None})
+
+
+def reference_from(args):
+    from workbench.references import ReferenceSpec
+
+    if args.reference.startswith("file:"):
+        given = [f for f in ("amplitude", "offset", "frequency", "band", "levels")
+                 if getattr(args, f) is not None]
+        return ReferenceSpec.parse(args.reference, {f: getattr(args, f) for f in given})
+    shape = excitation_from(argparse.Namespace(**{**vars(args), "excitation": args.reference}))
+    params = {k: v for k, v in vars(shape).items() if v is not None}
+    return ReferenceSpec.parse(args.reference, params, args.target)
+
+
+def run(args) -> int:
+    from workbench.trials import run_controlled_trial
+
+    ws = workspace(args)
+    trial_seed = args.seed if args.seed is not None else secrets.randbelow(2**31)
+    bar = None
+
+    def on_progress(done, total):
+        nonlocal bar
+        if bar is None:
+            bar = progress(total, f"trial {args.controller}")
+        bar.update(done - bar.n)
+
+    try:
+        summary = run_controlled_trial(
+            plant=args.plant, plant_args=parse_assignments(args.plant_arg, option="--plant-arg"),
+            rate_hz=args.rate, controller=args.controller,
+            model=ws.input(args.model) if args.model else None,
+            options=parse_assignments(args.set, option="--set"), reference=reference_from(args),
+            duration_s=args.duration, settle_s=args.settle, seed=trial_seed,
+            out=ws.output(args.out), force=args.force, realtime=args.realtime,
+            divergence_um=args.divergence, on_progress=on_progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    report(summary, args.json)
+    return 0 if summary.status == "completed" else 3
+
+
+def report(summary, as_json: bool) -> None:
+    s = summary
+    if as_json:
+        print_json({**s.as_dict(), **s.metrics})
+        return
+    m = s.metrics
+    print(f"trial {s.controller['controller']} -> {s.path}  [{s.status}]"
+          + (f": {s.reason}" if s.reason else ""))
+    print(f"  tracking      {s.tracking_samples} samples at {s.rate_hz:g} Hz, "
+          f"{s.elapsed_s:.2f} s wall clock")
+    print(f"  measured      RMS {m['rmse']:.4g}  MAE {m['mae']:.4g}  MAX {m['max']:.4g} um  "
+          f"IAE {m['iae']:.4g} um·s  RRMSE {m['rrmse']:.3g} %")
+    if s.metrics_true:
+        t = s.metrics_true
+        print(f"  true          RMS {t['rmse']:.4g}  MAX {t['max']:.4g} um (simulator truth)")
+    if s.compute_us:
+        c = s.compute_us
+        print(f"  step time     p50 {c['p50']:.1f} us, p99 {c['p99']:.1f} us, max "
+              f"{c['max']:.1f} us" + (f"; {s.overruns} deadline overruns" if s.overruns else ""))
+    tuning = s.controller.get("tuning")
+    if tuning:
+        print(f"  PID tuned     kp {tuning['kp']:.4g} V/um, ki {tuning['ki']:.4g} V/(um·s), "
+              f"kd {tuning['kd']:.3g} V·s/um (IAE {tuning['iae']:.4g}, "
+              f"{tuning['evaluations']} runs)")
+    print(f"  inspect       workbench metrics {s.path}")

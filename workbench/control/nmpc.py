@@ -1,0 +1,112 @@
+"""NMPC solved by Levenberg–Marquardt (`001_…` §III, eq. 11–13, Algorithm 2).
+
+Each period: take in the measurement, predict N2 samples through the NARMAX model from the
+measured state (eq. 12), minimise J(U) = Σ_{N1..N2} e² + ρ Σ Δu² (eq. 11) over
+U = [Δu(k) … Δu(k+Nu−1)] with Algorithm 2 (true Hessian, Cholesky check with λ ← 4λ, gain
+ratio updates, at most ``max_iter`` iterations), apply u(k) = u(k−1) + Δu(k). The solution is
+shifted one period to warm-start the next step, and λ carries over.
+
+Units of the criterion — a decision the paper leaves open: e and Δu are taken in the model's
+normalised coordinates (e/y_std, Δu/u_std, the network's own inputs). A Δu penalty leaves a
+standing error while tracking a moving reference (which needs Δu ≠ 0), proportional to ρ and
+the reference's speed; the paper's ρ = 50 in these units costs tens of nm at 10 Hz on `p753`,
+so the default is ρ = 0.05 (``--set rho=50`` gives the paper's number). Nu, not given in the
+paper, defaults to N2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from workbench.control.base import Limits, internal
+from workbench.control.nmpc_kernels import pack, solve
+from workbench.control.predictor import NarmaxState
+from workbench.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class NmpcConfig:
+    n1: int = 1
+    n2: int = 7
+    nu: int = 7
+    rho: float = 0.05
+    max_iter: int = 5
+    eps: float = 1e-12
+    lam0: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if not (1 <= self.n1 <= self.n2 and 1 <= self.nu <= self.n2 <= 64):
+            raise ConfigError(f"NMPC needs 1 ≤ N1 ≤ N2 ≤ 64 and 1 ≤ Nu ≤ N2 (got N1={self.n1}, "
+                              f"N2={self.n2}, Nu={self.nu})")
+        if not (self.rho >= 0 and math.isfinite(self.rho)) or self.max_iter < 1:
+            raise ConfigError(f"NMPC needs ρ ≥ 0 and max_iter ≥ 1 (got {self.rho}, "
+                              f"{self.max_iter})")
+
+
+CHANNELS = (
+    internal("cost", "", "criterion J at the applied solution (eq. 11, normalised)"),
+    internal("iterations", "", "Levenberg–Marquardt iterations this step (Algorithm 2)"),
+    internal("damping", "", "λ after this step"),
+    internal("cholesky_failures", "", "factorisations that failed (λ ← 4λ)"),
+    internal("predicted", "um", "model's prediction ŷ(k) of the sample this command produces"),
+    internal("predicted_end", "um", "prediction at the horizon's end ŷ(k+N2−1)"),
+)
+
+
+class NmpcController:
+    name = "nmpc"
+    channels = CHANNELS
+
+    def __init__(self, model, limits: Limits, config: NmpcConfig = NmpcConfig()):
+        self.config = config
+        self.limits = limits
+        self.state = NarmaxState(model)
+        self.preview = config.n2
+        self.U = np.zeros(config.nu)
+        self.lam = config.lam0
+        self.yhat = np.zeros(config.n2)
+        self.out = np.zeros(5)
+        self.R = np.zeros(config.n2)
+        self.horizon = np.zeros(config.n2)  # last predicted horizon, physical units
+        self.internals = {c.name[4:]: 0.0 for c in CHANNELS}
+        st = self.state
+        self._ints, self._floats = pack(st, config.n1 - 1, config.max_iter, config.rho,
+                                        config.eps, 1e12)
+
+    def reset(self, *, measurement: float, command: float) -> None:
+        self.state.reset(measurement, command)
+        self.U[:] = 0.0
+        self.lam = self.config.lam0
+        self.u = command
+
+    def step(self, *, reference, measurement: float) -> float:
+        c, st = self.config, self.state
+        st.measured(measurement)
+        s = st.s
+        for j in range(c.n2):
+            self.R[j] = (reference[j] - s.y_mean) / s.y_std
+        self.out[2] = self.lam
+        solve(st.theta, st.Wh, st.ca, self._ints, self._floats, st.hist, st.z, st.upast, self.R,
+              self.U, self.yhat, self.out)
+        self.lam = float(self.out[2])
+        if not np.isfinite(self.U[0]):  # a failed solve holds the command and starts afresh
+            self.U[:] = 0.0
+            self.lam = c.lam0
+        u = self.limits.clamp(self.u + float(self.U[0]), self.u)
+        self.U[:-1] = self.U[1:]  # warm start: the rest of this plan, one period on
+        self.lam = min(max(self.lam, 1e-9), 1e6)
+        st.commanded(u)
+        self.u = u
+        o = self.out
+        self.horizon = st.denormalise(self.yhat)
+        self.internals.update(cost=float(o[0]), iterations=float(o[1]), damping=float(o[2]),
+                              cholesky_failures=float(o[3]), predicted=float(self.horizon[0]),
+                              predicted_end=float(self.horizon[-1]))
+        return u
+
+    def describe(self) -> dict:
+        return {"controller": self.name, "config": asdict(self.config),
+                "model": getattr(self.state.model, "artifact", {}).get("dataset", {}).get("id")}

@@ -1,0 +1,348 @@
+"""Numba kernels of the NMPC-LM controller (`001_…` §III): the NARMAX predictor over the
+horizon with its exact first and second derivatives in the decision variables, and
+Algorithm 2.
+
+Decision variables U = [Δu(k) … Δu(k+Nu−1)] (eq. 11); after the control horizon the command
+is held. The predictor (eq. 12) starts from the measured state — creep-free output lags
+``hist`` and creep states ``z``, both normalised — and runs the model's own recursion
+(`workbench.models.narmax_kernels.step`, the same function; the tests compare the two) over
+N2 samples. Forward-mode differentiation through that recursion gives dŷ/dU and d²ŷ/dU²,
+hence the true Hessian of eq. 13: H = 2 Σ (∇ŷ ∇ŷᵀ − e ∇²ŷ) + 2ρ I, which need not be
+positive definite — the reason Algorithm 2 tests a Cholesky factorisation and raises λ
+four-fold when it fails.
+
+The criterion is evaluated in the model's normalised coordinates (see `nmpc.py`):
+``J = Σ_{j=N1..N2} ((r − ŷ)/y_std)² + ρ Σ (Δu/u_std)²``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+PAPER, INCREMENT, HYSTERETIC = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _du_at(i, l, Nu):
+    """∂u(k+i)/∂Δu(k+l): future commands integrate U, held after the control horizon."""
+    return 1.0 if (i >= 0 and l <= i and l < Nu) else 0.0
+
+
+@numba.njit(cache=True)
+def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
+            hist0, z0, upast, U, N2, want, yhat, dY, d2Y, work):
+    """Predict ŷ(k … k+N2−1) (normalised) for the decision vector U.
+
+    ``Wh`` (H, na) = W1[:, :na] @ A: the hidden layer's weights on the creep-free output lags.
+    ``upast[m]`` = u(k−1−m). With ``want`` = 1 fill dY (N2, Nu), with ``want`` = 2 also
+    d2Y (N2, Nu, Nu). ``work`` comes from `workspace`. Causality keeps it cheap: ŷ(k+j)
+    depends on Δu(k+l) for l ≤ j only, and the curvature is symmetric.
+    """
+    Nu = U.size
+    nc = ca.size
+    pm = theta.size - nc
+    W2 = H * D + H
+    hist, z, dh, d2h, dz, d2z, dx, da, dn, d2n, uf = work
+    P = upast.size
+    for i in range(P):  # uf[P + i] = u(k+i)
+        uf[P - 1 - i] = upast[i]
+    v = upast[0]
+    for i in range(N2):
+        if i < Nu:
+            v += U[i]
+        uf[P + i] = v
+    for i in range(na):
+        hist[i] = hist0[i]
+    for q in range(nc):
+        z[q] = z0[q]
+    if want:
+        dh[:, :] = 0.0
+        dz[:, :] = 0.0
+        if want > 1:
+            d2h[:, :, :] = 0.0
+            d2z[:, :, :] = 0.0
+    x = np.empty(D - na)
+    for j in range(N2):
+        nl = min(j + 1, Nu)  # the decisions that can reach ŷ(k+j)
+        # exogenous columns: linear in U except |Δu| (derivative sign, curvature 0)
+        if want:
+            dx[:, :] = 0.0
+        if form == PAPER:
+            for m in range(nb + 1):
+                i = j - nk - m
+                x[m] = (uf[P + i] - u_mean) / u_std
+                if want:
+                    for l in range(nl):
+                        dx[m, l] = _du_at(i, l, Nu) / u_std
+        else:
+            i = j - nk
+            x[0] = (uf[P + i] - u_mean) / u_std
+            if want:
+                for l in range(nl):
+                    dx[0, l] = _du_at(i, l, Nu) / u_std
+            for m in range(nb):
+                i = j - nk - m
+                d = (uf[P + i] - uf[P + i - 1]) / du_std
+                x[1 + m] = d
+                if form == HYSTERETIC:
+                    x[1 + nb + m] = abs(d)
+                if want:
+                    sg = 1.0 if d >= 0.0 else -1.0
+                    for l in range(nl):
+                        g = (_du_at(i, l, Nu) - _du_at(i - 1, l, Nu)) / du_std
+                        dx[1 + m, l] = g
+                        if form == HYSTERETIC:
+                            dx[1 + nb + m, l] = sg * g
+        # the net with gradient and curvature, minus the same at the rest point (eq)
+        out = 0.0
+        if want:
+            dn[:] = 0.0
+            if want > 1:
+                d2n[:, :] = 0.0
+        for rest in range(2 if eq else 1):
+            sign = 1.0 if rest == 0 else -1.0
+            acc = theta[W2 + H]
+            for hj in range(H):
+                a = theta[H * D + hj]
+                if rest == 0:
+                    for q in range(na):
+                        a += Wh[hj, q] * hist[q]
+                    for m in range(D - na):
+                        a += theta[hj * D + na + m] * x[m]
+                else:  # the static columns only: y_nc(k−1) and u(k−nk)
+                    a += theta[hj * D] * hist[0] + theta[hj * D + na] * x[0]
+                t = 1.0 - 2.0 / (np.exp(2.0 * a) + 1.0)  # tanh, 4× faster than libm's
+                w = theta[W2 + hj]
+                acc += w * t
+                if want:
+                    t1 = sign * w * (1.0 - t * t)
+                    t2 = -2.0 * t * t1
+                    for l in range(nl):
+                        g = 0.0
+                        if rest == 0:
+                            for q in range(na):
+                                g += Wh[hj, q] * dh[q, l]
+                            for m in range(D - na):
+                                g += theta[hj * D + na + m] * dx[m, l]
+                        else:
+                            g = theta[hj * D] * dh[0, l] + theta[hj * D + na] * dx[0, l]
+                        da[l] = g
+                        dn[l] += t1 * g
+                    if want > 1:
+                        for l in range(nl):
+                            for m2 in range(l + 1):
+                                c2 = 0.0
+                                if rest == 0:
+                                    for q in range(na):
+                                        c2 += Wh[hj, q] * d2h[q, l, m2]
+                                else:
+                                    c2 = theta[hj * D] * d2h[0, l, m2]
+                                d2n[l, m2] += t2 * da[l] * da[m2] + t1 * c2
+            out += sign * acc
+        ync = oscale * out + (skip * hist[0] if na > 0 else 0.0)
+        y = ync
+        for q in range(nc):
+            z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
+            y += theta[pm + q] * z[q]
+        yhat[j] = y
+        if want:  # dn, d2n become the derivatives of y_nc(k+j); the creep stages filter them
+            for l in range(Nu):
+                g = 0.0
+                if l < nl:
+                    g = oscale * dn[l] + (skip * dh[0, l] if na > 0 else 0.0)
+                dn[l] = g
+                vv = g
+                for q in range(nc):
+                    dz[q, l] = ca[q] * dz[q, l] + (1.0 - ca[q]) * g
+                    vv += theta[pm + q] * dz[q, l]
+                dY[j, l] = vv
+            if want > 1:
+                for l in range(Nu):
+                    for m2 in range(l + 1):
+                        c2 = 0.0
+                        if l < nl:
+                            c2 = oscale * d2n[l, m2] + (skip * d2h[0, l, m2] if na > 0 else 0.0)
+                        d2n[l, m2] = c2
+                        vv = c2
+                        for q in range(nc):
+                            d2z[q, l, m2] = ca[q] * d2z[q, l, m2] + (1.0 - ca[q]) * c2
+                            vv += theta[pm + q] * d2z[q, l, m2]
+                        d2Y[j, l, m2] = vv
+                        d2Y[j, m2, l] = vv
+        for i in range(na - 1, 0, -1):
+            hist[i] = hist[i - 1]
+            if want:
+                for l in range(Nu):
+                    dh[i, l] = dh[i - 1, l]
+                    if want > 1:
+                        for m2 in range(l + 1):
+                            d2h[i, l, m2] = d2h[i - 1, l, m2]
+        if na > 0:
+            hist[0] = ync
+            if want:
+                for l in range(Nu):
+                    dh[0, l] = dn[l]
+                    if want > 1:
+                        for m2 in range(l + 1):
+                            d2h[0, l, m2] = d2n[l, m2]
+
+
+@numba.njit(cache=True)
+def workspace(na, nc, D, Nu, N2, P):
+    return (np.empty(na), np.empty(nc), np.zeros((na, Nu)), np.zeros((na, Nu, Nu)),
+            np.zeros((nc, Nu)), np.zeros((nc, Nu, Nu)), np.zeros((D - na, Nu)), np.empty(Nu),
+            np.empty(Nu), np.empty((Nu, Nu)), np.empty(P + N2))
+
+
+@numba.njit(cache=True)
+def _cholesky(M, L):
+    """L Lᵀ = M; False when M is not positive definite (Algorithm 2, step 2)."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            s = M[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return False
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    return True
+
+
+@numba.njit(cache=True)
+def _chol_solve(L, b, out):
+    n = b.size
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * out[k]
+        out[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * out[k]
+        out[i] = s / L[i, i]
+
+
+@numba.njit(cache=True)
+def _cost(R, yhat, U, n1, rho_n, u_std):
+    J = 0.0
+    for j in range(n1, R.size):
+        e = R[j] - yhat[j]
+        J += e * e
+    for l in range(U.size):
+        v = U[l] / u_std
+        J += rho_n * v * v
+    return J
+
+
+def pack(state, n1: int, max_iter: int, rho: float, eps: float, lam_max: float):
+    """The scalar arguments of `solve` as two arrays (numba dispatch is per argument)."""
+    s = state.s
+    ints = np.array([state.H, state.D, state.na, int(state.eq), state.form, state.nk, state.nb,
+                     n1, max_iter], dtype=np.int64)
+    floats = np.array([state.skip, state.oscale, s.u_mean, s.u_std, s.du_std, rho, eps,
+                       lam_max], dtype=np.float64)
+    return ints, floats
+
+
+@numba.njit(cache=True)
+def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
+    """Algorithm 2 of `001_…`: Levenberg–Marquardt on J(U) with the true Hessian.
+
+    ``R`` (N2,) normalised reference; predictions before index n1 (= N1 − 1) are not
+    penalised. ``U`` (Nu,) is the warm start and is overwritten with the solution; ``yhat``
+    receives the prediction at it. ``out`` = [J, iterations, λ, Cholesky failures, accepted
+    steps]; λ is read from ``out[2]`` on entry (it carries over between control steps).
+    """
+    H, D, na, eq, form, nk, nb, n1, max_iter = ints
+    skip, oscale, u_mean, u_std, du_std, rho, eps, lam_max = floats
+    eq = eq != 0
+    lam = out[2]
+    N2, Nu = R.size, U.size
+    dY = np.empty((N2, Nu))
+    d2Y = np.empty((N2, Nu, Nu))
+    Hm = np.empty((Nu, Nu))
+    G = np.empty(Nu)
+    L = np.zeros((Nu, Nu))
+    M = np.empty((Nu, Nu))
+    mu = np.empty(Nu)
+    Ut = np.empty(Nu)
+    yt = np.empty(N2)
+    scale = u_std * u_std
+    work = workspace(na, ca.size, D, Nu, N2, upast.size)
+    predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
+            hist0, z0, upast, U, N2, 2, yhat, dY, d2Y, work)
+    J = _cost(R, yhat, U, n1, rho, u_std)
+    fails = 0
+    accepted = 0
+    it = 0
+    need = True
+    while it < max_iter:
+        if need:  # gradient and true Hessian at U (eq. 13)
+            for l in range(Nu):
+                G[l] = 2.0 * rho * U[l] / scale
+                for m in range(Nu):
+                    Hm[l, m] = 2.0 * rho / scale if l == m else 0.0
+            for j in range(n1, N2):
+                e = R[j] - yhat[j]
+                for l in range(Nu):
+                    G[l] -= 2.0 * e * dY[j, l]
+                    for m in range(Nu):
+                        Hm[l, m] += 2.0 * (dY[j, l] * dY[j, m] - e * d2Y[j, l, m])
+            need = False
+        while True:  # step 2: Cholesky of H + λI, λ ← 4λ until it succeeds
+            for l in range(Nu):
+                for m in range(Nu):
+                    M[l, m] = Hm[l, m] + (lam if l == m else 0.0)
+            if _cholesky(M, L):
+                break
+            fails += 1
+            lam *= 4.0
+            if lam > lam_max:
+                break
+        if lam > lam_max:
+            break
+        for l in range(Nu):
+            Ut[l] = -G[l]
+        _chol_solve(L, Ut, mu)  # step 3
+        for l in range(Nu):
+            Ut[l] = U[l] + mu[l]
+        predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
+            hist0, z0, upast, Ut, N2, 0, yt, dY, d2Y, work)
+        Jt = _cost(R, yt, Ut, n1, rho, u_std)  # step 4: gain ratio
+        mm, mg = 0.0, 0.0
+        for l in range(Nu):
+            mm += mu[l] * mu[l]
+            mg += mu[l] * G[l]
+        den = lam * mm - mg
+        ratio = 2.0 * (J - Jt) / den if den > 0.0 else -1.0
+        if ratio < 0.25:  # steps 5–6
+            lam *= 2.0
+        elif ratio > 0.75:
+            lam *= 0.5
+        it += 1
+        change = abs(J - Jt)
+        if Jt < J:  # step 7
+            for l in range(Nu):
+                U[l] = Ut[l]
+            accepted += 1
+            J = Jt
+            if change >= eps and it < max_iter:
+                predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
+            hist0, z0, upast, U, N2, 2, yhat, dY, d2Y, work)
+                need = True
+            else:
+                for j in range(N2):
+                    yhat[j] = yt[j]
+        if change < eps:  # step 8
+            break
+    out[0] = J
+    out[1] = it
+    out[2] = lam
+    out[3] = fails
+    out[4] = accepted

@@ -1,0 +1,90 @@
+"""PID/PI with output limits, anti-windup and a filtered derivative — the baseline.
+
+Discrete, positional form at the control period Ts, error e(k) = r(k) − y(k−1):
+
+    u(k) = u0 + kp e(k) + I(k) + D(k)
+    I(k+1) = I(k) + ki Ts e(k) + (Ts / Tt)(u_sat(k) − u(k))      (back-calculation)
+
+and no integration while saturated with the error pushing further into the limit
+(conditional integration): back-calculation alone lets the integral run to ki·e·Tt beyond
+the limit under a large error.
+    D(k) = a D(k−1) − kd (1 − a)(y(k−1) − y(k−2)) / Ts,  a = Tf / (Tf + Ts)
+
+The derivative acts on the measurement (no kick on reference steps) through a first-order
+filter of time constant Tf = kd / (kp N). The anti-windup tracking time Tt defaults to Ts·10.
+``autotune`` (`workbench.control.tuning`) picks kp, ki, kd by minimising the IAE.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from workbench.control.base import Limits, internal
+from workbench.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class PidConfig:
+    kp: float = 0.0  # V per um
+    ki: float = 0.0  # V per um·s
+    kd: float = 0.0  # V·s per um
+    n: float = 10.0  # derivative filter: Tf = kd / (kp N)
+    tracking_periods: float = 10.0  # anti-windup Tt in control periods
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"PID gain {name} must be a finite number ≥ 0, got {v}")
+        if not self.n > 0 or not self.tracking_periods > 0:
+            raise ConfigError("PID needs a derivative filter N > 0 and a tracking time > 0")
+
+
+CHANNELS = (
+    internal("error", "um", "r(k) − y(k−1)"),
+    internal("integral", "V", "integral state after anti-windup"),
+    internal("derivative", "V", "filtered derivative term"),
+    internal("saturated", "", "1 when the output hit a limit"),
+)
+
+
+class PidController:
+    name = "pid"
+    channels = CHANNELS
+    preview = 1
+
+    def __init__(self, config: PidConfig, limits: Limits, rate_hz: float):
+        self.config, self.limits = config, limits
+        self.ts = 1.0 / rate_hz
+        c = config
+        tf = c.kd / (c.kp * c.n) if c.kd > 0 and c.kp > 0 else 0.0
+        self.a = tf / (tf + self.ts)
+        self.kt = 1.0 / c.tracking_periods
+        self.internals = {ch.name[4:]: 0.0 for ch in CHANNELS}
+
+    def reset(self, *, measurement: float, command: float) -> None:
+        self.u0 = command  # bumpless: start from the rest command
+        self.i = 0.0
+        self.d = 0.0
+        self.y_prev = measurement
+        self.u = command
+
+    def step(self, *, reference, measurement: float) -> float:
+        c = self.config
+        e = float(reference[0]) - measurement
+        dy = (measurement - self.y_prev) / self.ts
+        self.y_prev = measurement
+        self.d = self.a * self.d - c.kd * (1.0 - self.a) * dy
+        raw = self.u0 + c.kp * e + self.i + self.d
+        u = self.limits.clamp(raw, self.u)
+        pushing = (u != raw) and ((raw > u) == (e > 0))
+        self.i += (0.0 if pushing else c.ki * self.ts * e) + self.kt * (u - raw)
+        self.u = u
+        it = self.internals
+        it["error"], it["integral"], it["derivative"] = e, self.i, self.d
+        it["saturated"] = 1.0 if u != raw else 0.0
+        return u
+
+    def describe(self) -> dict:
+        return {"controller": self.name, "config": asdict(self.config)}

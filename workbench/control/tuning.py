@@ -1,0 +1,99 @@
+"""Automatic PID tuning by minimising the IAE in closed loop, the way `003_…` tuned its PI.
+
+The tuner runs the closed loop (`workbench.trials.closed_loop`, the very loop of a trial) on
+a twin of the plant — a simulator with another noise seed, or an identified model — over the
+reference to be tracked, and minimises IAE = Σ|e|Δt over log-gains with Nelder–Mead from
+a start derived from the plant's static gain (a slow integral loop). An unstable candidate
+ends early through the divergence detector and scores the IAE of a stalled loop, so the
+search stays in the stable region. Every table's PID baseline is tuned this way, per
+reference, so the comparison is against a well-tuned PID rather than a strawman.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from workbench.control.base import Limits
+from workbench.control.pid import PidConfig, PidController
+
+TUNE_S = 0.3  # tracking time per evaluation (at most; the reference's own length if shorter)
+
+
+@dataclass
+class TuningReport:
+    config: PidConfig
+    iae: float
+    evaluations: int
+    static_gain_um_per_v: float
+
+    def as_dict(self) -> dict:
+        return {"kp": self.config.kp, "ki": self.config.ki, "kd": self.config.kd,
+                "iae": self.iae, "evaluations": self.evaluations,
+                "static_gain_um_per_v": self.static_gain_um_per_v}
+
+
+def static_gain(plant, seed: int | None) -> float:
+    """µm per V from a slow ramp over the middle of the command range (hysteresis averaged)."""
+    info = plant.info
+    rest = plant.reset(seed)
+    lo, hi = info.command_min_v, info.command_max_v
+    mid, half = (lo + hi) / 2, (hi - lo) / 4
+    n = max(10, round(0.05 * info.rate_hz))
+    up = rest.command_v + (mid + half - rest.command_v) * np.linspace(0, 1, n)
+    block = plant.simulate(up)
+    y = block["displacement"]
+    du = float(up[-1] - up[n // 2])
+    g = float(y[-1] - y[n // 2]) / du if du else 0.0
+    return g if math.isfinite(g) and abs(g) > 1e-12 else 1.0
+
+
+def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed: int | None,
+                 settle_n: int = 0, derivative: bool = True, max_evals: int = 120,
+                 progress: Callable[[int, float], None] | None = None) -> TuningReport:
+    """Tune kp, ki (and kd) on ``make_twin()`` plants for ``reference`` (control-rate samples;
+    the first ``settle_n`` are the settling phase, not scored)."""
+    from workbench.trials import Divergence, closed_loop
+
+    twin = make_twin()
+    info = twin.info
+    gain = static_gain(twin, seed)
+    n_tune = min(reference.size, settle_n + max(1, round(TUNE_S * info.rate_hz)))
+    ref = reference[:n_tune]
+    limits = Limits.of(info)
+    divergence = Divergence.for_reference(ref, info.rate_hz)
+    stalled = float(np.sum(np.abs(ref[settle_n:] - ref[0])) / info.rate_hz) + 1e-12
+    # start: an integral loop of ~50 Hz bandwidth with a little proportional action
+    x0 = np.log10([0.1 / abs(gain), 2 * math.pi * 50 / abs(gain)] +
+                  ([1e-5 / abs(gain)] if derivative else []))
+    evals = 0
+    best = (math.inf, None)
+
+    def iae(x: np.ndarray) -> float:
+        nonlocal evals, best
+        evals += 1
+        gains = 10.0 ** np.clip(x, -12, 12)
+        config = PidConfig(kp=gains[0], ki=gains[1], kd=gains[2] if derivative else 0.0)
+        pid = PidController(config, limits, info.rate_hz)
+        result = closed_loop(twin, pid, ref, seed=seed, divergence=divergence)
+        cols = result.columns
+        if result.status != "completed":
+            return stalled * (2.0 + (n_tune - cols["t_ns"].size) / n_tune)
+        e = ref[settle_n:] - cols["displacement"][1 + settle_n:]
+        cost = float(np.sum(np.abs(e)) / info.rate_hz)
+        if cost < best[0]:
+            best = (cost, config)
+        if progress is not None:
+            progress(evals, best[0])
+        return cost
+
+    minimize(iae, x0, method="Nelder-Mead",
+             options={"maxfev": max_evals, "xatol": 0.01, "fatol": 1e-9, "initial_simplex":
+                      x0 + np.vstack([np.zeros(x0.size), 0.7 * np.eye(x0.size)])})
+    if best[1] is None:
+        best = (math.inf, PidConfig(kp=10 ** x0[0], ki=10 ** x0[1]))
+    return TuningReport(best[1], best[0], evals, gain)

@@ -1,0 +1,356 @@
+"""Closed-loop trials: a controller drives a plant at a fixed rate; every trial is a session log.
+
+The loop is the same for a live trial, offline replay and the PID tuner (`closed_loop`). Each
+period k: the controller gets the reference preview r(k…) and the latest measurement y(k−1)
+and returns u(k); a safety clamp (the plant's range and slew limit, finite values only) is
+applied independently of the controller; the plant holds u(k) for one period and returns
+y(k). A trial log starts with the plant at rest, then a settling phase in which the reference
+ramps smoothly from the rest position to its first value, then the tracking phase that the
+metrics score.
+
+Nothing is lost on a bad ending: Ctrl-C, SIGTERM, a controller exception or the divergence
+detector (the tracking error beyond a bound for a sustained time, or a non-finite value)
+ramp the command to the plant's rest value within its slew limit, log that ramp, and finish
+the log with the status (``interrupted``, ``failed``, ``diverged``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.control.base import Controller, Limits
+from workbench.errors import ConfigError
+from workbench.logs import SessionWriter, prepare_output
+from workbench.metrics import tracking
+from workbench.pacing import LoopTimer
+from workbench.plants import make_plant
+from workbench.provenance import stamp
+from workbench.signals import COMMAND, DISPLACEMENT, REFERENCE, SAMPLE_TOPIC, T_NS, Channel, Role
+
+BLOCK_S = 0.1
+RAMP_S = 0.05  # settling: raised-cosine ramp of the reference to its first value
+SAFE_RAMP_S = 0.01  # a safe stop brings the command to rest over at least this long
+COMPUTE = Channel("ctl.compute_us", "us", Role.STATE, "wall-clock time of the controller's step")
+
+
+class Diverged(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """Stop when |r − y| > ``bound`` for ``samples`` periods in a row, or on NaN/inf."""
+
+    bound: float
+    samples: int
+
+    @classmethod
+    def for_reference(cls, ref: np.ndarray, rate_hz: float, bound: float | None = None
+                      ) -> Divergence:
+        span = float(np.ptp(ref)) if ref.size else 0.0
+        return cls(bound if bound is not None else span + 1.0, max(1, round(0.005 * rate_hz)))
+
+
+@dataclass
+class LoopResult:
+    columns: dict[str, np.ndarray]
+    status: str = "completed"
+    reason: str = ""
+    overruns: int = 0
+
+
+def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: int | None,
+                divergence: Divergence | None = None, on_block: Callable | None = None,
+                realtime: bool = False, keep: bool = True) -> LoopResult:
+    """Run ``controller`` on ``plant`` for every value of ``reference`` (r(1), r(2), …).
+
+    Returns the columns of every sample including the rest sample at t = 0 (whose reference
+    is the rest measurement). ``on_block(columns_of_block)`` is called per block (logging,
+    progress); with ``keep`` False the columns are not accumulated (long logged trials).
+    """
+    info = plant.info
+    limits = Limits.of(info)
+    n = reference.size
+    preview = max(1, int(controller.preview))
+    padded = np.concatenate([reference, np.full(preview, reference[-1] if n else 0.0)])
+    names = [c.name for c in info.all_channels()] + [REFERENCE.name] + \
+        [c.name for c in controller.channels] + [COMPUTE.name]
+    keys = [c.name[4:] for c in controller.channels]
+    block_n = max(1, round((0.01 if realtime else BLOCK_S) * info.rate_hz))
+    blocks: list[dict[str, np.ndarray]] = []
+    rest = plant.reset(seed)
+    controller.reset(measurement=rest.displacement_um, command=rest.command_v)
+    row0 = _row(names, rest, rest.displacement_um, controller.internals, keys, 0.0)
+    buf: dict[str, list] = {k: [v] for k, v in row0.items()}
+    y, u_prev = rest.displacement_um, rest.command_v
+    timer = LoopTimer(info.period_ns) if realtime else None
+    result = LoopResult({})
+    above = 0
+
+    def flush():
+        nonlocal buf
+        if not buf[names[0]]:
+            return
+        block = {k: np.asarray(v, dtype=np.int64 if k == T_NS.name else np.float64)
+                 for k, v in buf.items()}
+        if on_block is not None:
+            on_block(block)
+        if keep:
+            blocks.append(block)
+        buf = {k: [] for k in names}
+
+    k = 0
+    try:
+        for k in range(n):
+            t0 = time.perf_counter()
+            u = controller.step(reference=padded[k:k + preview], measurement=y)
+            dt_us = (time.perf_counter() - t0) * 1e6
+            if not math.isfinite(u):
+                raise Diverged(f"the controller returned {u} at sample {k + 1}")
+            u = limits.clamp(u, u_prev)
+            s = plant.step(u)
+            y, u_prev = s.displacement_um, s.command_v
+            row = _row(names, s, reference[k], controller.internals, keys, dt_us)
+            for key, v in row.items():
+                buf[key].append(v)
+            if divergence is not None:
+                e = abs(reference[k] - y)
+                above = above + 1 if not e <= divergence.bound else 0
+                if above >= divergence.samples:
+                    raise Diverged(f"|r − y| stayed above {divergence.bound:.4g} um for "
+                                   f"{divergence.samples} samples (at t = {s.t_ns / 1e9:.4f} s)")
+            if len(buf[names[0]]) >= block_n:
+                flush()
+            if timer is not None and timer.wait():
+                result.overruns += 1
+    except Diverged as exc:
+        result.status, result.reason = "diverged", str(exc)
+        _safe_stop(plant, info, limits, u_prev, buf, names, keys, controller)
+    except KeyboardInterrupt:
+        result.status, result.reason = "interrupted", "Ctrl-C or SIGTERM"
+        _safe_stop(plant, info, limits, u_prev, buf, names, keys, controller)
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        result.status, result.reason = "failed", f"{type(exc).__name__}: {first}"
+        _safe_stop(plant, info, limits, u_prev, buf, names, keys, controller)
+    flush()
+    if keep and blocks:
+        result.columns = {key: np.concatenate([b[key] for b in blocks]) for key in names}
+    return result
+
+
+def _row(names, sample, reference, internals, keys, dt_us) -> dict[str, float]:
+    row = {T_NS.name: sample.t_ns, COMMAND.name: sample.command_v,
+           DISPLACEMENT.name: sample.displacement_um, **sample.states,
+           REFERENCE.name: float(reference), COMPUTE.name: dt_us}
+    for key in keys:
+        row[f"ctl.{key}"] = internals.get(key, 0.0)
+    return {name: row.get(name, 0.0) for name in names}
+
+
+def _safe_stop(plant, info, limits, u, buf, names, keys, controller) -> None:
+    """Bring the command to the rest value within the slew limit, logging every sample."""
+    n = max(round(SAFE_RAMP_S * info.rate_hz), 1)
+    target = info.rest_v
+    for i in range(1, n + 1):
+        want = u + (target - u) * (1 - math.cos(math.pi * i / n)) / 2
+        step = plant.step(limits.clamp(want, buf[COMMAND.name][-1] if buf[COMMAND.name] else u))
+        row = _row(names, step, math.nan, controller.internals, keys, 0.0)
+        for key, v in row.items():
+            buf[key].append(v)
+    while abs(buf[COMMAND.name][-1] - target) > 1e-9:  # slew-limited: keep going
+        step = plant.step(limits.clamp(target, buf[COMMAND.name][-1]))
+        row = _row(names, step, math.nan, controller.internals, keys, 0.0)
+        for key, v in row.items():
+            buf[key].append(v)
+
+
+def settling(rest_y: float, first: float, settle_s: float, rate_hz: float) -> np.ndarray:
+    """The settling phase's reference: a raised-cosine ramp from rest, then a hold."""
+    total = round(settle_s * rate_hz)
+    ramp_n = min(round(RAMP_S * rate_hz), total)
+    ramp = rest_y + (first - rest_y) * (1 - np.cos(np.pi * np.arange(1, ramp_n + 1)
+                                                   / max(ramp_n, 1))) / 2
+    return np.concatenate([ramp, np.full(total - ramp_n, first)])
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    plant: str
+    out: Path
+    duration_s: float
+    reference: Any  # ReferenceSpec
+    controller: str
+    rate_hz: float | None = None
+    plant_args: dict[str, Any] = field(default_factory=dict)
+    seed: int | None = None
+    settle_s: float = 0.2
+    realtime: bool = False
+    force: bool = False
+    divergence_um: float | None = None
+
+
+@dataclass
+class TrialSummary:
+    path: Path
+    status: str
+    reason: str
+    metrics: dict[str, float]
+    metrics_true: dict[str, float] | None
+    samples: int
+    tracking_samples: int
+    rate_hz: float
+    elapsed_s: float
+    overruns: int
+    compute_us: dict[str, float]
+    controller: dict[str, Any]
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["path"] = str(self.path)
+        return d
+
+
+def phases(rate_hz: float, period_ns: int, n_settle: int, n_track: int) -> dict[str, list[int]]:
+    return {"rest": [0, 0], "settle": [period_ns, n_settle * period_ns] if n_settle else [],
+            "tracking": [(n_settle + 1) * period_ns, (n_settle + n_track) * period_ns]}
+
+
+def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
+              on_progress: Callable[[int, int], None] | None = None,
+              session_extra: dict | None = None) -> TrialSummary:
+    """Run one logged trial. ``make_controller(plant, reference)`` builds the controller
+    (it may tune itself on the full reference first)."""
+    from workbench.references import render
+
+    if not (math.isfinite(config.settle_s) and config.settle_s >= 0):
+        raise ConfigError(f"--settle must be ≥ 0 s, got {config.settle_s}")
+    plant = make_plant(config.plant, args=config.plant_args, rate_hz=config.rate_hz)
+    try:
+        info = plant.info
+        prepare_output(config.out, force=config.force)
+        rest = plant.reset(config.seed)
+        track = render(config.reference, rate_hz=info.rate_hz, duration_s=config.duration_s,
+                       seed=config.seed, start=rest.displacement_um, reachable=reachable)
+        settle = settling(rest.displacement_um, float(track[0]), config.settle_s, info.rate_hz)
+        reference = np.concatenate([settle, track])
+        controller = make_controller(plant, reference)
+        divergence = Divergence.for_reference(reference, info.rate_hz, config.divergence_um)
+        channels = (*info.all_channels(), REFERENCE, *controller.channels, COMPUTE)
+        session = trial_session(config, info, controller, settle.size, track.size,
+                                session_extra or {})
+        started = time.perf_counter()
+        total = reference.size + 1
+        with SessionWriter(config.out, session=session, force=config.force,
+                           streams={SAMPLE_TOPIC: channels}) as log:
+            log.attach("config.json", json.dumps(session, indent=1, default=str).encode(),
+                       "application/json")
+            done = 0
+
+            def on_block(block):
+                nonlocal done
+                log.write(SAMPLE_TOPIC, block)
+                done += block[T_NS.name].size
+                if on_progress is not None:
+                    on_progress(min(done, total), total)
+
+            result = closed_loop(plant, controller, reference, seed=config.seed,
+                                 divergence=divergence, on_block=on_block,
+                                 realtime=config.realtime)
+            summary = summarise(config.out, result, settle.size, track.size, info.rate_hz,
+                                time.perf_counter() - started, controller)
+            log.close(result.status, **{k: v for k, v in summary.as_dict().items()
+                                        if k not in ("path", "status")})
+        if result.status == "interrupted":
+            raise KeyboardInterrupt
+        return summary
+    finally:
+        plant.close()
+
+
+def summarise(path, result: LoopResult, n_settle: int, n_track: int, rate_hz: float,
+              elapsed: float, controller) -> TrialSummary:
+    cols = result.columns
+    sel = slice(1 + n_settle, 1 + n_settle + n_track)
+    ref = cols[REFERENCE.name][sel]
+    got = np.isfinite(ref)
+    ref = ref[got]
+    metrics = tracking(ref, cols[DISPLACEMENT.name][sel][got], rate_hz)
+    true = cols.get("true_displacement")
+    metrics_true = tracking(ref, true[sel][got], rate_hz) if true is not None else None
+    comp = cols["ctl.compute_us"][sel][got]
+    compute = ({"p50": float(np.percentile(comp, 50)), "p99": float(np.percentile(comp, 99)),
+                "max": float(comp.max())} if comp.size else {})
+    return TrialSummary(path=Path(path), status=result.status, reason=result.reason,
+                        metrics=metrics, metrics_true=metrics_true,
+                        samples=int(cols[T_NS.name].size), tracking_samples=int(ref.size),
+                        rate_hz=rate_hz, elapsed_s=elapsed, overruns=result.overruns,
+                        compute_us=compute, controller=controller.describe())
+
+
+def trial_session(config: TrialConfig, info, controller, n_settle: int, n_track: int,
+                  extra: dict) -> dict:
+    return {
+        "kind": "trial",
+        "plant": {"spec": config.plant, "kind": info.kind, "name": info.name,
+                  "simulated": info.simulated, "args": config.plant_args,
+                  "command_range_v": [info.command_min_v, info.command_max_v],
+                  "slew_v_per_s": info.slew_v_per_s if math.isfinite(info.slew_v_per_s) else None,
+                  "rest_v": info.rest_v, "parameters": info.parameters},
+        "reference": config.reference.describe(),
+        "controller": controller.describe(),
+        "seed": config.seed, "rate_hz": info.rate_hz, "duration_s": config.duration_s,
+        "settle_s": config.settle_s, "realtime": config.realtime,
+        "phases_ns": phases(info.rate_hz, info.period_ns, n_settle, n_track),
+        **extra, **stamp(),
+    }
+
+
+def run_controlled_trial(*, plant: str, controller: str, reference, duration_s: float,
+                         out: Path, plant_args: dict | None = None, rate_hz: float | None = None,
+                         model: Path | None = None, options: dict | None = None,
+                         settle_s: float = 0.2, seed: int | None = None, force: bool = False,
+                         realtime: bool = False, divergence_um: float | None = None,
+                         on_progress: Callable | None = None) -> TrialSummary:
+    """The ``workbench trial`` stage: load the model, build (and tune) the controller, run."""
+    from workbench.control import make_controller
+    from workbench.excitation import Range
+    from workbench.models.artifacts import load
+
+    loaded = load(model) if model is not None else None
+    reachable = None
+    if loaded is not None:
+        lo_hi = loaded.artifact["dataset"].get("ranges", {}).get("displacement")
+        if lo_hi:
+            reachable = Range(*lo_hi)
+    config = TrialConfig(plant=plant, out=out, duration_s=duration_s, reference=reference,
+                         controller=controller, rate_hz=rate_hz, plant_args=plant_args or {},
+                         seed=seed, settle_s=settle_s, realtime=realtime, force=force,
+                         divergence_um=divergence_um)
+    setup: dict = {}
+
+    def build(plant_obj, ref):
+        def twin():
+            return make_plant(plant, args=plant_args, rate_hz=rate_hz)
+        ctl, record = make_controller(controller, plant=plant_obj, reference=ref,
+                                      settle_n=round(settle_s * plant_obj.info.rate_hz),
+                                      model=loaded, options=options, twin=twin,
+                                      tune_seed=None if seed is None else seed + 1)
+        setup.update(record)
+        return ctl
+
+    extra = {"model": None if loaded is None else {"path": str(model),
+                                                   "family": loaded.family,
+                                                   "dataset": loaded.artifact["dataset"]["id"]}}
+    summary = run_trial(config, build, reachable=reachable, on_progress=on_progress,
+                        session_extra={**extra, "setup": setup})
+    summary.controller = {**summary.controller, "tuning": setup.get("tuning")}
+    return summary
