@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+import bench_control  # noqa: E402
 import bench_datasets  # noqa: E402
 import bench_identification  # noqa: E402
 import bench_logs  # noqa: E402
@@ -25,7 +26,7 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="skip the 1-hour memory run")
     args = parser.parse_args()
     suites = [bench_simulation, bench_logs, bench_datasets]
-    suites += [] if args.quick else [bench_memory, bench_identification]
+    suites += [] if args.quick else [bench_memory, bench_identification, bench_control]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}")
     print(f"{'benchmark':<38} {'value':>14}  {'budget':<13} {'ratio':>8}  baseline")
