@@ -17,10 +17,10 @@ from workbench.models.narmax import NarmaxConfig
 from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 
 
-def _model():
+def _model(hidden: int):
     train, val = _records(30_000, 1), _records(10_000, 2)
     fit = NarmaxFitConfig(windows=(200,), max_iter=20)
-    model, _ = fit_narmax(NarmaxConfig(), fit, train, val)
+    model, _ = fit_narmax(NarmaxConfig(hidden=hidden), fit, train, val)
     return model
 
 
@@ -82,10 +82,12 @@ def _torch_step(model, st, R, U0, rho, max_iter):
     return U
 
 
-def nmpc_step() -> list[dict]:
+def nmpc_step(hidden: int = 5) -> list[dict]:
+    """With the paper's q = 5 hidden neurons (`001_…` §II); the workbench's default model has
+    10, which costs about 1.6× per step."""
     from workbench.plants import make_plant
 
-    model = _model()
+    model = _model(hidden)
     plant = make_plant("p753")
     limits = Limits.of(plant.info)
     ctl = NmpcController(model, limits, NmpcConfig(rho=50.0))
@@ -116,7 +118,7 @@ def nmpc_step() -> list[dict]:
         pid.step(reference=ref[k % 5000:k % 5000 + 1], measurement=0.0)
     pid_us = (time.perf_counter() - t0) / 100_000 * 1e6
     return [
-        {"name": "NMPC-LM step p99 (N2=7, rho=50, <=5 it)", "value": p99, "unit": "us",
+        {"name": f"NMPC-LM step p99 (q={hidden}, N2=7, rho=50)", "value": p99, "unit": "us",
          "budget": "<= 50 us", "ok": p99 <= 50, "ratio": torch_us / p99,
          "baseline": f"p50 {p50:.1f} us; torch autograd step {torch_us / 1e3:.1f} ms"},
         {"name": "PID step", "value": pid_us, "unit": "us", "budget": "<= 2 us",

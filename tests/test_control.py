@@ -175,3 +175,34 @@ def test_a_model_from_another_rate_is_refused(ws):
                   "runs/x.mcap", "--workspace", ws, check=False)
     assert out.returncode == 2 and "identified at 10000 Hz" in out.stderr
     assert not (ws / "runs" / "x.mcap").exists()
+
+
+def test_replay_reproduces_a_trial_and_runs_against_the_model_twin(ws):
+    direct = json.loads(_trial(ws, "nmpc").stdout)
+    pid = json.loads(_trial(ws, "pid").stdout)
+    replayed = json.loads(run_cli("replay", "runs/pid.mcap", "--controller", "nmpc", "--model",
+                                  "models/m", "--out", "runs/replay.mcap", "--json",
+                                  "--workspace", ws, timeout=300).stdout)
+    # same reference, same seed, same plant: the replay is the NMPC trial, bit for bit
+    assert replayed["rmse"] == direct["rmse"] and replayed["samples"] == direct["samples"]
+    log = read_log(ws / "runs" / "replay.mcap")
+    assert log.session["replay_of"]["controller"] == "pid"
+    twin = json.loads(run_cli("replay", "runs/nmpc.mcap", "--controller", "pid", "--set",
+                              f"kp={pid['controller']['tuning']['kp']}", "--set",
+                              f"ki={pid['controller']['tuning']['ki']}", "--plant",
+                              "model:models/m", "--out", "runs/twin.mcap", "--json",
+                              "--workspace", ws, timeout=300).stdout)
+    assert twin["status"] == "completed" and twin["metrics_true"] is None
+    # the twin is the model, not the simulator: close to the simulated PID, not identical
+    assert twin["rmse"] != pid["rmse"] and twin["rmse"] < 5 * pid["rmse"]
+
+
+def test_compare_lays_out_a_table_iv(ws):
+    out = run_cli("compare", "--controllers", "pid,nmpc", "--plant", "p753", "--model",
+                  "models/m", "--references", "sine:20", "--duration", "0.1", "--seed", "1",
+                  "--markdown", "runs/table.md", "--workspace", ws, timeout=300)
+    table = (ws / "runs" / "table.md").read_text()
+    assert "| sine 20 Hz |" in table and "pid/nmpc" in table and table in out.stdout
+    assert (ws / "runs" / "compare" / "nmpc_sine20.mcap").exists()
+    bad = run_cli("metrics", "runs/id.mcap", "--workspace", ws, check=False)
+    assert bad.returncode == 2 and "not a trial log" in bad.stderr

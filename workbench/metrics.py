@@ -60,3 +60,55 @@ def tracking(reference: np.ndarray, measured: np.ndarray, rate_hz: float) -> dic
             "max": float(np.max(np.abs(e))), "iae": iae, "mean_iae": iae / e.size,
             "rrmse": 100.0 * float(np.sqrt(np.sum(e * e) / r2)) if r2 > 0 else float("nan"),
             "samples": int(e.size)}
+
+
+class TrackingAccumulator:
+    """`tracking` over a stream of blocks in constant memory (a trial of any length), plus
+    percentiles of the controller's step time from a log-spaced histogram (0.1 µs … 10 s)."""
+
+    EDGES = np.logspace(-1, 7, 801)
+
+    def __init__(self, rate_hz: float):
+        self.rate_hz = rate_hz
+        self.n = 0
+        self.abs = self.sq = self.r2 = 0.0
+        self.max = 0.0
+        self.true = None
+        self.hist = np.zeros(self.EDGES.size + 1, dtype=np.int64)
+
+    def add(self, reference, measured, true=None, compute_us=None) -> None:
+        r = np.asarray(reference, dtype=np.float64)
+        ok = np.isfinite(r)
+        r = r[ok]
+        if not r.size:
+            return
+        e = r - np.asarray(measured, dtype=np.float64)[ok]
+        self.n += e.size
+        self.abs += float(np.sum(np.abs(e)))
+        self.sq += float(np.sum(e * e))
+        self.r2 += float(np.sum(r * r))
+        self.max = max(self.max, float(np.max(np.abs(e))))
+        if true is not None:
+            if self.true is None:
+                self.true = TrackingAccumulator(self.rate_hz)
+            self.true.add(r, np.asarray(true)[ok])
+        if compute_us is not None:
+            idx = np.searchsorted(self.EDGES, np.asarray(compute_us)[ok])
+            self.hist += np.bincount(idx, minlength=self.hist.size)
+
+    def result(self) -> dict[str, float]:
+        if not self.n:
+            return tracking(np.empty(0), np.empty(0), self.rate_hz)
+        iae = self.abs / self.rate_hz
+        return {"mae": self.abs / self.n, "rmse": float(np.sqrt(self.sq / self.n)),
+                "max": self.max, "iae": iae, "mean_iae": iae / self.n,
+                "rrmse": 100.0 * float(np.sqrt(self.sq / self.r2)) if self.r2 > 0
+                else float("nan"), "samples": self.n}
+
+    def percentile(self, q: float) -> float:
+        """Upper edge of the histogram bin holding the q-th percentile [µs]."""
+        total = int(self.hist.sum())
+        if not total:
+            return float("nan")
+        i = int(np.searchsorted(np.cumsum(self.hist), q / 100 * total))
+        return float(self.EDGES[min(i, self.EDGES.size - 1)])

@@ -29,7 +29,7 @@ import numpy as np
 from workbench.control.base import Controller, Limits
 from workbench.errors import ConfigError
 from workbench.logs import SessionWriter, prepare_output
-from workbench.metrics import tracking
+from workbench.metrics import TrackingAccumulator
 from workbench.pacing import LoopTimer
 from workbench.plants import make_plant
 from workbench.provenance import stamp
@@ -226,21 +226,29 @@ def phases(rate_hz: float, period_ns: int, n_settle: int, n_track: int) -> dict[
 
 def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
               on_progress: Callable[[int, int], None] | None = None,
-              session_extra: dict | None = None) -> TrialSummary:
+              session_extra: dict | None = None, plant_factory: Callable | None = None,
+              replayed: tuple[np.ndarray, np.ndarray] | None = None) -> TrialSummary:
     """Run one logged trial. ``make_controller(plant, reference)`` builds the controller
-    (it may tune itself on the full reference first)."""
+    (it may tune itself on the full reference first). ``plant_factory()`` replaces the plant
+    spec (a digital twin); ``replayed`` = (settling, tracking) references taken from a log."""
     from workbench.references import render
 
     if not (math.isfinite(config.settle_s) and config.settle_s >= 0):
         raise ConfigError(f"--settle must be ≥ 0 s, got {config.settle_s}")
-    plant = make_plant(config.plant, args=config.plant_args, rate_hz=config.rate_hz)
+    plant = plant_factory() if plant_factory else make_plant(
+        config.plant, args=config.plant_args, rate_hz=config.rate_hz)
     try:
         info = plant.info
         prepare_output(config.out, force=config.force)
         rest = plant.reset(config.seed)
-        track = render(config.reference, rate_hz=info.rate_hz, duration_s=config.duration_s,
-                       seed=config.seed, start=rest.displacement_um, reachable=reachable)
-        settle = settling(rest.displacement_um, float(track[0]), config.settle_s, info.rate_hz)
+        if replayed is not None:
+            settle, track = replayed
+        else:
+            track = render(config.reference, rate_hz=info.rate_hz,
+                           duration_s=config.duration_s, seed=config.seed,
+                           start=rest.displacement_um, reachable=reachable)
+            settle = settling(rest.displacement_um, float(track[0]), config.settle_s,
+                              info.rate_hz)
         reference = np.concatenate([settle, track])
         controller = make_controller(plant, reference)
         divergence = Divergence.for_reference(reference, info.rate_hz, config.divergence_um)
@@ -254,18 +262,25 @@ def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
             log.attach("config.json", json.dumps(session, indent=1, default=str).encode(),
                        "application/json")
             done = 0
+            acc = TrackingAccumulator(info.rate_hz)
+            first, last = 1 + settle.size, 1 + settle.size + track.size
 
             def on_block(block):
                 nonlocal done
                 log.write(SAMPLE_TOPIC, block)
+                lo, hi = max(first - done, 0), min(last - done, block[T_NS.name].size)
+                if hi > lo:
+                    acc.add(block[REFERENCE.name][lo:hi], block[DISPLACEMENT.name][lo:hi],
+                            block["true_displacement"][lo:hi] if "true_displacement" in block
+                            else None, block[COMPUTE.name][lo:hi])
                 done += block[T_NS.name].size
                 if on_progress is not None:
                     on_progress(min(done, total), total)
 
             result = closed_loop(plant, controller, reference, seed=config.seed,
                                  divergence=divergence, on_block=on_block,
-                                 realtime=config.realtime)
-            summary = summarise(config.out, result, settle.size, track.size, info.rate_hz,
+                                 realtime=config.realtime, keep=False)
+            summary = summarise(config.out, result, acc, done, info.rate_hz,
                                 time.perf_counter() - started, controller)
             log.close(result.status, **{k: v for k, v in summary.as_dict().items()
                                         if k not in ("path", "status")})
@@ -276,24 +291,17 @@ def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
         plant.close()
 
 
-def summarise(path, result: LoopResult, n_settle: int, n_track: int, rate_hz: float,
-              elapsed: float, controller) -> TrialSummary:
-    cols = result.columns
-    sel = slice(1 + n_settle, 1 + n_settle + n_track)
-    ref = cols[REFERENCE.name][sel]
-    got = np.isfinite(ref)
-    ref = ref[got]
-    metrics = tracking(ref, cols[DISPLACEMENT.name][sel][got], rate_hz)
-    true = cols.get("true_displacement")
-    metrics_true = tracking(ref, true[sel][got], rate_hz) if true is not None else None
-    comp = cols["ctl.compute_us"][sel][got]
-    compute = ({"p50": float(np.percentile(comp, 50)), "p99": float(np.percentile(comp, 99)),
-                "max": float(comp.max())} if comp.size else {})
+def summarise(path, result: LoopResult, acc: TrackingAccumulator, samples: int,
+              rate_hz: float, elapsed: float, controller) -> TrialSummary:
+    metrics = acc.result()
+    compute = ({"p50": acc.percentile(50), "p99": acc.percentile(99),
+                "max": acc.percentile(100)} if metrics["samples"] else {})
     return TrialSummary(path=Path(path), status=result.status, reason=result.reason,
-                        metrics=metrics, metrics_true=metrics_true,
-                        samples=int(cols[T_NS.name].size), tracking_samples=int(ref.size),
-                        rate_hz=rate_hz, elapsed_s=elapsed, overruns=result.overruns,
-                        compute_us=compute, controller=controller.describe())
+                        metrics=metrics,
+                        metrics_true=acc.true.result() if acc.true is not None else None,
+                        samples=samples, tracking_samples=metrics["samples"], rate_hz=rate_hz,
+                        elapsed_s=elapsed, overruns=result.overruns, compute_us=compute,
+                        controller=controller.describe())
 
 
 def trial_session(config: TrialConfig, info, controller, n_settle: int, n_track: int,
@@ -305,7 +313,8 @@ def trial_session(config: TrialConfig, info, controller, n_settle: int, n_track:
                   "command_range_v": [info.command_min_v, info.command_max_v],
                   "slew_v_per_s": info.slew_v_per_s if math.isfinite(info.slew_v_per_s) else None,
                   "rest_v": info.rest_v, "parameters": info.parameters},
-        "reference": config.reference.describe(),
+        "reference": config.reference.describe() if hasattr(config.reference, "describe")
+        else config.reference,
         "controller": controller.describe(),
         "seed": config.seed, "rate_hz": info.rate_hz, "duration_s": config.duration_s,
         "settle_s": config.settle_s, "realtime": config.realtime,

@@ -12,11 +12,12 @@ import sys
 import warnings
 
 from workbench import __version__
-from workbench.cli import acquire, datasets, evaluate, imports, logs, metrics, plants, train, trial
+from workbench.cli import (acquire, compare, datasets, evaluate, imports, logs, metrics, plants,
+                           replay, train, trial)
 from workbench.cli.common import workspace_parent
 from workbench.errors import WorkbenchError
 
-VERBS = (acquire, imports, datasets, train, evaluate, trial, metrics, logs, plants)
+VERBS = (acquire, imports, datasets, train, evaluate, trial, replay, compare, metrics, logs, plants)
 
 
 def build_parser() -> argparse.ArgumentParser:

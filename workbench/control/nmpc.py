@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from workbench.control.base import Limits, internal
-from workbench.control.nmpc_kernels import pack, solve
+from workbench.control.nmpc_kernels import control_step, pack
 from workbench.control.predictor import NarmaxState
 from workbench.errors import ConfigError
 
@@ -70,11 +70,12 @@ class NmpcController:
         self.yhat = np.zeros(config.n2)
         self.out = np.zeros(5)
         self.R = np.zeros(config.n2)
-        self.horizon = np.zeros(config.n2)  # last predicted horizon, physical units
         self.internals = {c.name[4:]: 0.0 for c in CHANNELS}
         st = self.state
         self._ints, self._floats = pack(st, config.n1 - 1, config.max_iter, config.rho,
                                         config.eps, 1e12)
+        self._sf = np.array([st.s.y_mean, st.s.y_std, st.den, limits.lo, limits.hi,
+                             limits.slew_per_step], dtype=np.float64)
 
     def reset(self, *, measurement: float, command: float) -> None:
         self.state.reset(measurement, command)
@@ -83,29 +84,24 @@ class NmpcController:
         self.u = command
 
     def step(self, *, reference, measurement: float) -> float:
-        c, st = self.config, self.state
-        st.measured(measurement)
-        s = st.s
-        for j in range(c.n2):
-            self.R[j] = (reference[j] - s.y_mean) / s.y_std
-        self.out[2] = self.lam
-        solve(st.theta, st.Wh, st.ca, self._ints, self._floats, st.hist, st.z, st.upast, self.R,
-              self.U, self.yhat, self.out)
-        self.lam = float(self.out[2])
-        if not np.isfinite(self.U[0]):  # a failed solve holds the command and starts afresh
-            self.U[:] = 0.0
-            self.lam = c.lam0
-        u = self.limits.clamp(self.u + float(self.U[0]), self.u)
-        self.U[:-1] = self.U[1:]  # warm start: the rest of this plan, one period on
-        self.lam = min(max(self.lam, 1e-9), 1e6)
-        st.commanded(u)
+        st, o = self.state, self.out
+        o[2] = self.lam
+        u = control_step(st.theta, st.Wh, st.ca, st.creep, self._ints, self._floats, self._sf,
+                         st.hist, st.z, st.upast, reference, self.R, self.U, self.yhat, o,
+                         float(measurement), self.u)
+        self.lam = min(max(float(o[2]), 1e-9), 1e6)
         self.u = u
-        o = self.out
-        self.horizon = st.denormalise(self.yhat)
-        self.internals.update(cost=float(o[0]), iterations=float(o[1]), damping=float(o[2]),
-                              cholesky_failures=float(o[3]), predicted=float(self.horizon[0]),
-                              predicted_end=float(self.horizon[-1]))
+        s = st.s
+        self.internals.update(cost=o[0], iterations=o[1], damping=o[2],
+                              cholesky_failures=o[3],
+                              predicted=self.yhat[0] * s.y_std + s.y_mean,
+                              predicted_end=self.yhat[-1] * s.y_std + s.y_mean)
         return u
+
+    @property
+    def horizon(self) -> np.ndarray:
+        """The last predicted horizon ŷ(k … k+N2−1) [um]."""
+        return self.state.denormalise(self.yhat)
 
     def describe(self) -> dict:
         return {"controller": self.name, "config": asdict(self.config),

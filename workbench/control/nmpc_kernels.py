@@ -63,6 +63,7 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
             d2h[:, :, :] = 0.0
             d2z[:, :, :] = 0.0
     x = np.empty(D - na)
+    vq = np.zeros(max(na, 1))
     for j in range(N2):
         nl = min(j + 1, Nu)  # the decisions that can reach ŷ(k+j)
         # exogenous columns: linear in U except |Δu| (derivative sign, curvature 0)
@@ -118,27 +119,41 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
                 if want:
                     t1 = sign * w * (1.0 - t * t)
                     t2 = -2.0 * t * t1
+                    if rest == 0:
+                        w = Wh[hj, 0] if na > 0 else 0.0
+                        for l in range(nl):
+                            da[l] = w * dh[0, l] if na > 0 else 0.0
+                        for q in range(1, na):
+                            w = Wh[hj, q]
+                            for l in range(nl):
+                                da[l] += w * dh[q, l]
+                        for m in range(D - na):
+                            w = theta[hj * D + na + m]
+                            for l in range(nl):
+                                da[l] += w * dx[m, l]
+                    else:
+                        w, w2 = theta[hj * D], theta[hj * D + na]
+                        for l in range(nl):
+                            da[l] = w * dh[0, l] + w2 * dx[0, l]
                     for l in range(nl):
-                        g = 0.0
-                        if rest == 0:
-                            for q in range(na):
-                                g += Wh[hj, q] * dh[q, l]
-                            for m in range(D - na):
-                                g += theta[hj * D + na + m] * dx[m, l]
-                        else:
-                            g = theta[hj * D] * dh[0, l] + theta[hj * D + na] * dx[0, l]
-                        da[l] = g
-                        dn[l] += t1 * g
+                        dn[l] += t1 * da[l]
                     if want > 1:
                         for l in range(nl):
                             for m2 in range(l + 1):
-                                c2 = 0.0
-                                if rest == 0:
-                                    for q in range(na):
-                                        c2 += Wh[hj, q] * d2h[q, l, m2]
-                                else:
-                                    c2 = theta[hj * D] * d2h[0, l, m2]
-                                d2n[l, m2] += t2 * da[l] * da[m2] + t1 * c2
+                                d2n[l, m2] += t2 * da[l] * da[m2]
+                        # the curvature of the lags enters linearly: Σ_h t1_h W_hq, once
+                        if rest == 0:
+                            for q in range(na):
+                                vq[q] += t1 * Wh[hj, q]
+                        else:
+                            vq[0] += t1 * theta[hj * D]
+            if want > 1:
+                for q in range(na if rest == 0 else 1):
+                    v = vq[q]
+                    vq[q] = 0.0
+                    for l in range(nl):
+                        for m2 in range(l + 1):
+                            d2n[l, m2] += v * d2h[q, l, m2]
             out += sign * acc
         ync = oscale * out + (skip * hist[0] if na > 0 else 0.0)
         y = ync
@@ -266,6 +281,8 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
     N2, Nu = R.size, U.size
     dY = np.empty((N2, Nu))
     d2Y = np.empty((N2, Nu, Nu))
+    dYt = np.empty((N2, Nu))
+    d2Yt = np.empty((N2, Nu, Nu))
     Hm = np.empty((Nu, Nu))
     G = np.empty(Nu)
     L = np.zeros((Nu, Nu))
@@ -276,7 +293,7 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
     scale = u_std * u_std
     work = workspace(na, ca.size, D, Nu, N2, upast.size)
     predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
-            hist0, z0, upast, U, N2, 2, yhat, dY, d2Y, work)
+            hist0, z0, upast, U, N2, 2 if max_iter > 0 else 0, yhat, dY, d2Y, work)
     J = _cost(R, yhat, U, n1, rho, u_std)
     fails = 0
     accepted = 0
@@ -312,8 +329,11 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
         _chol_solve(L, Ut, mu)  # step 3
         for l in range(Nu):
             Ut[l] = U[l] + mu[l]
+        # the trial point, with derivatives when another iteration may follow: most trials
+        # are accepted, and then they need not be recomputed
+        more = 2 if it + 1 < max_iter else 0
         predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
-            hist0, z0, upast, Ut, N2, 0, yt, dY, d2Y, work)
+                hist0, z0, upast, Ut, N2, more, yt, dYt, d2Yt, work)
         Jt = _cost(R, yt, Ut, n1, rho, u_std)  # step 4: gain ratio
         mm, mg = 0.0, 0.0
         for l in range(Nu):
@@ -332,13 +352,12 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
                 U[l] = Ut[l]
             accepted += 1
             J = Jt
-            if change >= eps and it < max_iter:
-                predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
-            hist0, z0, upast, U, N2, 2, yhat, dY, d2Y, work)
+            for j in range(N2):
+                yhat[j] = yt[j]
+            if more:
+                dY, dYt = dYt, dY
+                d2Y, d2Yt = d2Yt, d2Y
                 need = True
-            else:
-                for j in range(N2):
-                    yhat[j] = yt[j]
         if change < eps:  # step 8
             break
     out[0] = J
@@ -346,3 +365,44 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
     out[2] = lam
     out[3] = fails
     out[4] = accepted
+
+
+@numba.njit(cache=True)
+def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, reference, R, U, yhat,
+                 out, measurement, u_prev):
+    """One NMPC period in one call: take in y(k−1) (creep inversion, as
+    `workbench.control.predictor.NarmaxState.measured`), solve, clamp u(k) to the command
+    range and slew limit, shift the plan and the command history. Returns u(k).
+    ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step]."""
+    y_mean, y_std, den, lo, hi, slew = sf[0], sf[1], sf[2], sf[3], sf[4], sf[5]
+    na, nc = hist.size, z.size
+    yn = (measurement - y_mean) / y_std
+    acc = yn
+    for q in range(nc):
+        acc -= creep[q] * ca[q] * z[q]
+    ync = acc / den
+    for q in range(nc):
+        z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
+    for i in range(na - 1, 0, -1):
+        hist[i] = hist[i - 1]
+    if na > 0:
+        hist[0] = ync
+    for j in range(R.size):
+        R[j] = (reference[j] - y_mean) / y_std
+    solve(theta, Wh, ca, ints, floats, hist, z, upast, R, U, yhat, out)
+    du = U[0]
+    if not np.isfinite(du):  # a failed solve holds the command and starts afresh
+        U[:] = 0.0
+        du = 0.0
+    u = u_prev + du
+    if u - u_prev > slew:
+        u = u_prev + slew
+    elif u_prev - u > slew:
+        u = u_prev - slew
+    u = min(hi, max(lo, u))
+    for l in range(U.size - 1):  # warm start: the rest of this plan, one period on
+        U[l] = U[l + 1]
+    for i in range(upast.size - 1, 0, -1):
+        upast[i] = upast[i - 1]
+    upast[0] = u
+    return u

@@ -1,0 +1,60 @@
+"""``workbench replay``: re-run a logged trial's reference through another controller.
+
+Against a simulator (the logged plant by default, with the logged seed) or against an
+identified model as digital twin (``--plant model:models/NAME``). The replay is itself a trial
+log; ``workbench metrics`` compares it with the original.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from workbench.cli.common import print_json, progress, workspace
+from workbench.cli.trial import add_controller_options, report
+from workbench.config import parse_assignments
+
+
+def add(sub, parents) -> None:
+    p = sub.add_parser("replay", help="re-run a trial log's reference through a controller",
+                       description=__doc__, parents=parents)
+    p.add_argument("log", type=Path, metavar="TRIAL.mcap")
+    add_controller_options(p)
+    p.add_argument("--plant", metavar="SPEC", help="a preset, py:MODULE:CLASS or "
+                   "model:models/NAME (default: the logged plant)")
+    p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
+    p.add_argument("--force", action="store_true")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from workbench.models.artifacts import load
+    from workbench.replay import run_replay
+
+    ws = workspace(args)
+    model_path = ws.input(args.model) if args.model else None
+    bar = None
+
+    def on_progress(done, total):
+        nonlocal bar
+        if bar is None:
+            bar = progress(total, f"replay {args.controller}")
+        bar.update(done - bar.n)
+
+    try:
+        summary = run_replay(
+            ws.input(args.log), controller=args.controller, out=ws.output(args.out),
+            plant=args.plant,
+            plant_args=parse_assignments(args.plant_arg, option="--plant-arg") or None,
+            model=load(model_path) if model_path else None, model_path=model_path,
+            options=parse_assignments(args.set, option="--set"), force=args.force,
+            resolve=ws.input, on_progress=on_progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.json:
+        print_json({**summary.as_dict(), **summary.metrics})
+    else:
+        report(summary, False)
+    return 0 if summary.status == "completed" else 3
