@@ -27,6 +27,7 @@ demo: $(STAMP) $(DEMO)/runs/multisine.mcap $(DEMO)/models/narmax/model.json
 	    --reference sine --frequency 50 --amplitude 4 --offset 4 --duration 0.5 --seed 2 \
 	    --out runs/nmpc50.mcap --force
 	$(WB) metrics --workspace $(DEMO) runs/pid50.mcap runs/nmpc50.mcap
+	$(WB) view --workspace $(DEMO) runs/pid50.mcap runs/nmpc50.mcap --save runs/demo.rrd
 
 # made once each: a second `make demo` reuses the log, the dataset version and the model
 $(DEMO)/models/narmax/model.json: $(DEMO)/runs/multisine.mcap | $(STAMP)

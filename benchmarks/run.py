@@ -19,13 +19,14 @@ import bench_identification  # noqa: E402
 import bench_logs  # noqa: E402
 import bench_memory  # noqa: E402
 import bench_simulation  # noqa: E402
+import bench_viz  # noqa: E402
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="skip the 1-hour memory run")
     args = parser.parse_args()
-    suites = [bench_simulation, bench_logs, bench_datasets]
+    suites = [bench_simulation, bench_logs, bench_datasets, bench_viz]
     suites += [] if args.quick else [bench_memory, bench_identification, bench_control]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}")

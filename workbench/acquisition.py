@@ -127,11 +127,14 @@ def _run(config, plant, excitation, total, log, on_block) -> AcquisitionSummary:
     started = time.perf_counter()
     timer = LoopTimer(round(block_n * info.period_ns)) if config.realtime else None
     rest = plant.reset(config.seed)
-    log.write(SAMPLE_TOPIC, block_from_samples([rest], info))
+    rest_block = block_from_samples([rest], info)
+    log.write(SAMPLE_TOPIC, rest_block)
     requested = source.take(block_n)
     settle = _settle(info, float(requested[0]), config.settle_s, block_n)
     planned = 1 + sum(c.size for c in settle) + total
     logged = 1
+    if on_block is not None:
+        on_block(rest_block, logged, planned)
     for chunk in settle:
         block = plant.simulate(chunk)
         log.write(SAMPLE_TOPIC, block)

@@ -227,10 +227,12 @@ def phases(rate_hz: float, period_ns: int, n_settle: int, n_track: int) -> dict[
 def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
               on_progress: Callable[[int, int], None] | None = None,
               session_extra: dict | None = None, plant_factory: Callable | None = None,
-              replayed: tuple[np.ndarray, np.ndarray] | None = None) -> TrialSummary:
+              replayed: tuple[np.ndarray, np.ndarray] | None = None,
+              on_block: Callable | None = None) -> TrialSummary:
     """Run one logged trial. ``make_controller(plant, reference)`` builds the controller
     (it may tune itself on the full reference first). ``plant_factory()`` replaces the plant
-    spec (a digital twin); ``replayed`` = (settling, tracking) references taken from a log."""
+    spec (a digital twin); ``replayed`` = (settling, tracking) references taken from a log;
+    ``on_block(columns)`` sees every block as it is logged (a live view)."""
     from workbench.references import render
 
     if not (math.isfinite(config.settle_s) and config.settle_s >= 0):
@@ -265,9 +267,11 @@ def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
             acc = TrackingAccumulator(info.rate_hz)
             first, last = 1 + settle.size, 1 + settle.size + track.size
 
-            def on_block(block):
+            def logged(block):
                 nonlocal done
                 log.write(SAMPLE_TOPIC, block)
+                if on_block is not None:
+                    on_block(block)
                 lo, hi = max(first - done, 0), min(last - done, block[T_NS.name].size)
                 if hi > lo:
                     acc.add(block[REFERENCE.name][lo:hi], block[DISPLACEMENT.name][lo:hi],
@@ -278,7 +282,7 @@ def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
                     on_progress(min(done, total), total)
 
             result = closed_loop(plant, controller, reference, seed=config.seed,
-                                 divergence=divergence, on_block=on_block,
+                                 divergence=divergence, on_block=logged,
                                  realtime=config.realtime, keep=False)
             summary = summarise(config.out, result, acc, done, info.rate_hz,
                                 time.perf_counter() - started, controller)
@@ -328,7 +332,8 @@ def run_controlled_trial(*, plant: str, controller: str, reference, duration_s: 
                          model: Path | None = None, options: dict | None = None,
                          settle_s: float = 0.2, seed: int | None = None, force: bool = False,
                          realtime: bool = False, divergence_um: float | None = None,
-                         on_progress: Callable | None = None) -> TrialSummary:
+                         on_progress: Callable | None = None,
+                         on_block: Callable | None = None) -> TrialSummary:
     """The ``workbench trial`` stage: load the model, build (and tune) the controller, run."""
     from workbench.control import make_controller
     from workbench.excitation import Range
@@ -360,6 +365,6 @@ def run_controlled_trial(*, plant: str, controller: str, reference, duration_s: 
                                                    "family": loaded.family,
                                                    "dataset": loaded.artifact["dataset"]["id"]}}
     summary = run_trial(config, build, reachable=reachable, on_progress=on_progress,
-                        session_extra={**extra, "setup": setup})
+                        session_extra={**extra, "setup": setup}, on_block=on_block)
     summary.controller = {**summary.controller, "tuning": setup.get("tuning")}
     return summary

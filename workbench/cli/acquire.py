@@ -7,8 +7,8 @@ import dataclasses
 import secrets
 from pathlib import Path
 
-from workbench.cli.common import (add_plant_options, band, positive_float, print_json, progress,
-                                  seed, workspace)
+from workbench.cli.common import (LiveView, add_plant_options, add_viewer_option, band,
+                                  positive_float, print_json, progress, seed, workspace)
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
 from workbench.excitation import EXCITATIONS, make_excitation
@@ -55,6 +55,7 @@ def add(sub, parents) -> None:
                         "S seconds in all, before the excitation; logged, so every log starts "
                         "at rest (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_viewer_option(p)
     g = p.add_argument_group("excitation parameters")
     g.add_argument("--amplitude", type=float, metavar="V")
     g.add_argument("--offset", type=float, metavar="V")
@@ -97,18 +98,24 @@ def run(args) -> int:
         out=workspace(args).output(args.out), realtime=args.realtime, force=args.force,
         settle_s=args.settle)
     bar = None
+    live = LiveView(args, name=f"acquire {args.plant} → {args.out}", session={
+        "kind": "acquisition", "plant": {"spec": args.plant, "name": args.plant},
+        "excitation": config.excitation.describe(), "seed": config.seed, "rate_hz": args.rate})
 
     def on_block(block, done, total):
         nonlocal bar
         if bar is None:
             bar = progress(total, f"acquire {args.plant}")
         bar.update(done - bar.n)
+        if live.on:
+            live(block)
 
     try:
         summary = acquire(config, on_block=on_block)
     finally:
         if bar is not None:
             bar.close()
+        live.close()
     if args.json:
         print_json(summary.as_dict() | {"seed": config.seed})
         return 0

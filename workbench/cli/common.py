@@ -78,3 +78,55 @@ def progress(total: int, desc: str, unit: str = "sample") -> tqdm:
 
 def print_json(data: Any) -> None:
     print(json.dumps(data, indent=2, default=str))
+
+
+def add_viewer_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--viewer", default="off", metavar="MODE",
+                        help="watch it in Rerun: off (default), save=FILE.rrd, serve (a viewer "
+                             "connects to 127.0.0.1:9876; see --bind), connect[=URL] (a running "
+                             "viewer) or spawn (a native viewer; needs a display)")
+    parser.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                        help="address --viewer serve listens on (default: %(default)s)")
+
+
+class LiveView:
+    """A session streamed to Rerun block by block while it runs (``--viewer``)."""
+
+    def __init__(self, args, *, name: str, session: dict | None = None):
+        from workbench.viz import stream
+
+        spec = stream.ViewerSpec.parse(args.viewer)  # refuse a bad --viewer before any work
+        if spec.mode == "save":
+            spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)))
+        self.spec, self.args, self.name, self.session = spec, args, name, session
+        self.rec = self.sink = None
+
+    @property
+    def on(self) -> bool:
+        return self.spec.mode != "off"
+
+    def __call__(self, block) -> None:
+        if self.sink is None:  # the channels are known with the first block
+            from workbench.signals import BY_NAME
+            from workbench.viz import blueprints, stream
+            from workbench.viz.session import SessionSink
+
+            names = list(block)
+            self.rec = stream.open_stream(self.spec, name=self.name,
+                                          blueprint=blueprints.session(names),
+                                          bind=self.args.bind)
+            units = {n: BY_NAME[n].unit for n in names if n in BY_NAME}
+            self.sink = SessionSink(self.rec, names, units=units)
+            if self.session:
+                self.sink.metadata(self.session)
+        self.sink.block(block)
+
+    def close(self) -> None:
+        from workbench.viz import stream
+
+        if self.rec is None:
+            return
+        stream.close(self.rec)
+        if self.spec.mode == "save":
+            print(f"  rerun         {self.spec.target} — open it: rerun {self.spec.target}",
+                  file=sys.stderr)

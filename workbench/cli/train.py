@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from workbench.cli.common import positive_float, print_json, progress, seed, workspace
+from workbench.cli.common import (add_viewer_option, positive_float, print_json, progress, seed,
+                                  workspace)
 
 FAMILY_HELP = """families:
   narmax  NARMAX MLP (001_ eq. 3-6): tanh hidden layer, linear output; LM one-step then
@@ -67,6 +68,7 @@ def add(sub, parents) -> None:
     t.add_argument("--window", type=int, help="GRU / Adam window length in samples")
     t.add_argument("--burn-in", type=int, help="GRU burn-in samples per window")
     t.add_argument("--batch", type=int)
+    add_viewer_option(p)
     p.set_defaults(run=run)
 
 
@@ -89,18 +91,33 @@ def options(args) -> dict:
 def run(args) -> int:
     from workbench.training.run import TrainConfig, train
 
+    rec = sink = None
+    if args.viewer != "off":
+        from workbench.viz import blueprints, stream
+        from workbench.viz.model import TrainingSink
+
+        spec = stream.ViewerSpec.parse(args.viewer)
+        if spec.mode == "save":
+            spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)))
+        rec = stream.open_stream(spec, name=f"train {args.family} → {args.out}",
+                                 blueprint=blueprints.training(), bind=args.bind)
+        sink = TrainingSink(rec)
     bar = progress(0, f"train {args.family}", unit="it")
 
     def report(stage, it, train_rmse, val):
         bar.set_description(f"train {args.family} [{stage}]")
         bar.set_postfix(train=f"{train_rmse:.4g}", val=f"{val:.4g}")
         bar.update(1)
+        if sink is not None:
+            sink(stage, it, train_rmse, val)
 
     try:
         result = train(TrainConfig(args.family, args.dataset, args.out, options(args), args.seed,
                                    args.force), workspace(args), progress=report)
     finally:
         bar.close()
+        if rec is not None:
+            stream.close(rec)
     rep = result["report"]
     if args.json:
         print_json(result)

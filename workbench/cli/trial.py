@@ -13,8 +13,8 @@ import secrets
 from pathlib import Path
 
 from workbench.cli.acquire import excitation_from
-from workbench.cli.common import (add_plant_options, band, positive_float, print_json, progress,
-                                  seed, workspace)
+from workbench.cli.common import (LiveView, add_plant_options, add_viewer_option, band,
+                                  positive_float, print_json, progress, seed, workspace)
 from workbench.config import parse_assignments
 
 EPILOG = """references (levels in the displacement unit, um):
@@ -57,6 +57,7 @@ def add(sub, parents) -> None:
                    help="stop safely when |r − y| stays above this for 5 ms (default: the "
                         "reference's span + 1 um)")
     p.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
+    add_viewer_option(p)
     p.set_defaults(run=run)
 
 
@@ -104,6 +105,11 @@ def run(args) -> int:
     ws = workspace(args)
     trial_seed = args.seed if args.seed is not None else secrets.randbelow(2**31)
     bar = None
+    live = LiveView(args, name=f"trial {args.controller} on {args.plant} → {args.out}",
+                    session={"kind": "trial", "plant": {"spec": args.plant, "name": args.plant},
+                             "controller": {"controller": args.controller},
+                             "reference": {"kind": args.reference}, "seed": trial_seed,
+                             "rate_hz": args.rate})
 
     def on_progress(done, total):
         nonlocal bar
@@ -119,10 +125,12 @@ def run(args) -> int:
             options=parse_assignments(args.set, option="--set"), reference=reference_from(args),
             duration_s=args.duration, settle_s=args.settle, seed=trial_seed,
             out=ws.output(args.out), force=args.force, realtime=args.realtime,
-            divergence_um=args.divergence, on_progress=on_progress)
+            divergence_um=args.divergence, on_progress=on_progress,
+            on_block=live if live.on else None)
     finally:
         if bar is not None:
             bar.close()
+        live.close()
     report(summary, args.json)
     return 0 if summary.status == "completed" else 3
 

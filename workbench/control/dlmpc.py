@@ -30,7 +30,7 @@ from workbench.errors import ConfigError
 @dataclass(frozen=True)
 class DlmpcConfig:
     ny: int = 7
-    rho: float = 0.05
+    rho: float = 2.0  # measured on p753: ρ ≤ 0.5 chatters (the closed form has no line search)
 
     def __post_init__(self) -> None:
         if not 1 <= self.ny <= 64 or not (self.rho >= 0 and math.isfinite(self.rho)):

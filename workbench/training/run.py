@@ -198,8 +198,16 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
     torch.manual_seed(config.seed)
     started = time.perf_counter()
     extra = {"workspace": workspace} if config.family == "cascade" else {}
-    model, report = fit(ds, train_records, val_records, parsed, progress, **extra)
-    report = {**report, "seconds": time.perf_counter() - started, "seed": config.seed,
+    history: list[list] = []  # [stage, iteration, train, validation]: the loss curves
+
+    def record(stage, it, train_loss, val_loss):
+        history.append([stage, int(it), float(train_loss), float(val_loss)])
+        if progress is not None:
+            progress(stage, it, train_loss, val_loss)
+
+    model, report = fit(ds, train_records, val_records, parsed, record, **extra)
+    report = {**report, "history": history, "seconds": time.perf_counter() - started,
+              "seed": config.seed,
               "train_samples": train_records.samples, "val_samples": val_records.samples}
     dataset = {"id": ds.id, "fingerprint": ds.manifest["fingerprint"], "rate_hz": ds.rate_hz,
                "columns": ds.columns, "path": workspace.relative(ds.ref.path),

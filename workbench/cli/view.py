@@ -1,0 +1,98 @@
+"""``workbench view``: session logs and model artifacts in Rerun, without writing code.
+
+A session log opens with its default layout (reference, measurement, command, error, the
+hysteresis loop over a trailing window, controller internals, the session record); several
+logs open side by side (PID vs NMPC on one reference); a model folder shows its free run and
+one-step prediction against the measured data it was validated on, with the errors and its
+training stages. ``--save FILE.rrd`` writes a file (open it with ``rerun FILE.rrd``);
+otherwise the recording is served on 127.0.0.1 until Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from workbench.cli.common import workspace
+from workbench.errors import ConfigError
+
+
+def add(sub, parents) -> None:
+    p = sub.add_parser("view", help="look at logs and models in Rerun", description=__doc__,
+                       parents=parents)
+    p.add_argument("paths", nargs="+", type=Path, metavar="PATH",
+                   help="session logs (.mcap) or a model folder (models/NAME)")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun file")
+    out.add_argument("--serve", action="store_true", help="serve to a viewer (the default)")
+    out.add_argument("--connect", nargs="?", const="", metavar="URL",
+                     help="send to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
+    p.add_argument("--bind", default="127.0.0.1", help="address --serve listens on "
+                   "(default: %(default)s; another address exposes your data to that network)")
+    p.add_argument("--log", type=Path, metavar="FILE.mcap",
+                   help="for a model: the record to run it on (default: its dataset's "
+                        "validation split)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    ws = workspace(args)
+    paths = [ws.input(p) for p in args.paths]
+    models = [p for p in paths if p.is_dir()]
+    logs = [p for p in paths if not p.is_dir()]
+    if models and logs or len(models) > 1:
+        raise ConfigError("view takes session logs, or one model folder — not both")
+    from workbench.viz import blueprints, stream
+
+    if args.save:
+        spec = stream.ViewerSpec("save", str(ws.output(args.save)))
+    elif args.connect is not None:
+        spec = stream.ViewerSpec("connect", args.connect or None)
+    else:
+        spec = stream.ViewerSpec("serve")
+    if models:
+        from workbench.viz.model import view_model
+
+        rec = stream.open_stream(spec, name=models[0].name, blueprint=blueprints.model(),
+                                 bind=args.bind)
+        try:
+            view_model(rec, models[0], ws, log=ws.input(args.log) if args.log else None)
+        finally:
+            _finish(rec, spec)
+        return 0
+    from workbench.logs import read_log
+    from workbench.viz.session import log_sessions
+
+    read = [read_log(p) for p in logs]
+    names = list(read[0].frame().columns)
+    labels = _labels(logs) if len(logs) > 1 else None
+    bp = blueprints.side_by_side(labels, names) if labels else blueprints.session(names)
+    rec = stream.open_stream(spec, name=", ".join(p.name for p in logs), blueprint=bp,
+                             bind=args.bind)
+    try:
+        log_sessions(rec, read, labels)
+    finally:
+        _finish(rec, spec)
+    return 0
+
+
+def _labels(paths: list[Path]) -> list[str]:
+    stems = [p.stem for p in paths]
+    return stems if len(set(stems)) == len(stems) else [f"{i}_{s}" for i, s in enumerate(stems)]
+
+
+def _finish(rec, spec) -> None:
+    from workbench.viz import stream
+
+    if spec.mode == "save":
+        stream.close(rec)
+        print(f"wrote {spec.target} — open it: rerun {spec.target}")
+        return
+    if spec.mode == "serve":
+        print("serving until Ctrl-C")
+        try:
+            while True:
+                time.sleep(1)
+        except KeyboardInterrupt:
+            pass
+    stream.close(rec)

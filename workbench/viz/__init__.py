@@ -1,0 +1,10 @@
+"""Rerun views of everything the workbench produces: the only package that imports rerun.
+
+- `stream`: an explicit `RecordingStream` for ``--viewer off|save=FILE.rrd|serve|connect[=URL]|
+  spawn`` (nothing global; ``serve`` binds 127.0.0.1 only).
+- `entities`: entity paths derived from the channel definitions (`workbench.signals`).
+- `blueprints`: every default layout, built in one place.
+- `session`: session logs (one or several side by side) and live blocks, columnar
+  (``send_columns``): never one ``log`` call per sample.
+- `model`: a model artifact on its data — free run and one step against the measurement.
+"""
