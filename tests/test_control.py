@@ -146,7 +146,9 @@ def test_nmpc_tracks_a_50hz_sine_better_than_the_tuned_pid(ws):
     assert pid["controller"]["tuning"]["evaluations"] > 10
     log = read_log(ws / "runs" / "nmpc.mcap")
     frame = log.frame()
-    assert {"reference", "ctl.iterations", "ctl.damping", "ctl.predicted"} <= set(frame.columns)
+    assert {"reference", "ctl.iterations", "ctl.damping", "ctl.predicted",
+            "ctl.horizon_6"} <= set(frame.columns)
+    assert frame["ctl.horizon_0"][-1] == frame["ctl.predicted"][-1]
     assert frame["ctl.iterations"].max() <= 5
     assert log.session["controller"]["config"]["n2"] == 7 and log.end["status"] == "completed"
     metrics = json.loads(run_cli("metrics", "runs/nmpc.mcap", "--json", "--workspace",

@@ -31,6 +31,10 @@ def ws(tmp_path_factory):
     run_cli("acquire", "--plant", "p753", "--excitation", "multisine", "--duration", "0.5",
             "--seed", "2", "--out", "runs/acq.mcap", "--viewer", "save=runs/live.rrd",
             "--workspace", root)
+    run_cli("datasets", "create", "acq", "--from", "runs/acq.mcap", "--workspace", root)
+    run_cli("train", "narmax", "--dataset", "acq", "--out", "models/m", "--hidden", "3",
+            "--windows", "200", "--max-iter", "5", "--viewer", "save=runs/train.rrd",
+            "--workspace", root, timeout=300)
     return root
 
 
@@ -68,3 +72,28 @@ def test_a_bad_viewer_is_refused_before_any_work(ws):
                   "--viewer", "save=x.txt", "--workspace", ws, check=False)
     assert bad.returncode == 2 and "must end in .rrd" in bad.stderr
     assert not (ws / "runs" / "x.mcap").exists()
+
+
+def test_a_model_and_a_dataset_version_in_rerun(ws):
+    run_cli("view", "models/m", "--save", "runs/model.rrd", "--workspace", ws)
+    store = _store(ws / "runs" / "model.rrd")
+    assert {"/model/output/measured", "/model/output/free_run", "/model/output/one_step",
+            "/model/error/free_run", "/training/train",
+            "/training/validation"} <= set(store.schema().entity_paths())
+    measured = _series(store, "/model/output/measured", index="time")
+    free = _series(store, "/model/output/free_run", index="time")
+    assert measured.size == free.size > 100
+    np.testing.assert_allclose(_series(store, "/model/error/free_run", index="time"),
+                               free - measured)
+    history = __import__("json").loads((ws / "models" / "m" / "report.json").read_text())[
+        "history"]
+    train = store.reader(index="iteration", contents="/training/train").to_pandas()
+    assert len(train) == len(history) > 0
+    live = _store(ws / "runs" / "train.rrd")  # the same curves, streamed while training
+    assert len(live.reader(index="iteration", contents="/training/train").to_pandas()) == \
+        len(history)
+    run_cli("view", "acq@v1", "--save", "runs/ds.rrd", "--workspace", ws)
+    paths = set(_store(ws / "runs" / "ds.rrd").schema().entity_paths())
+    assert {"/splits/train/0/signals/displacement", "/splits/val/0/signals/command",
+            "/metadata"} <= paths
+    assert not any(p.endswith("/signals/segment") for p in paths)

@@ -21,7 +21,8 @@ def add(sub, parents) -> None:
     p = sub.add_parser("view", help="look at logs and models in Rerun", description=__doc__,
                        parents=parents)
     p.add_argument("paths", nargs="+", type=Path, metavar="PATH",
-                   help="session logs (.mcap) or a model folder (models/NAME)")
+                   help="session logs (.mcap), a model folder (models/NAME) or a dataset "
+                        "version (NAME@vN)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun file")
     out.add_argument("--serve", action="store_true", help="serve to a viewer (the default)")
@@ -37,6 +38,8 @@ def add(sub, parents) -> None:
 
 def run(args) -> int:
     ws = workspace(args)
+    if len(args.paths) == 1 and "@" in str(args.paths[0]):
+        return _dataset(args, ws, str(args.paths[0]))
     paths = [ws.input(p) for p in args.paths]
     models = [p for p in paths if p.is_dir()]
     logs = [p for p in paths if not p.is_dir()]
@@ -44,12 +47,7 @@ def run(args) -> int:
         raise ConfigError("view takes session logs, or one model folder — not both")
     from workbench.viz import blueprints, stream
 
-    if args.save:
-        spec = stream.ViewerSpec("save", str(ws.output(args.save)))
-    elif args.connect is not None:
-        spec = stream.ViewerSpec("connect", args.connect or None)
-    else:
-        spec = stream.ViewerSpec("serve")
+    spec = _spec(args, ws)
     if models:
         from workbench.viz.model import view_model
 
@@ -74,6 +72,33 @@ def run(args) -> int:
     finally:
         _finish(rec, spec)
     return 0
+
+
+def _dataset(args, ws, ref: str) -> int:
+    from workbench.datasets import DatasetVersion
+    from workbench.datasets.spec import SPLITS
+    from workbench.viz import blueprints, stream
+    from workbench.viz.dataset import view_dataset
+
+    ds = DatasetVersion.open(ref, ws)
+    spec = _spec(args, ws)
+    rec = stream.open_stream(spec, name=ds.id, blueprint=blueprints.dataset(SPLITS),
+                             bind=args.bind)
+    try:
+        view_dataset(rec, ds)
+    finally:
+        _finish(rec, spec)
+    return 0
+
+
+def _spec(args, ws):
+    from workbench.viz import stream
+
+    if args.save:
+        return stream.ViewerSpec("save", str(ws.output(args.save)))
+    if args.connect is not None:
+        return stream.ViewerSpec("connect", args.connect or None)
+    return stream.ViewerSpec("serve")
 
 
 def _labels(paths: list[Path]) -> list[str]:

@@ -56,9 +56,14 @@ CHANNELS = (
 )
 
 
+def horizon_channels(n2: int):
+    """The whole predicted horizon at every step, one channel per lead: ``horizon_j`` = ŷ(k+j)."""
+    return tuple(internal(f"horizon_{j}", "um", f"predicted ŷ(k+{j}) at step k")
+                 for j in range(n2))
+
+
 class NmpcController:
     name = "nmpc"
-    channels = CHANNELS
 
     def __init__(self, model, limits: Limits, config: NmpcConfig = NmpcConfig()):
         self.config = config
@@ -70,7 +75,9 @@ class NmpcController:
         self.yhat = np.zeros(config.n2)
         self.out = np.zeros(5)
         self.R = np.zeros(config.n2)
-        self.internals = {c.name[4:]: 0.0 for c in CHANNELS}
+        self.channels = CHANNELS + horizon_channels(config.n2)
+        self._horizon_keys = [c.name[4:] for c in self.channels[len(CHANNELS):]]
+        self.internals = {c.name[4:]: 0.0 for c in self.channels}
         st = self.state
         self._ints, self._floats = pack(st, config.n1 - 1, config.max_iter, config.rho,
                                         config.eps, 1e12)
@@ -96,6 +103,8 @@ class NmpcController:
                               cholesky_failures=o[3],
                               predicted=self.yhat[0] * s.y_std + s.y_mean,
                               predicted_end=self.yhat[-1] * s.y_std + s.y_mean)
+        for key, value in zip(self._horizon_keys, self.yhat):
+            self.internals[key] = value * s.y_std + s.y_mean
         return u
 
     @property

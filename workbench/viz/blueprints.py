@@ -35,7 +35,12 @@ def session(names: list[str], prefix: str = "") -> rrb.Blueprint:
     if any(n.startswith(E.CONTROLLER_PREFIX) for n in names):
         compute = f"/{E.channel_path(E.COMPUTE, prefix)}"
         tabs.append(rrb.TimeSeriesView(name="controller internals", origin="/", contents=[
-            f"+ /{prefix}controller/**", f"- {compute}"]))
+            f"+ /{prefix}controller/**", f"- {compute}", f"- /{prefix}controller/horizon_*"]))
+        if any(n.startswith(f"{E.CONTROLLER_PREFIX}horizon_") for n in names):
+            tabs.append(rrb.TimeSeriesView(
+                name="predicted horizon ŷ(k+j) vs reference", origin="/",
+                contents=[f"/{prefix}controller/horizon_*",
+                          f"/{E.channel_path(REFERENCE, prefix)}"]))
         tabs.append(rrb.TimeSeriesView(name="step time", origin="/", contents=[compute]))
     if others:
         tabs.append(rrb.TimeSeriesView(name="other states", origin="/", contents=[
@@ -91,3 +96,17 @@ def training() -> rrb.Blueprint:
         rrb.TimeSeriesView(name="training and validation loss", origin="/training"),
         rrb.TextLogView(name="stages", origin="/training/stage"), row_shares=[4, 1]),
         rrb.TimePanel(timeline="iteration"), collapse_panels=False)
+
+
+def dataset(splits: tuple[str, ...]) -> rrb.Blueprint:
+    """Each split's displacement and command, every segment on its own log's clock."""
+    views = [rrb.TimeSeriesView(name=f"{split}: displacement and command", origin="/",
+                                contents=[f"/splits/{split}/*/signals/{DISPLACEMENT.name}",
+                                          f"/splits/{split}/*/signals/{COMMAND.name}"])
+             for split in splits]
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*views),
+                                        rrb.TextDocumentView(name="manifest",
+                                                             origin=f"/{E.METADATA}"),
+                                        column_shares=[3, 2]),
+                         rrb.TimePanel(timeline=E.TIMELINE, state="collapsed"),
+                         collapse_panels=True)
