@@ -18,6 +18,7 @@ import bench_datasets  # noqa: E402
 import bench_identification  # noqa: E402
 import bench_logs  # noqa: E402
 import bench_memory  # noqa: E402
+import bench_rig  # noqa: E402
 import bench_simulation  # noqa: E402
 import bench_viz  # noqa: E402
 
@@ -26,7 +27,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="skip the 1-hour memory run")
     args = parser.parse_args()
-    suites = [bench_simulation, bench_logs, bench_datasets, bench_viz]
+    suites = [bench_simulation, bench_logs, bench_datasets, bench_viz, bench_rig]
     suites += [] if args.quick else [bench_memory, bench_identification, bench_control]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}")

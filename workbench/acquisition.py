@@ -120,7 +120,8 @@ def acquire(config: AcquisitionConfig, *,
 def _run(config, plant, excitation, total, log, on_block) -> AcquisitionSummary:
     """Log the rest state, the settling ramp and hold, then the excitation."""
     info = plant.info
-    block_n = max(1, round((REALTIME_BLOCK_S if config.realtime else BLOCK_S) * info.rate_hz))
+    paced = config.realtime or not info.simulated  # a rig runs in real time anyway
+    block_n = max(1, round((REALTIME_BLOCK_S if paced else BLOCK_S) * info.rate_hz))
     source = excitation.source(rate_hz=info.rate_hz, duration_s=config.duration_s,
                                seed=config.seed)
     stats = _Stats(Range(info.command_min_v, info.command_max_v))

@@ -44,3 +44,27 @@ class OutputPathError(WorkbenchError, OSError):
 
 class InterruptedRun(WorkbenchError, KeyboardInterrupt):
     """A run stopped by Ctrl-C or SIGTERM after its outputs were closed cleanly."""
+
+
+class RigError(PlantError):
+    """A real device (or its emulator) failed or refused something."""
+
+
+class LinkTimeout(RigError, TimeoutError):
+    """The device did not answer within the read timeout."""
+
+
+class DeviceLost(RigError, ConnectionError):
+    """The serial link went away (unplugged, powered off, emulator killed)."""
+
+
+class GarbledAnswer(RigError):
+    """The device answered something that is not a GCS answer to the command sent."""
+
+
+class GcsError(RigError):
+    """The controller reported an error code after a command (``ERR?``)."""
+
+    def __init__(self, code: int, meaning: str, command: str):
+        self.code, self.meaning, self.command = code, meaning, command
+        super().__init__(f"the controller rejected {command!r}: error {code} ({meaning})")

@@ -133,14 +133,16 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
                 result.overruns += 1
     except Diverged as exc:
         result.status, result.reason = "diverged", str(exc)
-        _safe_stop(plant, info, limits, u_prev, buf, names, keys, controller)
     except KeyboardInterrupt:
         result.status, result.reason = "interrupted", "Ctrl-C or SIGTERM"
-        _safe_stop(plant, info, limits, u_prev, buf, names, keys, controller)
     except Exception as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         result.status, result.reason = "failed", f"{type(exc).__name__}: {first}"
-        _safe_stop(plant, info, limits, u_prev, buf, names, keys, controller)
+    if result.status != "completed":
+        try:
+            _safe_stop(plant, info, limits, u_prev, buf, names, keys, controller)
+        except Exception as exc:  # the plant itself is gone (a rig unplugged): log what we have
+            result.reason += f"; no safe stop possible: {type(exc).__name__}: {exc}"
     flush()
     if keep and blocks:
         result.columns = {key: np.concatenate([b[key] for b in blocks]) for key in names}
@@ -353,7 +355,15 @@ def run_controlled_trial(*, plant: str, controller: str, reference, duration_s: 
 
     def build(plant_obj, ref):
         def twin():
-            return make_plant(plant, args=plant_args, rate_hz=rate_hz)
+            if plant_obj.info.simulated:  # another instance of the simulator
+                return make_plant(plant, args=plant_args, rate_hz=rate_hz)
+            from workbench.twin import ModelPlant  # a real stage: tune on its model, not on it
+            info = plant_obj.info
+            return ModelPlant(loaded, name=f"model twin of {plant}",
+                              rest=(info.rest_v, float(ref[0])),
+                              command_range=(info.command_min_v, info.command_max_v))
+        if not plant_obj.info.simulated and loaded is None:
+            twin = None
         ctl, record = make_controller(controller, plant=plant_obj, reference=ref,
                                       settle_n=round(settle_s * plant_obj.info.rate_hz),
                                       model=loaded, options=options, twin=twin,

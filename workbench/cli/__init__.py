@@ -13,11 +13,11 @@ import warnings
 
 from workbench import __version__
 from workbench.cli import (acquire, compare, datasets, evaluate, imports, logs, metrics, plants,
-                           replay, train, trial, view)
+                           replay, rig, train, trial, view)
 from workbench.cli.common import workspace_parent
 from workbench.errors import WorkbenchError
 
-VERBS = (acquire, imports, datasets, train, evaluate, trial, replay, compare, metrics, view, logs, plants)
+VERBS = (acquire, imports, datasets, train, evaluate, trial, replay, compare, metrics, view, logs, plants, rig)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -156,7 +156,8 @@ def report(summary, as_json: bool) -> None:
               f"{c['max']:.1f} us" + (f"; {s.overruns} deadline overruns" if s.overruns else ""))
     tuning = s.controller.get("tuning")
     if tuning:
+        how = tuning.get("method") or (f"IAE {tuning['iae']:.4g} over {tuning['evaluations']} "
+                                       "runs on a twin")
         print(f"  PID tuned     kp {tuning['kp']:.4g} V/um, ki {tuning['ki']:.4g} V/(um·s), "
-              f"kd {tuning['kd']:.3g} V·s/um (IAE {tuning['iae']:.4g}, "
-              f"{tuning['evaluations']} runs)")
+              f"kd {tuning['kd']:.3g} V·s/um ({how})")
     print(f"  inspect       workbench metrics {s.path}")

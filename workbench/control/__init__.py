@@ -51,6 +51,10 @@ def _pid(ctx: dict) -> Controller:
     if {"kp", "ki"} & set(given):
         config = PidConfig(**given)
         ctx["tuning"] = None
+    elif ctx["twin"] is None:  # a real stage and no model to tune on: a safe rule instead
+        from workbench.control.tuning import rule_pid
+
+        config, ctx["tuning"] = rule_pid(ctx["plant"], seed=ctx["tune_seed"])
     else:
         from workbench.control.tuning import autotune_pid
 

@@ -37,13 +37,13 @@ class TuningReport:
                 "static_gain_um_per_v": self.static_gain_um_per_v}
 
 
-def static_gain(plant, seed: int | None) -> float:
+def static_gain(plant, seed: int | None, ramp_s: float = 0.05) -> float:
     """µm per V from a slow ramp over the middle of the command range (hysteresis averaged)."""
     info = plant.info
     rest = plant.reset(seed)
     lo, hi = info.command_min_v, info.command_max_v
     mid, half = (lo + hi) / 2, (hi - lo) / 4
-    n = max(10, round(0.05 * info.rate_hz))
+    n = max(10, round(ramp_s * info.rate_hz))
     up = rest.command_v + (mid + half - rest.command_v) * np.linspace(0, 1, n)
     block = plant.simulate(up)
     y = block["displacement"]
@@ -97,3 +97,17 @@ def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed
     if best[1] is None:
         best = (math.inf, PidConfig(kp=10 ** x0[0], ki=10 ** x0[1]))
     return TuningReport(best[1], best[0], evals, gain)
+
+
+def rule_pid(plant, *, seed: int | None, bandwidth_fraction: float = 0.05
+             ) -> tuple[PidConfig, dict]:
+    """Without a model to tune on, a real stage gets a conservative integral-dominant PI from
+    its measured static gain: an integral loop of rate·``bandwidth_fraction`` Hz (5 Hz at
+    100 Hz), kp a tenth of the inverse gain. IAE tuning needs a twin (``--model``)."""
+    gain = abs(static_gain(plant, seed, ramp_s=0.5))
+    bandwidth = bandwidth_fraction * plant.info.rate_hz
+    config = PidConfig(kp=0.1 / gain, ki=2 * math.pi * bandwidth / gain)
+    return config, {"kp": config.kp, "ki": config.ki, "kd": 0.0, "iae": float("nan"),
+                    "evaluations": 0, "static_gain_um_per_v": gain,
+                    "method": f"rule: {bandwidth:g} Hz integral loop from the measured gain "
+                              "(pass --model to tune by IAE on its twin)"}

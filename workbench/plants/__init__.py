@@ -42,10 +42,18 @@ def make_plant(spec: str, *, args: dict[str, Any] | None = None, rate_hz: float 
     args = dict(args or {})
     if spec.startswith("py:"):
         return load_plugin(spec, args, rate_hz)
+    if spec.startswith("gcs:"):  # a real controller (workbench.rigs); no preset parameters
+        from workbench.rigs import GcsPlant
+
+        if args:
+            raise UnknownPlantError(f"{spec}: a real controller takes no --plant-arg; its "
+                                    "options go in the spec, e.g. gcs:PORT?baud=115200&axis=1")
+        return GcsPlant(spec, rate_hz=rate_hz)
     preset = PRESETS.get(spec)
     if preset is None:
         known = ", ".join(PRESETS)
-        raise UnknownPlantError(f"unknown plant {spec!r}; presets: {known}; or a plugin "
-                                "py:MODULE:CLASS (see `workbench plants list`)")
+        raise UnknownPlantError(f"unknown plant {spec!r}; presets: {known}; a plugin "
+                                "py:MODULE:CLASS; or a controller gcs:PORT (see `workbench "
+                                "plants list`)")
     params = override(preset.params, args, what=f"plant {spec}") if args else preset.params
     return simulator_for(params, name=spec, rate_hz=rate_hz)

@@ -1,0 +1,83 @@
+"""``workbench rig``: talk to a real controller, or emulate one.
+
+``rig check gcs:PORT`` prints the controller's identity, limits, servo state and a histogram
+of the host round-trip latency. ``rig emulate --plant p753 [--link PATH]`` serves GCS 2.0 on a
+pseudo-terminal backed by a simulator, so every rig path runs without hardware; point
+``--plant gcs:PATH`` at it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from workbench.cli.common import print_json
+
+
+def add(sub, parents) -> None:
+    p = sub.add_parser("rig", help="check a real controller, or emulate one on a pty",
+                       description=__doc__, parents=parents)
+    verbs = p.add_subparsers(dest="rig_verb", metavar="VERB", required=True)
+    c = verbs.add_parser("check", help="identity, limits, servo state, round-trip latency")
+    c.add_argument("spec", metavar="gcs:PORT[?baud=…]")
+    c.add_argument("--trips", type=int, default=200, help="round trips to time")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(run=check)
+    e = verbs.add_parser("emulate", help="serve GCS 2.0 on a pseudo-terminal")
+    e.add_argument("--plant", default="p753", help="preset or py:MODULE:CLASS behind it")
+    e.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE")
+    e.add_argument("--link", type=Path, help="make PATH a symlink to the pty")
+    e.add_argument("--baud", type=int, default=115200, help="serial timing to emulate")
+    e.set_defaults(run=emulate)
+
+
+def check(args) -> int:
+    import numpy as np
+
+    from workbench.rigs import GcsPlant
+
+    plant = GcsPlant(args.spec)
+    try:
+        c, axis = plant.client, plant.axis
+        servo = c.query(f"SVO? {axis}")[0]
+        voltage = c.values("VOL?", axis)
+        trips = np.array([c.round_trip_s(f"POS? {axis}") for _ in range(args.trips)]) * 1e6
+        info = plant.info
+        result = {"identity": plant.identity, "axis": axis,
+                  "voltage_range_v": [info.command_min_v, info.command_max_v],
+                  "travel_um": list(plant.travel), "servo": servo, "voltage_v": voltage,
+                  "default_rate_hz": info.rate_hz,
+                  "round_trip_us": {q: float(np.percentile(trips, p)) for q, p in
+                                    (("p50", 50), ("p90", 90), ("p99", 99), ("max", 100))}}
+    finally:
+        plant.close()
+    if args.json:
+        print_json(result)
+        return 0
+    print(f"{args.spec}\n  identity      {result['identity']}")
+    print(f"  axis {axis}        voltage {info.command_min_v:g} … {info.command_max_v:g} V, "
+          f"travel {plant.travel[0]:.4g} … {plant.travel[1]:.4g} um, servo {servo}")
+    print(f"  host-paced    {info.rate_hz:g} Hz by default (SVA + POS? per step)")
+    edges = np.percentile(trips, [0, 10, 25, 50, 75, 90, 99, 100])
+    counts, bins = np.histogram(trips, bins=np.unique(np.round(edges, 1)))
+    print(f"  round trip    POS? over {args.trips} trips, us:")
+    for n, a, b in zip(counts, bins[:-1], bins[1:]):
+        print(f"    {a:8.0f} – {b:8.0f}  {'#' * max(1, round(40 * n / max(counts.max(), 1)))} {n}")
+    return 0
+
+
+def emulate(args) -> int:
+    from workbench.config import parse_assignments
+    from workbench.plants import make_plant
+    from workbench.rigs.emulator import Device, PtyServer
+
+    plant = make_plant(args.plant, args=parse_assignments(args.plant_arg, option="--plant-arg"))
+    server = PtyServer(Device(plant, name=args.plant), baud=args.baud, link=args.link)
+    where = f"{args.link} -> {server.tty}" if args.link else server.tty
+    print(f"emulating a GCS 2.0 controller with {args.plant} at {args.baud} baud on {where}\n"
+          f"  try: workbench rig check gcs:{args.link or server.tty}\n  Ctrl-C to stop",
+          flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    return 0

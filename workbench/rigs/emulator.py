@@ -1,0 +1,196 @@
+"""A GCS 2.0 device on a pseudo-terminal, backed by any plant: ``workbench rig emulate``.
+
+It serves the command subset the client uses, with one axis ``1``, and advances its plant in
+wall-clock time at the plant's own servo rate: every command first brings the simulation up to
+now, holding the output voltage set last (open loop, ``SVO 1 0``), or closing a PI loop on the
+position at the servo rate (``SVO 1 1``, ``MOV``). Bytes take the time the configured baud rate
+gives them, in both directions, so a client meets the latency a real RS-232 link has.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import tty
+from pathlib import Path
+
+import numpy as np
+
+from workbench.rigs.gcs import ERRORS
+
+IDN = "(c)2026 workbench GCS emulator, E-7xx emulated ({plant}), 0000000000, 1.0.0"
+BITS_PER_BYTE = 10  # start + 8 data + stop
+
+
+class Device:
+    """The GCS state machine around a plant; `handle` takes one line, returns the answer."""
+
+    def __init__(self, plant, *, name: str):
+        self.plant, self.name = plant, name
+        info = plant.info
+        self.rate = info.rate_hz
+        self.lo, self.hi = info.command_min_v, info.command_max_v
+        self.reset()
+        block = plant.simulate(np.linspace(self.lo, self.hi, round(0.2 * self.rate)))
+        y = block["displacement"]
+        self.travel = (float(y.min()), float(y.max()))  # TMN?/TMX?: what full range reaches
+        self.reset()
+        gain = (self.travel[1] - self.travel[0]) / (self.hi - self.lo)
+        # the device's own servo (SVO 1 1): a PI of ~100 Hz bandwidth, as a stage ships tuned
+        self.kp, self.ki = 0.2 / gain, 2 * math.pi * 100 / gain
+        self.integral = 0.0
+
+    def reset(self) -> None:
+        s = self.plant.reset(0)
+        self.u, self.y = s.command_v, s.displacement_um
+        self.t0 = time.perf_counter()
+        self.k = 0
+        self.servo = False
+        self.target = self.y
+        self.error = 0
+
+    def advance(self) -> None:
+        due = int((time.perf_counter() - self.t0) * self.rate)
+        n = due - self.k
+        if n <= 0:
+            return
+        if self.servo:
+            for _ in range(n):
+                e = self.target - self.y
+                raw = self.integral + self.kp * e
+                self.u = min(self.hi, max(self.lo, raw))
+                if self.u == raw:  # conditional integration: no windup at the limits
+                    self.integral += self.ki * e / self.rate
+                self.y = self.plant.step(self.u).displacement_um
+        else:
+            block = self.plant.simulate(np.full(n, self.u))
+            self.y = float(block["displacement"][-1])
+        self.k = due
+
+    def handle(self, line: str) -> str | None:
+        self.advance()
+        parts = line.strip().split()
+        if not parts:
+            return None
+        cmd, args = parts[0].upper(), parts[1:]
+        try:
+            return self._dispatch(cmd, args)
+        except (ValueError, IndexError):
+            self.error = self.error or 1
+            return None
+
+    def _axis_value(self, args) -> tuple[str, float]:
+        if len(args) != 2:
+            raise ValueError
+        if args[0] != "1":
+            self.error = 15
+            raise LookupError
+        return args[0], float(args[1])
+
+    def _dispatch(self, cmd: str, args: list[str]) -> str | None:
+        f = "{:.6f}".format
+        queries = {
+            "*IDN?": lambda: IDN.format(plant=self.name),
+            "ERR?": self._take_error, "CSV?": lambda: "2.0", "SAI?": lambda: "1",
+            "SVO?": lambda: f"1={int(self.servo)}", "SVA?": lambda: f"1={f(self.u)}",
+            "VOL?": lambda: f"1={f(self.u)}", "POS?": lambda: f"1={f(self.y)}",
+            "MOV?": lambda: f"1={f(self.target)}",
+            "ONT?": lambda: f"1={int(self.servo and abs(self.y - self.target) < 0.01)}",
+            "TMN?": lambda: f"1={f(self.travel[0])}", "TMX?": lambda: f"1={f(self.travel[1])}",
+            "VMI?": lambda: f"1={f(self.lo)}", "VMA?": lambda: f"1={f(self.hi)}",
+            "HLP?": self._help,
+        }
+        if cmd in queries:
+            if cmd not in ("*IDN?", "ERR?", "CSV?", "SAI?", "HLP?") and args and args != ["1"]:
+                self.error = 15
+                return None
+            return queries[cmd]()
+        try:
+            if cmd == "SVO":
+                _, v = self._axis_value(args)
+                self.servo = v != 0
+                if self.servo:  # bumpless: hold where it is
+                    self.target, self.integral = self.y, self.u
+            elif cmd == "SVA":
+                _, v = self._axis_value(args)
+                if self.servo:
+                    self.error = 5
+                elif not self.lo <= v <= self.hi:
+                    self.error = 302
+                else:
+                    self.u = v
+            elif cmd == "MOV":
+                _, v = self._axis_value(args)
+                if not self.servo:
+                    self.error = 5
+                elif not self.travel[0] <= v <= self.travel[1]:
+                    self.error = 7
+                else:
+                    self.target = v
+            else:
+                self.error = 2
+        except LookupError:
+            pass
+        return None
+
+    def _take_error(self) -> str:
+        code, self.error = self.error, 0
+        return str(code)
+
+    def _help(self) -> str:
+        lines = ["The following commands are available:", "*IDN? ERR? CSV? SAI? HLP?",
+                 "SVO SVO? SVA SVA? VOL? POS? MOV MOV? ONT? TMN? TMX? VMI? VMA?",
+                 "end of help"]
+        return " \n".join(lines)
+
+
+class PtyServer:
+    """Serve a `Device` on a new pseudo-terminal; ``link`` becomes a symlink to its tty."""
+
+    def __init__(self, device: Device, *, baud: int = 115200, link: Path | None = None):
+        self.device, self.baud = device, baud
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)  # no echo, no CR/LF translation: bytes as a UART passes them
+        self.tty = os.ttyname(self.slave)
+        self.link = link
+        if link is not None:
+            link = Path(link)
+            if link.is_symlink() or link.exists():
+                link.unlink()
+            link.parent.mkdir(parents=True, exist_ok=True)
+            link.symlink_to(self.tty)
+
+    def _wire(self, n: int) -> None:
+        time.sleep(n * BITS_PER_BYTE / self.baud)
+
+    def serve_forever(self) -> None:
+        buf = b""
+        try:
+            while True:
+                chunk = os.read(self.master, 4096)
+                if not chunk:
+                    continue
+                buf += chunk
+                while b"\n" in buf:
+                    line, buf = buf.split(b"\n", 1)
+                    self._wire(len(line) + 1)  # the command's own time on the wire
+                    answer = self.device.handle(line.decode("ascii", errors="replace"))
+                    if answer is not None:
+                        data = (answer + "\n").encode("ascii")
+                        self._wire(len(data))
+                        os.write(self.master, data)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if self.link is not None and Path(self.link).is_symlink():
+            Path(self.link).unlink()
+
+
+assert set(ERRORS) >= {2, 5, 7, 15, 302}

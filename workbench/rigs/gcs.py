@@ -1,0 +1,132 @@
+"""A PI GCS 2.0 client over pyserial (E-709/E-727/E-753-class digital piezo controllers).
+
+GCS is plain ASCII: one command per LF-terminated line; a query's answer is one or more lines,
+each line of a multi-line answer but the last ending in space + LF; values come as
+``axis=value``. Commands are not acknowledged, so after each one the client asks ``ERR?`` and
+raises `GcsError` with PI's meaning of the code. Every read has a timeout (`LinkTimeout`); a
+link that closes (unplugged, emulator killed) raises `DeviceLost`; an answer that does not parse
+raises `GarbledAnswer`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import serial
+
+from workbench.errors import DeviceLost, GarbledAnswer, GcsError, LinkTimeout
+
+# PI GCS error codes (PI's "GCS error codes" list; the subset a piezo controller raises here)
+ERRORS = {
+    0: "no error",
+    1: "parameter syntax error",
+    2: "unknown command",
+    3: "command length out of limits or command buffer overrun",
+    5: "unallowable move attempted on unreferenced axis, or move attempted with servo off",
+    7: "position out of limits",
+    8: "velocity out of limits",
+    10: "controller was stopped by command",
+    15: "invalid axis identifier",
+    17: "parameter out of range",
+    23: "invalid axis",
+    54: "unknown parameter",
+    73: "motion error: position error too large, servo switched off",
+    301: "send buffer overflow",
+    302: "voltage out of limits",
+}
+
+
+class GcsClient:
+    def __init__(self, port: str, *, baud: int = 115200, timeout_s: float = 0.5,
+                 check_errors: bool = True):
+        self.port_name, self.baud, self.timeout_s = port, baud, timeout_s
+        self.check_errors = check_errors
+        try:
+            self.port = serial.serial_for_url(port, baudrate=baud, timeout=timeout_s,
+                                              write_timeout=timeout_s)
+        except (serial.SerialException, OSError) as exc:
+            raise DeviceLost(f"cannot open {port}: {exc}; is the controller connected (or "
+                             "`workbench rig emulate` running)?") from exc
+        self.port.reset_input_buffer()
+
+    # -- the byte level ------------------------------------------------------------------
+    def _write(self, line: str) -> None:
+        try:
+            self.port.write((line + "\n").encode("ascii"))
+        except (serial.SerialException, OSError) as exc:
+            raise DeviceLost(f"{self.port_name}: the link went away while sending {line!r}: "
+                             f"{exc}") from exc
+
+    def _readline(self, command: str) -> str:
+        try:
+            raw = self.port.read_until(b"\n")
+        except (serial.SerialException, OSError) as exc:
+            raise DeviceLost(f"{self.port_name}: the link went away waiting for the answer "
+                             f"to {command!r}: {exc}") from exc
+        if not raw.endswith(b"\n"):
+            if raw:
+                raise GarbledAnswer(f"{self.port_name}: a partial line {raw!r} in answer to "
+                                    f"{command!r} (no LF within {self.timeout_s:g} s)")
+            raise LinkTimeout(f"{self.port_name}: no answer to {command!r} within "
+                              f"{self.timeout_s:g} s")
+        try:
+            return raw.decode("ascii")
+        except UnicodeDecodeError as exc:
+            raise GarbledAnswer(f"{self.port_name}: non-ASCII bytes {raw!r} in answer to "
+                                f"{command!r}") from exc
+
+    # -- GCS -----------------------------------------------------------------------------
+    def query(self, command: str) -> list[str]:
+        """Send a query; the answer's lines (multi-line: every line but the last ends ' \\n')."""
+        self._write(command)
+        lines = []
+        while True:
+            line = self._readline(command)
+            if line.endswith(" \n"):
+                lines.append(line[:-2])
+                continue
+            lines.append(line[:-1])
+            return lines
+
+    def command(self, command: str) -> None:
+        self._write(command)
+        if self.check_errors:
+            self.raise_error(command)
+
+    def error(self) -> int:
+        answer = self.query("ERR?")[0].strip()
+        try:
+            return int(answer)
+        except ValueError as exc:
+            raise GarbledAnswer(f"{self.port_name}: ERR? answered {answer!r}") from exc
+
+    def raise_error(self, command: str) -> None:
+        code = self.error()
+        if code:
+            raise GcsError(code, ERRORS.get(code, "see PI's GCS error list"), command)
+
+    def values(self, command: str, axis: str = "1") -> float:
+        """``POS? 1`` → the float after ``1=``."""
+        line = self.query(f"{command} {axis}")[0]
+        key, sep, value = line.partition("=")
+        if not sep or key.strip() != axis:
+            raise GarbledAnswer(f"{self.port_name}: {command} {axis} answered {line!r}, "
+                                f"expected '{axis}=value'")
+        try:
+            return float(value)
+        except ValueError as exc:
+            raise GarbledAnswer(f"{self.port_name}: {command} {axis} answered {line!r}") from exc
+
+    def identify(self) -> str:
+        return self.query("*IDN?")[0].strip()
+
+    def round_trip_s(self, command: str = "POS? 1") -> float:
+        t0 = time.perf_counter()
+        self.query(command)
+        return time.perf_counter() - t0
+
+    def close(self) -> None:
+        try:
+            self.port.close()
+        except (serial.SerialException, OSError):
+            pass
