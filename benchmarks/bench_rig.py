@@ -40,4 +40,24 @@ def client_overhead() -> dict:
             f"client step {ours * 1e6:.0f} us"}
 
 
-BENCHMARKS = [client_overhead]
+def record_parsing() -> dict:
+    """``DRR?`` download parsing, 1 M values (two tables), against float() per value."""
+    import numpy as np
+
+    from workbench.rigs.gcs import parse_record
+
+    rng = np.random.default_rng(0)
+    rows = [f"{a:.6f} {b:.6f}" for a, b in rng.normal(size=(500_000, 2))]
+    lines = ["# TYPE = 1", "# DIM = 2", "# END_HEADER", *rows]
+    t0 = time.perf_counter()
+    _, values = parse_record(lines)
+    ours = values.size / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    slow = [[float(v) for v in row.split()] for row in rows[:50_000]]
+    baseline = 2 * len(slow) / (time.perf_counter() - t0)
+    return {"name": "DRR? record parsing", "value": ours / 1e6, "unit": "M/s",
+            "budget": ">= 1 M values/s", "ok": ours >= 1e6, "ratio": ours / baseline,
+            "baseline": f"float() per value: {baseline / 1e6:.2f} M/s"}
+
+
+BENCHMARKS = [client_overhead, record_parsing]

@@ -36,7 +36,7 @@ def test_client_and_emulator_speak_gcs(emulated):
     assert c.query("SAI?") == ["1"] and c.error() == 0
     assert c.values("VMI?") == -20.0 and c.values("VMA?") == 120.0
     help_lines = c.query("HLP?")  # a multi-line answer: ' \n' ends all lines but the last
-    assert len(help_lines) == 4 and help_lines[-1] == "end of help"
+    assert len(help_lines) == 5 and help_lines[-1] == "end of help"
     c.command("SVO 1 0")
     c.command("SVA 1 60")
     time.sleep(0.05)  # the emulated stage moves in wall-clock time
@@ -159,3 +159,45 @@ def test_an_acquisition_whose_device_vanishes_keeps_every_sample_received(emulat
     assert log.complete and log.end["status"] == "failed" and "DeviceLost" in log.end["error"]
     t = log.frame()["t_ns"].to_numpy()
     assert t.size > 100 and (t[-1] - t[0]) / 1e9 > 1.0  # blocks of 0.01 s: little is lost
+
+
+def test_wave_generator_and_data_recorder(emulated):
+    c = emulated
+    c.command("SVO 1 0")
+    wave = [10.0 + 80.0 * (i / 199) for i in range(200)]  # a ramp, 200 points
+    c.upload_wave(1, wave, per_line=64)
+    for cmd in ("WSL 1 1", "WGC 1 1", "WTR 0 10 0", "DRC 1 1 2", "DRC 2 1 16", "RTR 10",
+                "WGO 1 1"):
+        c.command(cmd)
+    time.sleep(0.3)  # 200 points × 10 servo cycles at 10 kHz = 0.2 s
+    assert c.query("WGO? 1") == ["1=0"]
+    sample_time, rows = c.read_record([1, 2], 200, per_query=64)
+    assert sample_time == pytest.approx(1e-3) and rows.shape == (200, 2)
+    assert rows[:, 1] == pytest.approx(wave, abs=1e-5)  # the voltage played
+    assert rows[-1, 0] > rows[0, 0] + 8  # the stage followed the ramp
+    with pytest.raises(GcsError, match="error 302"):
+        c.upload_wave(2, [500.0])
+
+
+def test_a_record_answer_that_does_not_parse_is_refused():
+    from workbench.rigs.gcs import parse_record
+
+    header, rows = parse_record(["# DIM = 2", "# END_HEADER", "1 2", "3 4"])
+    assert rows.tolist() == [[1, 2], [3, 4]]
+    with pytest.raises(GarbledAnswer, match="END_HEADER"):
+        parse_record(["# DIM = 2", "1 2"])
+    with pytest.raises(GarbledAnswer, match="do not fill rows"):
+        parse_record(["# DIM = 2", "# END_HEADER", "1 2 3"])
+
+
+def test_device_paced_acquisition(emulator, tmp_path):
+    _, link = emulator
+    ws = tmp_path / "ws"
+    run_cli("acquire", "--plant", f"gcs:{link}", "--device-paced", "--rate", "1000",
+            "--excitation", "multisine", "--band", "1:100", "--duration", "0.5", "--settle",
+            "0.2", "--seed", "3", "--out", "runs/dp.mcap", "--workspace", ws, timeout=120)
+    log = read_log(ws / "runs" / "dp.mcap")
+    frame = log.frame()
+    assert log.session["rate_hz"] == 1000.0 and frame.height == 1 + 200 + 500
+    assert log.session["plant"]["parameters"]["paced"] == "device"
+    assert frame["displacement"].max() > 5

@@ -48,6 +48,7 @@ class AcquisitionConfig:
     realtime: bool = False
     force: bool = False
     settle_s: float = 1.0  # ramp to the first command and hold it this long (logged)
+    device_paced: bool = False  # a rig's own wave generator and data recorder
 
 
 @dataclass
@@ -83,7 +84,7 @@ class _Stats:
         applied, y = block[COMMAND.name], block[DISPLACEMENT.name]
         clipped = np.clip(requested, self.limits.lo, self.limits.hi)
         self.clipped += int(np.count_nonzero(clipped != requested))
-        self.slew_limited += int(np.count_nonzero(np.abs(applied - clipped) > 1e-12))
+        self.slew_limited += int(np.count_nonzero(np.abs(applied - clipped) > 1e-6))  # µV: a rig rounds
         self.samples += applied.size
         self.u = [min(self.u[0], float(applied.min())), max(self.u[1], float(applied.max()))]
         self.y = [min(self.y[0], float(y.min())), max(self.y[1], float(y.max()))]
@@ -95,8 +96,11 @@ def acquire(config: AcquisitionConfig, *,
     (progress bars, live views)."""
     if not (math.isfinite(config.settle_s) and config.settle_s >= 0):
         raise ConfigError(f"--settle must be ≥ 0 s, got {config.settle_s}")
-    plant = make_plant(config.plant, args=config.plant_args, rate_hz=config.rate_hz)
+    plant = make_plant(config.plant, args=config.plant_args,
+                       rate_hz=None if config.device_paced else config.rate_hz)
     try:
+        if config.device_paced:
+            return _device_paced(config, plant, on_block)
         info = plant.info
         limits = Range(info.command_min_v, info.command_max_v)
         total = samples_for(info.rate_hz, config.duration_s)
@@ -115,6 +119,55 @@ def acquire(config: AcquisitionConfig, *,
         return summary
     finally:
         plant.close()
+
+
+def _device_paced(config: AcquisitionConfig, plant, on_block) -> AcquisitionSummary:
+    """Upload the whole session (settling included) to the controller's wave generator, let
+    it run at the servo rate (divided down to ``--rate``), download the record, log it."""
+    import dataclasses
+
+    if not hasattr(plant, "record_wave"):
+        raise ConfigError(f"{config.plant} has no wave generator; --device-paced needs a "
+                          "controller (--plant gcs:PORT)")
+    servo = plant.servo_rate_hz()
+    divisor = max(1, round(servo / config.rate_hz)) if config.rate_hz else 10
+    info = dataclasses.replace(plant.info, rate_hz=servo / divisor, parameters={
+        **plant.info.parameters, "paced": "device", "servo_rate_hz": servo,
+        "divisor": divisor})
+    limits = Range(info.command_min_v, info.command_max_v)
+    total = samples_for(info.rate_hz, config.duration_s)
+    excitation = prepare(config.excitation, limits=limits, rate_hz=info.rate_hz,
+                         duration_s=config.duration_s, seed=config.seed, plant=info.name)
+    prepare_output(config.out, force=config.force)
+    commands = excitation.render(rate_hz=info.rate_hz, duration_s=config.duration_s,
+                                 seed=config.seed)
+    settle = _settle(info, float(commands[0]), config.settle_s, max(1, commands.size))
+    started = time.perf_counter()
+    rest = plant.reset(config.seed)
+    block = plant.record_wave(np.concatenate(settle + [commands]), divisor=divisor)
+    session = _session(config, info, excitation, total)
+    with SessionWriter(config.out, session=session, force=config.force,
+                       streams={SAMPLE_TOPIC: info.all_channels()}) as log:
+        log.write(SAMPLE_TOPIC, block_from_samples([rest], info))
+        step = max(1, round(BLOCK_S * info.rate_hz))
+        n = block["t_ns"].size
+        for i in range(0, n, step):
+            part = {k: v[i:i + step] for k, v in block.items()}
+            log.write(SAMPLE_TOPIC, part)
+            if on_block is not None:
+                on_block(part, min(i + step, n) + 1, n + 1)
+        stats = _Stats(limits)
+        m = min(total, n)  # the excitation is the record's tail
+        stats.add(commands[commands.size - m:], {k: v[n - m:] for k, v in block.items()})
+        summary = AcquisitionSummary(
+            path=config.out, samples=n + 1, excitation_samples=total, duration_s=config.duration_s,
+            rate_hz=info.rate_hz, elapsed_s=time.perf_counter() - started,
+            command_range_v=tuple(stats.u), displacement_range_um=tuple(stats.y),
+            clipped=stats.clipped, slew_limited=stats.slew_limited, file_bytes=0)
+        log.close("completed", **{k: v for k, v in summary.as_dict().items()
+                                  if k not in ("path", "file_bytes", "status")})
+    summary.file_bytes = config.out.stat().st_size
+    return summary
 
 
 def _run(config, plant, excitation, total, log, on_block) -> AcquisitionSummary:

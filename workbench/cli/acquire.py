@@ -54,6 +54,10 @@ def add(sub, parents) -> None:
                    help="after the rest state, ramp smoothly to the first command and hold it, "
                         "S seconds in all, before the excitation; logged, so every log starts "
                         "at rest (default: %(default)s)")
+    p.add_argument("--device-paced", action="store_true",
+                   help="a controller (gcs:PORT) plays the excitation on its wave generator at "
+                        "its servo rate divided down to --rate (default: a tenth), and its data "
+                        "recorder records it; the host only uploads and downloads")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_viewer_option(p)
     g = p.add_argument_group("excitation parameters")
@@ -96,7 +100,7 @@ def run(args) -> int:
         rate_hz=args.rate, excitation=excitation_from(args), duration_s=args.duration,
         seed=args.seed if args.seed is not None else secrets.randbelow(2**31),
         out=workspace(args).output(args.out), realtime=args.realtime, force=args.force,
-        settle_s=args.settle)
+        settle_s=args.settle, device_paced=args.device_paced)
     bar = None
     live = LiveView(args, name=f"acquire {args.plant} → {args.out}", session={
         "kind": "acquisition", "plant": {"spec": args.plant, "name": args.plant},

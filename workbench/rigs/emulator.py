@@ -49,13 +49,23 @@ class Device:
         self.servo = False
         self.target = self.y
         self.error = 0
+        self.tables: dict[int, list[float]] = {}  # wave tables (open-loop volts)
+        self.wsl = 1  # wave table connected to generator 1
+        self.cycles = 1  # WGC
+        self.wtr = 1  # WTR: each wave point lasts this many servo cycles
+        self.wave = None  # (start servo cycle, commands at the servo rate) while running
+        self.record_options = {1: 2, 2: 16}  # DRC: table -> option (2 position, 16 voltage)
+        self.rtr = 1  # RTR: record every n servo cycles
+        self.recorded = {2: [], 16: []}
 
     def advance(self) -> None:
         due = int((time.perf_counter() - self.t0) * self.rate)
         n = due - self.k
         if n <= 0:
             return
-        if self.servo:
+        if self.wave is not None and not self.servo:
+            self._play(n)
+        elif self.servo:
             for _ in range(n):
                 e = self.target - self.y
                 raw = self.integral + self.kp * e
@@ -67,6 +77,21 @@ class Device:
             block = self.plant.simulate(np.full(n, self.u))
             self.y = float(block["displacement"][-1])
         self.k = due
+
+    def _play(self, n: int) -> None:
+        """The wave generator: the next n servo cycles of the wave (then hold its last value),
+        simulated in one batch and recorded every RTR cycles."""
+        start, wave = self.wave
+        i0 = self.k - start
+        idx = np.arange(i0, i0 + n)
+        u = np.where(idx < wave.size, wave[np.minimum(idx, wave.size - 1)], wave[-1])
+        block = self.plant.simulate(u)
+        keep = (idx % self.rtr == 0) & (idx < wave.size)
+        self.recorded[2].extend(block["displacement"][keep].tolist())
+        self.recorded[16].extend(block["command"][keep].tolist())
+        self.u, self.y = float(u[-1]), float(block["displacement"][-1])
+        if i0 + n >= wave.size:
+            self.wave = None
 
     def handle(self, line: str) -> str | None:
         self.advance()
@@ -100,9 +125,15 @@ class Device:
             "TMN?": lambda: f"1={f(self.travel[0])}", "TMX?": lambda: f"1={f(self.travel[1])}",
             "VMI?": lambda: f"1={f(self.lo)}", "VMA?": lambda: f"1={f(self.hi)}",
             "HLP?": self._help,
+            "WGO?": lambda: f"1={int(self.wave is not None)}",
+            "RTR?": lambda: str(self.rtr),
+            "SPA?": lambda: f"1 0x0E000200={1.0 / self.rate:.9f}",  # servo update time [s]
         }
+        if cmd == "DRR?":
+            return self._record(args)
         if cmd in queries:
-            if cmd not in ("*IDN?", "ERR?", "CSV?", "SAI?", "HLP?") and args and args != ["1"]:
+            if cmd not in ("*IDN?", "ERR?", "CSV?", "SAI?", "HLP?", "RTR?", "SPA?") and args \
+                    and args != ["1"]:
                 self.error = 15
                 return None
             return queries[cmd]()
@@ -128,11 +159,65 @@ class Device:
                     self.error = 7
                 else:
                     self.target = v
+            elif cmd == "WAV":
+                self._wav(args)
+            elif cmd == "WSL":
+                self.wsl = int(args[1])
+            elif cmd == "WGC":
+                self.cycles = max(1, int(args[1]))
+            elif cmd == "WTR":  # WTR 0 n 0: every wave point lasts n servo cycles
+                self.wtr = max(1, int(args[1]))
+            elif cmd == "DRC":
+                self.record_options[int(args[0])] = int(args[2])
+            elif cmd == "RTR":
+                self.rtr = max(1, int(args[0]))
+            elif cmd == "WGO":
+                self._wgo(int(args[1]))
             else:
                 self.error = 2
         except LookupError:
             pass
         return None
+
+    def _wav(self, args: list[str]) -> None:
+        """WAV t X|& PNT start n v1 … vn (X starts the table anew, & appends)."""
+        table, mode, kind = int(args[0]), args[1], args[2].upper()
+        if kind != "PNT":
+            self.error = 54  # SIN_P/LIN segments: not emulated
+            return
+        n = int(args[4])
+        values = [float(v) for v in args[5:5 + n]]
+        if len(values) != n or any(not self.lo <= v <= self.hi for v in values):
+            self.error = 302 if len(values) == n else 1
+            return
+        if mode == "X" or table not in self.tables:
+            self.tables[table] = []
+        self.tables[table].extend(values)
+
+    def _wgo(self, mode: int) -> None:
+        if mode == 0:
+            self.wave = None
+            return
+        points = self.tables.get(self.wsl)
+        if not points:
+            self.error = 17
+            return
+        wave = np.repeat(np.asarray(points * self.cycles, dtype=np.float64), self.wtr)
+        self.recorded = {2: [], 16: []}
+        self.wave = (self.k, wave)
+
+    def _record(self, args: list[str]) -> str:
+        """DRR? start n table…: the GCS data header, then one line per sample."""
+        start, n = int(args[0]), int(args[1])
+        tables = [int(t) for t in args[2:]] or [1]
+        cols = [self.recorded[self.record_options.get(t, 2)] for t in tables]
+        have = min(len(c) for c in cols)
+        rows = range(start - 1, min(start - 1 + n, have))
+        header = ["# TYPE = 1", "# SEPARATOR = 32", f"# DIM = {len(tables)}",
+                  f"# SAMPLE_TIME = {self.rtr / self.rate:.9f}", f"# NDATA = {len(rows)}",
+                  "# END_HEADER"]
+        body = [" ".join(f"{c[i]:.6f}" for c in cols) for i in rows]
+        return " \n".join(header + body)
 
     def _take_error(self) -> str:
         code, self.error = self.error, 0
@@ -141,6 +226,7 @@ class Device:
     def _help(self) -> str:
         lines = ["The following commands are available:", "*IDN? ERR? CSV? SAI? HLP?",
                  "SVO SVO? SVA SVA? VOL? POS? MOV MOV? ONT? TMN? TMX? VMI? VMA?",
+                 "WAV WSL WGC WTR WGO WGO? DRC RTR RTR? DRR? SPA?",
                  "end of help"]
         return " \n".join(lines)
 
@@ -176,10 +262,12 @@ class PtyServer:
                     line, buf = buf.split(b"\n", 1)
                     self._wire(len(line) + 1)  # the command's own time on the wire
                     answer = self.device.handle(line.decode("ascii", errors="replace"))
-                    if answer is not None:
+                    if answer is not None:  # streamed as a UART would: 1 KiB at a time
                         data = (answer + "\n").encode("ascii")
-                        self._wire(len(data))
-                        os.write(self.master, data)
+                        for i in range(0, len(data), 1024):
+                            piece = data[i:i + 1024]
+                            self._wire(len(piece))
+                            os.write(self.master, piece)
         finally:
             self.close()
 

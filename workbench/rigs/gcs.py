@@ -117,6 +117,36 @@ class GcsClient:
         except ValueError as exc:
             raise GarbledAnswer(f"{self.port_name}: {command} {axis} answered {line!r}") from exc
 
+    def upload_wave(self, table: int, points, *, per_line: int = 64) -> None:
+        """``WAV t X PNT 1 n v…`` then ``WAV t & PNT start n v…`` (lines of ``per_line``)."""
+        points = [float(p) for p in points]
+        for i in range(0, len(points), per_line):
+            chunk = points[i:i + per_line]
+            mode = "X" if i == 0 else "&"
+            self.command(f"WAV {table} {mode} PNT {i + 1} {len(chunk)} "
+                         + " ".join(f"{v:.6f}" for v in chunk))
+
+    def read_record(self, tables: list[int], count: int, *, per_query: int = 5000):
+        """``DRR?`` in pieces: (sample time [s], array (count, len(tables)))."""
+        import numpy as np
+
+        parts, sample_time = [], None
+        for start in range(1, count + 1, per_query):
+            n = min(per_query, count - start + 1)
+            header, rows = parse_record(self.query(f"DRR? {start} {n} "
+                                                   + " ".join(map(str, tables))))
+            sample_time = float(header.get("SAMPLE_TIME", "nan"))
+            parts.append(rows)
+        return sample_time, (np.concatenate(parts) if parts else np.empty((0, len(tables))))
+
+    def servo_time_s(self, axis: str = "1") -> float:
+        """The servo update time (parameter 0x0E000200 of E-7xx controllers)."""
+        line = self.query(f"SPA? {axis} 0x0E000200")[0]
+        try:
+            return float(line.partition("=")[2])
+        except ValueError as exc:
+            raise GarbledAnswer(f"{self.port_name}: SPA? answered {line!r}") from exc
+
     def identify(self) -> str:
         return self.query("*IDN?")[0].strip()
 
@@ -130,3 +160,28 @@ class GcsClient:
             self.port.close()
         except (serial.SerialException, OSError):
             pass
+
+
+def parse_record(lines: list[str]) -> tuple[dict[str, str], "np.ndarray"]:
+    """A ``DRR?`` answer: the ``# KEY = VALUE`` header up to ``# END_HEADER``, then rows of
+    space-separated values -> (header, array (rows, DIM))."""
+    import numpy as np
+
+    header: dict[str, str] = {}
+    for i, line in enumerate(lines):
+        if not line.startswith("#"):
+            raise GarbledAnswer(f"DRR? answer without END_HEADER (line {i + 1}: {line!r})")
+        key, _, value = line[1:].partition("=")
+        if key.strip() == "END_HEADER":
+            body = lines[i + 1:]
+            break
+        header[key.strip()] = value.strip()
+    else:
+        raise GarbledAnswer("DRR? answer without END_HEADER")
+    dim = int(header.get("DIM", "1"))
+    if not body:
+        return header, np.empty((0, dim))
+    values = np.array(" ".join(body).split(), dtype=np.float64)
+    if values.size % dim:
+        raise GarbledAnswer(f"DRR? answer: {values.size} values do not fill rows of {dim}")
+    return header, values.reshape(-1, dim)

@@ -99,6 +99,41 @@ class GcsPlant(SteppedPlant):
         rtt = (time.perf_counter() - t0) * 1e6
         return Sample(self.k * self.info.period_ns, u, y, {ROUND_TRIP.name: rtt})
 
+    # -- device-paced: the controller's wave generator and data recorder ---------------------
+    def servo_rate_hz(self) -> float:
+        return 1.0 / self.client.servo_time_s(self.axis)
+
+    def record_wave(self, commands, *, divisor: int, progress=None):
+        """Play ``commands`` (volts, one per ``divisor`` servo cycles) on the wave generator,
+        record position and output voltage at the same rate, and download the record.
+        Returns a Block at servo rate / ``divisor``."""
+        import numpy as np
+
+        from workbench.plants.protocol import check_commands
+
+        u = np.clip(check_commands(commands), self.info.command_min_v, self.info.command_max_v)
+        c, ax = self.client, self.axis
+        c.command(f"SVO {ax} 0")
+        c.upload_wave(1, u)
+        for cmd in (f"WSL {ax} 1", f"WGC {ax} 1", f"WTR 0 {divisor} 0", "DRC 1 1 2",
+                    "DRC 2 1 16", f"RTR {divisor}"):
+            c.command(cmd)
+        rate = self.servo_rate_hz() / divisor
+        c.command(f"WGO {ax} 1")
+        t_end = time.perf_counter() + u.size / rate
+        while time.perf_counter() < t_end:
+            time.sleep(min(0.1, max(0.0, t_end - time.perf_counter())))
+            if progress is not None:
+                progress(min(1.0, 1 - (t_end - time.perf_counter()) * rate / u.size))
+        while c.query(f"WGO? {ax}")[0].strip().endswith("=1"):
+            time.sleep(0.01)
+        sample_time, rows = c.read_record([1, 2], u.size)
+        n = rows.shape[0]
+        period_ns = round(sample_time * 1e9)
+        return {"t_ns": np.arange(1, n + 1, dtype=np.int64) * period_ns,
+                "command": rows[:, 1].copy(), "displacement": rows[:, 0].copy(),
+                ROUND_TRIP.name: np.zeros(n)}
+
     def close(self) -> None:
         if self._up:
             self._up = False
