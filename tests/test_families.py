@@ -80,3 +80,21 @@ def test_cascade_without_its_second_dataset_is_refused(ws):
     bad = run_cli("train", "inverse", "--dataset", "dyn", "--out", "models/i2", "--workspace",
                   ws.root, check=False)
     assert bad.returncode == 2 and "no column 'end_effector'" in bad.stderr
+
+
+def test_the_inverse_gru_drives_an_open_loop_feedforward_trial(ws):
+    if not (ws.models / "gru").exists():
+        _train_eval(ws, "gru", "--inverse", "--hidden", "8", "--max-iter", "150", "--window",
+                    "256", "--burn-in", "64")
+    out = run_cli("trial", "--plant", "p753", "--rate", "5000", "--controller", "feedforward",
+                  "--model", "models/gru", "--reference", "sine", "--frequency", "5",
+                  "--amplitude", "4", "--offset", "6", "--duration", "0.5", "--seed", "1",
+                  "--out", "runs/ff.mcap", "--json", "--workspace", ws.root)
+    result = json.loads(out.stdout)
+    # holding the rest command would leave r − y ≈ 6.6 um RMS; the inverse model follows
+    assert result["status"] == "completed" and result["rmse"] < 3.0
+    bad = run_cli("trial", "--plant", "p753", "--rate", "5000", "--controller", "feedforward",
+                  "--model", "models/multistep", "--reference", "sine", "--frequency", "5",
+                  "--amplitude", "4", "--offset", "6", "--duration", "0.1", "--out",
+                  "runs/ff2.mcap", "--workspace", ws.root, check=False)
+    assert bad.returncode == 2 and "inverse model" in bad.stderr

@@ -177,6 +177,19 @@ def test_wave_generator_and_data_recorder(emulated):
     assert rows[-1, 0] > rows[0, 0] + 8  # the stage followed the ramp
     with pytest.raises(GcsError, match="error 302"):
         c.upload_wave(2, [500.0])
+    c.command("WAV 3 X SIN_P 100 80 10 100 0 0")  # analytic segments too
+    c.command("WAV 3 & LIN 100 -80 90 50 10 5")
+    with pytest.raises(GcsError, match="error 54"):
+        c.command("WAV 3 & RAMP 100")
+
+
+def test_segments_follow_their_definition():
+    from workbench.rigs.emulator import segment
+
+    sine = segment("SIN_P", 100, 80, 10, 100, 0, 0)
+    assert sine[0] == 10 and max(sine) == 90 and sine.index(90) == 50
+    ramp = segment("LIN", 100, 80, 10, 50, 10, 5)
+    assert ramp[:11] == [10] * 11 and ramp[60:] == [90] * 40
 
 
 def test_a_record_answer_that_does_not_parse_is_refused():

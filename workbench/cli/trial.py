@@ -30,6 +30,7 @@ controllers:
   nmpc    NMPC solved by Levenberg–Marquardt (001_… Algorithm 2); --model (narmax);
           --set n1= n2= nu= rho= max_iter= eps= lam0=
   dlmpc   dynamic-linearised NN MPC (004_… eq. 4–6); --model (narmax); --set ny= rho=
+  feedforward  open-loop inverse model (003_…'s u_ann alone); --model (gru --inverse)
 
 example (001_…'s 10 Hz test):
   workbench trial --plant p753 --controller nmpc --model models/m --reference sine \\
@@ -63,7 +64,7 @@ def add(sub, parents) -> None:
 
 def add_controller_options(p) -> None:
     p.add_argument("--controller", required=True, metavar="NAME",
-                   help="pid, nmpc or dlmpc (see below)")
+                   help="pid, nmpc, dlmpc or feedforward (see below)")
     p.add_argument("--model", type=Path, metavar="models/NAME",
                    help="identified model the controller predicts with")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

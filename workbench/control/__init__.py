@@ -84,8 +84,23 @@ def _dlmpc(ctx: dict) -> Controller:
     return DlmpcController(ctx["model"], Limits.of(info), config)
 
 
+def _feedforward(ctx: dict) -> Controller:
+    from workbench.control.feedforward import InverseFeedforward
+
+    info, model = ctx["plant"].info, ctx["model"]
+    if model is None:
+        raise ConfigError("the feedforward controller needs --model models/NAME, an inverse "
+                          "model (`workbench train gru --inverse …`)")
+    if not math.isclose(float(model.rate_hz), info.rate_hz, rel_tol=1e-9):
+        raise ConfigError(f"the model was identified at {model.rate_hz:g} Hz but {info.name} "
+                          f"runs at {info.rate_hz:g} Hz")
+    if ctx["options"]:
+        raise ConfigError(f"feedforward takes no options (got {', '.join(ctx['options'])})")
+    return InverseFeedforward(model, Limits.of(info))
+
+
 CONTROLLERS: dict[str, Callable[[dict], Controller]] = {
-    "pid": _pid, "nmpc": _nmpc, "dlmpc": _dlmpc,
+    "pid": _pid, "nmpc": _nmpc, "dlmpc": _dlmpc, "feedforward": _feedforward,
 }
 
 

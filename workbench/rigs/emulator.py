@@ -180,15 +180,22 @@ class Device:
         return None
 
     def _wav(self, args: list[str]) -> None:
-        """WAV t X|& PNT start n v1 … vn (X starts the table anew, & appends)."""
+        """WAV t X|& PNT start n v1 … vn; WAV t X|& SIN_P seg amp offset len start center;
+        WAV t X|& LIN seg amp offset len start speedupdown (X starts anew, & appends)."""
         table, mode, kind = int(args[0]), args[1], args[2].upper()
-        if kind != "PNT":
-            self.error = 54  # SIN_P/LIN segments: not emulated
+        if kind == "PNT":
+            n = int(args[4])
+            values = [float(v) for v in args[5:5 + n]]
+            if len(values) != n:
+                self.error = 1
+                return
+        elif kind in ("SIN_P", "LIN"):
+            values = segment(kind, *[float(a) for a in args[3:9]])
+        else:
+            self.error = 54
             return
-        n = int(args[4])
-        values = [float(v) for v in args[5:5 + n]]
-        if len(values) != n or any(not self.lo <= v <= self.hi for v in values):
-            self.error = 302 if len(values) == n else 1
+        if any(not self.lo <= v <= self.hi for v in values):
+            self.error = 302
             return
         if mode == "X" or table not in self.tables:
             self.tables[table] = []
@@ -229,6 +236,32 @@ class Device:
                  "WAV WSL WGC WTR WGO WGO? DRC RTR RTR? DRR? SPA?",
                  "end of help"]
         return " \n".join(lines)
+
+
+def segment(kind: str, seg: float, amp: float, offset: float, length: float, start: float,
+            shape: float) -> list[float]:
+    """A wave segment of ``seg`` points, the curve ``length`` points long from ``start``.
+
+    SIN_P: one period of offset + amp·(1 − cos)/2 — from the offset up to offset + amp and
+    back, its maximum at ``shape`` (the curve centre point; default length/2 when 0);
+    LIN: a ramp from offset to offset + amp, its ends smoothed over ``shape`` points (speed-up
+    and slow-down). Our reading of PI's segment definitions; check against your manual."""
+    n, L, s0 = int(seg), max(int(length), 1), int(start)
+    j = np.arange(n) - s0
+    inside = (j >= 0) & (j < L)
+    x = np.clip(j, 0, L) / L
+    if kind == "SIN_P":
+        center = (shape / L) if shape > 0 else 0.5
+        phase = np.where(x <= center, x / (2 * center), 0.5 + (x - center) / (2 * (1 - center)))
+        v = np.where(inside, offset + amp * (1 - np.cos(2 * np.pi * phase)) / 2, offset)
+    else:
+        r = int(shape)
+        ramp = x.copy()
+        if r > 0:  # cosine speed-up/slow-down at both ends of the ramp
+            ramp = np.interp(np.arange(n) - s0, [0, r, L - r, L],
+                             [0, r / (2 * L), 1 - r / (2 * L), 1]) if 2 * r < L else x
+        v = np.where(j < 0, offset, offset + amp * np.where(inside, ramp, 1.0))
+    return [float(a) for a in v]
 
 
 class PtyServer:
