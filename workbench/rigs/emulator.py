@@ -57,6 +57,7 @@ class Device:
         self.record_options = {1: 2, 2: 16}  # DRC: table -> option (2 position, 16 voltage)
         self.rtr = 1  # RTR: record every n servo cycles
         self.recorded = {2: [], 16: []}
+        self.trigger = (0, "0")  # DRT: recording starts with the wave generator
 
     def advance(self) -> None:
         due = int((time.perf_counter() - self.t0) * self.rate)
@@ -127,12 +128,14 @@ class Device:
             "HLP?": self._help,
             "WGO?": lambda: f"1={int(self.wave is not None)}",
             "RTR?": lambda: str(self.rtr),
+            "DRT?": lambda: f"1={self.trigger[0]}",
             "SPA?": lambda: f"1 0x0E000200={1.0 / self.rate:.9f}",  # servo update time [s]
         }
         if cmd == "DRR?":
             return self._record(args)
         if cmd in queries:
-            if cmd not in ("*IDN?", "ERR?", "CSV?", "SAI?", "HLP?", "RTR?", "SPA?") and args \
+            if cmd not in ("*IDN?", "ERR?", "CSV?", "SAI?", "HLP?", "RTR?", "SPA?", "DRT?") \
+                    and args \
                     and args != ["1"]:
                 self.error = 15
                 return None
@@ -171,6 +174,11 @@ class Device:
                 self.record_options[int(args[0])] = int(args[2])
             elif cmd == "RTR":
                 self.rtr = max(1, int(args[0]))
+            elif cmd == "DRT":  # DRT table source value; only the default (0: WGO starts it)
+                if int(args[1]) != 0:
+                    self.error = 17
+                else:
+                    self.trigger = (0, args[2] if len(args) > 2 else "0")
             elif cmd == "WGO":
                 self._wgo(int(args[1]))
             else:
@@ -233,7 +241,7 @@ class Device:
     def _help(self) -> str:
         lines = ["The following commands are available:", "*IDN? ERR? CSV? SAI? HLP?",
                  "SVO SVO? SVA SVA? VOL? POS? MOV MOV? ONT? TMN? TMX? VMI? VMA?",
-                 "WAV WSL WGC WTR WGO WGO? DRC RTR RTR? DRR? SPA?",
+                 "WAV WSL WGC WTR WGO WGO? DRC DRT DRT? RTR RTR? DRR? SPA?",
                  "end of help"]
         return " \n".join(lines)
 

@@ -116,7 +116,7 @@ class GcsPlant(SteppedPlant):
         c.command(f"SVO {ax} 0")
         c.upload_wave(1, u)
         for cmd in (f"WSL {ax} 1", f"WGC {ax} 1", f"WTR 0 {divisor} 0", "DRC 1 1 2",
-                    "DRC 2 1 16", f"RTR {divisor}"):
+                    "DRC 2 1 16", "DRT 0 0 0", f"RTR {divisor}"):  # DRT 0: starts with WGO
             c.command(cmd)
         rate = self.servo_rate_hz() / divisor
         c.command(f"WGO {ax} 1")
