@@ -41,4 +41,24 @@ def memory() -> list[dict]:
              "ratio": long / short}]
 
 
-BENCHMARKS = (memory,)
+def _trial_rss_mb(duration_s: float, out: Path) -> float:
+    proc = subprocess.run([sys.executable, "-c", PROBE, "trial", "--plant", "p753",
+                           "--controller", "pid", "--set", "kp=5", "--set", "ki=50000",
+                           "--reference", "sine", "--frequency", "10", "--amplitude", "4",
+                           "--offset", "4", "--duration", str(duration_s), "--rate", "10000",
+                           "--seed", "1", "--out", str(out), "--force"], capture_output=True,
+                          text=True, check=True)
+    return int(proc.stderr.strip().splitlines()[-1]) / 1024
+
+
+def trial_memory() -> dict:
+    """A trial streams its log and its metrics: 10 s vs 300 s of 10 kHz PID control."""
+    with tempfile.TemporaryDirectory(dir=Path.cwd()) as tmp:
+        short = _trial_rss_mb(10, Path(tmp) / "short.mcap")
+        long = _trial_rss_mb(300, Path(tmp) / "long.mcap")
+    return {"name": "trial 5 min @ 10 kHz peak RSS", "value": long, "unit": "MB",
+            "budget": "flat", "ok": long < 1.25 * short, "ratio": long / short,
+            "baseline": f"10 s: {short:.0f} MB"}
+
+
+BENCHMARKS = (memory, trial_memory)
