@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Identify and control piezoelectric actuators: excite a rig or simulator, "
                     "log to MCAP, version datasets, train models, run controllers.",
         epilog="Run `workbench VERB --help` for a verb's options. Docs: docs/plants.md, "
-               "docs/log-format.md.")
+               "log-format.md, datasets.md, models.md, control.md, viz.md, rigs.md.")
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
     parents = [workspace_parent()]
