@@ -83,13 +83,12 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
     padded = np.concatenate([reference, np.full(preview, reference[-1] if n else 0.0)])
     names = [c.name for c in info.all_channels()] + [REFERENCE.name] + \
         [c.name for c in controller.channels] + [COMPUTE.name]
-    keys = [c.name[4:] for c in controller.channels]
+    row = _Row(info, controller)
     block_n = max(1, round((0.01 if realtime else BLOCK_S) * info.rate_hz))
     blocks: list[dict[str, np.ndarray]] = []
     rest = plant.reset(seed)
     controller.reset(measurement=rest.displacement_um, command=rest.command_v)
-    row0 = _row(names, rest, rest.displacement_um, controller.internals, keys, 0.0)
-    buf: dict[str, list] = {k: [v] for k, v in row0.items()}
+    buf: list[tuple] = [row(rest, rest.displacement_um, 0.0)]  # rows in `names` order
     y, u_prev = rest.displacement_um, rest.command_v
     timer = LoopTimer(info.period_ns) if realtime else None
     result = LoopResult({})
@@ -97,15 +96,16 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
 
     def flush():
         nonlocal buf
-        if not buf[names[0]]:
+        if not buf:
             return
-        block = {k: np.asarray(v, dtype=np.int64 if k == T_NS.name else np.float64)
-                 for k, v in buf.items()}
+        values = np.array(buf, dtype=np.float64)
+        block = {name: values[:, i] for i, name in enumerate(names)}
+        block[T_NS.name] = np.array([r[0] for r in buf], dtype=np.int64)  # exact ns
         if on_block is not None:
             on_block(block)
         if keep:
             blocks.append(block)
-        buf = {k: [] for k in names}
+        buf = []
 
     k = 0
     try:
@@ -118,16 +118,14 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
             u = limits.clamp(u, u_prev)
             s = plant.step(u)
             y, u_prev = s.displacement_um, s.command_v
-            row = _row(names, s, reference[k], controller.internals, keys, dt_us)
-            for key, v in row.items():
-                buf[key].append(v)
+            buf.append(row(s, reference[k], dt_us))
             if divergence is not None:
                 e = abs(reference[k] - y)
                 above = above + 1 if not e <= divergence.bound else 0
                 if above >= divergence.samples:
                     raise Diverged(f"|r − y| stayed above {divergence.bound:.4g} um for "
                                    f"{divergence.samples} samples (at t = {s.t_ns / 1e9:.4f} s)")
-            if len(buf[names[0]]) >= block_n:
+            if len(buf) >= block_n:
                 flush()
             if timer is not None and timer.wait():
                 result.overruns += 1
@@ -140,7 +138,7 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
         result.status, result.reason = "failed", f"{type(exc).__name__}: {first}"
     if result.status != "completed":
         try:
-            _safe_stop(plant, info, limits, u_prev, buf, names, keys, controller)
+            _safe_stop(plant, info, limits, u_prev, buf, row)
         except Exception as exc:  # the plant itself is gone (a rig unplugged): log what we have
             result.reason += f"; no safe stop possible: {type(exc).__name__}: {exc}"
     flush()
@@ -149,30 +147,35 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
     return result
 
 
-def _row(names, sample, reference, internals, keys, dt_us) -> dict[str, float]:
-    row = {T_NS.name: sample.t_ns, COMMAND.name: sample.command_v,
-           DISPLACEMENT.name: sample.displacement_um, **sample.states,
-           REFERENCE.name: float(reference), COMPUTE.name: dt_us}
-    for key in keys:
-        row[f"ctl.{key}"] = internals.get(key, 0.0)
-    return {name: row.get(name, 0.0) for name in names}
+class _Row:
+    """One sample as a tuple in the log's column order (a dict per sample costs 20 % of a
+    fast loop): the plant's channels, the reference, the controller's internals, its time."""
+
+    def __init__(self, info, controller):
+        self.states = [c.name for c in info.channels]
+        self.keys = [c.name[4:] for c in controller.channels]
+        self.internals = controller.internals
+
+    def __call__(self, sample, reference, dt_us) -> tuple:
+        st, it = sample.states, self.internals
+        return (sample.t_ns, sample.command_v, sample.displacement_um,
+                *[st.get(n, 0.0) for n in self.states], float(reference),
+                *[it.get(k, 0.0) for k in self.keys], dt_us)
 
 
-def _safe_stop(plant, info, limits, u, buf, names, keys, controller) -> None:
+def _safe_stop(plant, info, limits, u, buf, row) -> None:
     """Bring the command to the rest value within the slew limit, logging every sample."""
     n = max(round(SAFE_RAMP_S * info.rate_hz), 1)
-    target = info.rest_v
+    target, last = info.rest_v, u
     for i in range(1, n + 1):
         want = u + (target - u) * (1 - math.cos(math.pi * i / n)) / 2
-        step = plant.step(limits.clamp(want, buf[COMMAND.name][-1] if buf[COMMAND.name] else u))
-        row = _row(names, step, math.nan, controller.internals, keys, 0.0)
-        for key, v in row.items():
-            buf[key].append(v)
-    while abs(buf[COMMAND.name][-1] - target) > 1e-9:  # slew-limited: keep going
-        step = plant.step(limits.clamp(target, buf[COMMAND.name][-1]))
-        row = _row(names, step, math.nan, controller.internals, keys, 0.0)
-        for key, v in row.items():
-            buf[key].append(v)
+        step = plant.step(limits.clamp(want, last))
+        buf.append(row(step, math.nan, 0.0))
+        last = step.command_v
+    while abs(last - target) > 1e-9:  # slew-limited: keep going
+        step = plant.step(limits.clamp(target, last))
+        buf.append(row(step, math.nan, 0.0))
+        last = step.command_v
 
 
 def settling(rest_y: float, first: float, settle_s: float, rate_hz: float) -> np.ndarray:
