@@ -33,7 +33,7 @@ from workbench.metrics import TrackingAccumulator
 from workbench.pacing import LoopTimer
 from workbench.plants import make_plant
 from workbench.provenance import stamp
-from workbench.signals import COMMAND, DISPLACEMENT, REFERENCE, SAMPLE_TOPIC, T_NS, Channel, Role
+from workbench.signals import DISPLACEMENT, REFERENCE, SAMPLE_TOPIC, T_NS, Channel, Role
 
 BLOCK_S = 0.1
 RAMP_S = 0.05  # settling: raised-cosine ramp of the reference to its first value
