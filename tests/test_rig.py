@@ -100,6 +100,22 @@ def emulator(tmp_path):
     proc.wait()
 
 
+def _kill_device_during(emulator_proc, ws, *args):
+    """Run ``workbench ARGS`` writing runs/cut.mcap; kill -9 the emulator 2 s after the log
+    opens. Returns (exit code, stdout, stderr)."""
+    run = subprocess.Popen([sys.executable, "-m", "workbench", *args, "--workspace", str(ws)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env={**os.environ, "PYTHONPATH": str(ROOT)})
+    for _ in range(400):
+        if (ws / "runs" / "cut.mcap").exists():
+            break
+        time.sleep(0.05)
+    time.sleep(2)
+    emulator_proc.send_signal(signal.SIGKILL)
+    stdout, stderr = run.communicate(timeout=60)
+    return run.returncode, stdout, stderr
+
+
 def test_acquire_and_a_trial_through_the_link_and_device_loss(emulator, tmp_path):
     proc, link = emulator
     ws = tmp_path / "ws"
@@ -120,20 +136,11 @@ def test_acquire_and_a_trial_through_the_link_and_device_loss(emulator, tmp_path
     summary = json.loads(out.stdout)
     assert summary["status"] == "completed" and summary["rmse"] < 1.0
     assert summary["controller"]["tuning"]["method"].startswith("rule")
-    trial = subprocess.Popen(
-        [sys.executable, "-m", "workbench", "trial", "--plant", f"gcs:{link}", "--controller",
-         "pid", "--set", "kp=5", "--set", "ki=1000", "--reference", "sine", "--frequency", "1",
-         "--amplitude", "4", "--offset", "6", "--duration", "30", "--out", "runs/cut.mcap",
-         "--workspace", str(ws)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)})
-    for _ in range(400):  # the log opens once the trial runs; let it go on for 2 s
-        if (ws / "runs" / "cut.mcap").exists():
-            break
-        time.sleep(0.05)
-    time.sleep(2)
-    proc.send_signal(signal.SIGKILL)
-    stdout, _ = trial.communicate(timeout=60)
-    assert trial.returncode == 3 and "DeviceLost" in stdout
+    code, stdout, _ = _kill_device_during(
+        proc, ws, "trial", "--plant", f"gcs:{link}", "--controller", "pid", "--set", "kp=5",
+        "--set", "ki=1000", "--reference", "sine", "--frequency", "1", "--amplitude", "4",
+        "--offset", "6", "--duration", "30", "--out", "runs/cut.mcap")
+    assert code == 3 and "DeviceLost" in stdout
     cut = read_log(ws / "runs" / "cut.mcap")
     assert cut.complete and cut.end["status"] == "failed" and "DeviceLost" in cut.end["reason"]
     assert cut.frame().height > 50
@@ -142,19 +149,10 @@ def test_acquire_and_a_trial_through_the_link_and_device_loss(emulator, tmp_path
 def test_an_acquisition_whose_device_vanishes_keeps_every_sample_received(emulator, tmp_path):
     proc, link = emulator
     ws = tmp_path / "ws"
-    acq = subprocess.Popen(
-        [sys.executable, "-m", "workbench", "acquire", "--plant", f"gcs:{link}", "--excitation",
-         "multisine", "--band", "0.5:20", "--duration", "30", "--out", "runs/cut.mcap",
-         "--workspace", str(ws)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)})
-    for _ in range(400):
-        if (ws / "runs" / "cut.mcap").exists():
-            break
-        time.sleep(0.05)
-    time.sleep(2)
-    proc.send_signal(signal.SIGKILL)
-    _, stderr = acq.communicate(timeout=60)
-    assert acq.returncode == 2 and "link went away" in stderr
+    code, _, stderr = _kill_device_during(
+        proc, ws, "acquire", "--plant", f"gcs:{link}", "--excitation", "multisine", "--band",
+        "0.5:20", "--duration", "30", "--out", "runs/cut.mcap")
+    assert code == 2 and "link went away" in stderr
     log = read_log(ws / "runs" / "cut.mcap")
     assert log.complete and log.end["status"] == "failed" and "DeviceLost" in log.end["error"]
     t = log.frame()["t_ns"].to_numpy()

@@ -247,11 +247,7 @@ def _session(config: AcquisitionConfig, info, excitation: Excitation, total: int
         raise ConfigError(f"--seed must be a non-negative integer, got {config.seed}")
     return {
         "kind": "acquisition",
-        "plant": {"spec": config.plant, "kind": info.kind, "name": info.name,
-                  "simulated": info.simulated, "args": config.plant_args,
-                  "command_range_v": [info.command_min_v, info.command_max_v],
-                  "slew_v_per_s": info.slew_v_per_s if math.isfinite(info.slew_v_per_s) else None,
-                  "rest_v": info.rest_v, "parameters": info.parameters},
+        "plant": info.record(config.plant, config.plant_args),
         "excitation": excitation.describe(),
         "seed": config.seed,
         "rate_hz": info.rate_hz,

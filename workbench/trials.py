@@ -317,11 +317,7 @@ def trial_session(config: TrialConfig, info, controller, n_settle: int, n_track:
                   extra: dict) -> dict:
     return {
         "kind": "trial",
-        "plant": {"spec": config.plant, "kind": info.kind, "name": info.name,
-                  "simulated": info.simulated, "args": config.plant_args,
-                  "command_range_v": [info.command_min_v, info.command_max_v],
-                  "slew_v_per_s": info.slew_v_per_s if math.isfinite(info.slew_v_per_s) else None,
-                  "rest_v": info.rest_v, "parameters": info.parameters},
+        "plant": info.record(config.plant, config.plant_args),
         "reference": config.reference.describe() if hasattr(config.reference, "describe")
         else config.reference,
         "controller": controller.describe(),

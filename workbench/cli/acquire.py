@@ -7,8 +7,8 @@ import dataclasses
 import secrets
 from pathlib import Path
 
-from workbench.cli.common import (LiveView, add_plant_options, add_viewer_option, band,
-                                  positive_float, print_json, progress, seed, workspace)
+from workbench.cli.common import (LiveView, Progress, add_plant_options, add_viewer_option,
+                                  band, positive_float, print_json, seed, workspace)
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
 from workbench.excitation import EXCITATIONS, make_excitation
@@ -101,24 +101,20 @@ def run(args) -> int:
         seed=args.seed if args.seed is not None else secrets.randbelow(2**31),
         out=workspace(args).output(args.out), realtime=args.realtime, force=args.force,
         settle_s=args.settle, device_paced=args.device_paced)
-    bar = None
+    bar = Progress(f"acquire {args.plant}")
     live = LiveView(args, name=f"acquire {args.plant} → {args.out}", session={
         "kind": "acquisition", "plant": {"spec": args.plant, "name": args.plant},
         "excitation": config.excitation.describe(), "seed": config.seed, "rate_hz": args.rate})
 
     def on_block(block, done, total):
-        nonlocal bar
-        if bar is None:
-            bar = progress(total, f"acquire {args.plant}")
-        bar.update(done - bar.n)
+        bar(done, total)
         if live.on:
             live(block)
 
     try:
         summary = acquire(config, on_block=on_block)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
         live.close()
     if args.json:
         print_json(summary.as_dict() | {"seed": config.seed})

@@ -76,6 +76,23 @@ def progress(total: int, desc: str, unit: str = "sample") -> tqdm:
                 disable=None, dynamic_ncols=True, leave=False)
 
 
+class Progress:
+    """``progress(done, total)`` for a stage whose total is known only once it starts; the
+    bar appears on the first call. Close it in a ``finally``."""
+
+    def __init__(self, desc: str, unit: str = "sample"):
+        self.desc, self.unit, self.bar = desc, unit, None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            self.bar = progress(total, self.desc, self.unit)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def print_json(data: Any) -> None:
     print(json.dumps(data, indent=2, default=str))
 

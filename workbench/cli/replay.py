@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.cli.common import print_json, progress, workspace
+from workbench.cli.common import Progress, print_json, workspace
 from workbench.cli.trial import add_controller_options, report
 from workbench.config import parse_assignments
 
@@ -34,13 +34,7 @@ def run(args) -> int:
 
     ws = workspace(args)
     model_path = ws.input(args.model) if args.model else None
-    bar = None
-
-    def on_progress(done, total):
-        nonlocal bar
-        if bar is None:
-            bar = progress(total, f"replay {args.controller}")
-        bar.update(done - bar.n)
+    bar = Progress(f"replay {args.controller}")
 
     try:
         summary = run_replay(
@@ -49,10 +43,9 @@ def run(args) -> int:
             plant_args=parse_assignments(args.plant_arg, option="--plant-arg") or None,
             model=load(model_path) if model_path else None, model_path=model_path,
             options=parse_assignments(args.set, option="--set"), force=args.force,
-            resolve=ws.input, on_progress=on_progress)
+            resolve=ws.input, on_progress=bar)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     if args.json:
         print_json({**summary.as_dict(), **summary.metrics})
     else:

@@ -13,8 +13,8 @@ import secrets
 from pathlib import Path
 
 from workbench.cli.acquire import excitation_from
-from workbench.cli.common import (LiveView, add_plant_options, add_viewer_option, band,
-                                  positive_float, print_json, progress, seed, workspace)
+from workbench.cli.common import (LiveView, Progress, add_plant_options, add_viewer_option,
+                                  band, positive_float, print_json, seed, workspace)
 from workbench.config import parse_assignments
 
 EPILOG = """references (levels in the displacement unit, um):
@@ -105,18 +105,12 @@ def run(args) -> int:
 
     ws = workspace(args)
     trial_seed = args.seed if args.seed is not None else secrets.randbelow(2**31)
-    bar = None
+    bar = Progress(f"trial {args.controller}")
     live = LiveView(args, name=f"trial {args.controller} on {args.plant} → {args.out}",
                     session={"kind": "trial", "plant": {"spec": args.plant, "name": args.plant},
                              "controller": {"controller": args.controller},
                              "reference": {"kind": args.reference}, "seed": trial_seed,
                              "rate_hz": args.rate})
-
-    def on_progress(done, total):
-        nonlocal bar
-        if bar is None:
-            bar = progress(total, f"trial {args.controller}")
-        bar.update(done - bar.n)
 
     try:
         summary = run_controlled_trial(
@@ -126,11 +120,10 @@ def run(args) -> int:
             options=parse_assignments(args.set, option="--set"), reference=reference_from(args),
             duration_s=args.duration, settle_s=args.settle, seed=trial_seed,
             out=ws.output(args.out), force=args.force, realtime=args.realtime,
-            divergence_um=args.divergence, on_progress=on_progress,
+            divergence_um=args.divergence, on_progress=bar,
             on_block=live if live.on else None)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
         live.close()
     report(summary, args.json)
     return 0 if summary.status == "completed" else 3

@@ -29,15 +29,19 @@ def check_model(model, info, name: str) -> None:
     if model is None:
         raise ConfigError(f"the {name} controller needs --model models/NAME (an identified "
                           "NARMAX model of this plant: `workbench train narmax …`)")
+    _check_rate(model, info)
+    roles = tuple(model.config.roles)
+    if roles != ("command", "displacement"):
+        raise ConfigError(f"the {name} controller needs a model from command to displacement; "
+                          f"this one maps {roles[0]} to {roles[1]}")
+
+
+def _check_rate(model, info) -> None:
     rate = float(model.rate_hz)
     if not math.isclose(rate, info.rate_hz, rel_tol=1e-9):
         raise ConfigError(f"the model was identified at {rate:g} Hz but {info.name} runs at "
                           f"{info.rate_hz:g} Hz; pass --rate {rate:g} or identify the model "
                           "at this rate")
-    roles = tuple(model.config.roles)
-    if roles != ("command", "displacement"):
-        raise ConfigError(f"the {name} controller needs a model from command to displacement; "
-                          f"this one maps {roles[0]} to {roles[1]}")
 
 
 def _pid(ctx: dict) -> Controller:
@@ -68,20 +72,15 @@ def _pid(ctx: dict) -> Controller:
     return pid
 
 
-def _nmpc(ctx: dict) -> Controller:
-    info = ctx["plant"].info
-    check_model(ctx["model"], info, "nmpc")
-    config = override(NmpcConfig(), ctx.pop_options(), what="nmpc") if ctx["options"] else \
-        NmpcConfig()
-    return NmpcController(ctx["model"], Limits.of(info), config)
-
-
-def _dlmpc(ctx: dict) -> Controller:
-    info = ctx["plant"].info
-    check_model(ctx["model"], info, "dlmpc")
-    config = override(DlmpcConfig(), ctx.pop_options(), what="dlmpc") if ctx["options"] else \
-        DlmpcConfig()
-    return DlmpcController(ctx["model"], Limits.of(info), config)
+def _mpc(name: str, config_cls, controller_cls) -> Callable[[dict], Controller]:
+    """NMPC and DL-MPC: a NARMAX model of this plant, options into the frozen config."""
+    def build(ctx: dict) -> Controller:
+        info = ctx["plant"].info
+        check_model(ctx["model"], info, name)
+        options = ctx.pop_options()
+        config = override(config_cls(), options, what=name) if options else config_cls()
+        return controller_cls(ctx["model"], Limits.of(info), config)
+    return build
 
 
 def _feedforward(ctx: dict) -> Controller:
@@ -91,16 +90,15 @@ def _feedforward(ctx: dict) -> Controller:
     if model is None:
         raise ConfigError("the feedforward controller needs --model models/NAME, an inverse "
                           "model (`workbench train gru --inverse …`)")
-    if not math.isclose(float(model.rate_hz), info.rate_hz, rel_tol=1e-9):
-        raise ConfigError(f"the model was identified at {model.rate_hz:g} Hz but {info.name} "
-                          f"runs at {info.rate_hz:g} Hz")
+    _check_rate(model, info)
     if ctx["options"]:
         raise ConfigError(f"feedforward takes no options (got {', '.join(ctx['options'])})")
     return InverseFeedforward(model, Limits.of(info))
 
 
 CONTROLLERS: dict[str, Callable[[dict], Controller]] = {
-    "pid": _pid, "nmpc": _nmpc, "dlmpc": _dlmpc, "feedforward": _feedforward,
+    "pid": _pid, "nmpc": _mpc("nmpc", NmpcConfig, NmpcController),
+    "dlmpc": _mpc("dlmpc", DlmpcConfig, DlmpcController), "feedforward": _feedforward,
 }
 
 

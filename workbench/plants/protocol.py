@@ -67,6 +67,13 @@ class PlantInfo:
     def all_channels(self) -> tuple[Channel, ...]:
         return (T_NS, COMMAND, DISPLACEMENT, *self.channels)
 
+    def record(self, spec: str, args: dict[str, Any]) -> dict[str, Any]:
+        """The plant as every session log records it (``spec`` and ``args`` as the user gave)."""
+        return {"spec": spec, "kind": self.kind, "name": self.name, "simulated": self.simulated,
+                "args": args, "command_range_v": [self.command_min_v, self.command_max_v],
+                "slew_v_per_s": self.slew_v_per_s if math.isfinite(self.slew_v_per_s) else None,
+                "rest_v": self.rest_v, "parameters": self.parameters}
+
 
 @runtime_checkable
 class Plant(Protocol):
