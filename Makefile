@@ -15,28 +15,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# The main job on the built-in simulator: grows with each capability.
-demo: $(STAMP) $(DEMO)/runs/multisine.mcap $(DEMO)/models/narmax/model.json
-	$(WB) logs info --workspace $(DEMO) runs/multisine.mcap
-	$(WB) datasets verify --workspace $(DEMO) p753-demo
-	$(WB) evaluate --workspace $(DEMO) models/narmax --dataset p753-demo --split test
-	$(WB) trial --workspace $(DEMO) --plant p753 --controller pid --model models/narmax \
-	    --reference sine --frequency 50 --amplitude 4 --offset 4 --duration 0.5 --seed 2 \
-	    --out runs/pid50.mcap --force
-	$(WB) trial --workspace $(DEMO) --plant p753 --controller nmpc --model models/narmax \
-	    --reference sine --frequency 50 --amplitude 4 --offset 4 --duration 0.5 --seed 2 \
-	    --out runs/nmpc50.mcap --force
-	$(WB) metrics --workspace $(DEMO) runs/pid50.mcap runs/nmpc50.mcap
-	$(WB) view --workspace $(DEMO) runs/pid50.mcap runs/nmpc50.mcap --save runs/demo.rrd
-
-# made once each: a second `make demo` reuses the log, the dataset version and the model
-$(DEMO)/models/narmax/model.json: $(DEMO)/runs/multisine.mcap | $(STAMP)
-	$(WB) datasets create --workspace $(DEMO) p753-demo --from runs/multisine.mcap
-	$(WB) train narmax --workspace $(DEMO) --dataset p753-demo --out models/narmax --force
-
-$(DEMO)/runs/multisine.mcap: | $(STAMP)
-	$(WB) acquire --workspace $(DEMO) --plant p753 --excitation multisine --band 1:200 \
-	    --duration 10 --rate 10000 --seed 1 --out runs/multisine.mcap --force
+# The main job on the built-in simulator, pipelines/quickstart.toml: grows with each capability.
+# A second `make demo` reuses every stage whose inputs are unchanged.
+demo: $(STAMP)
+	$(WB) run pipelines/quickstart.toml --workspace $(DEMO)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

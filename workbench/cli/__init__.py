@@ -13,11 +13,12 @@ import warnings
 
 from workbench import __version__
 from workbench.cli import (acquire, compare, datasets, evaluate, imports, logs, metrics, plants,
-                           replay, rig, train, trial, view)
+                           replay, rig, run, train, trial, view)
 from workbench.cli.common import workspace_parent
 from workbench.errors import WorkbenchError
 
-VERBS = (acquire, imports, datasets, train, evaluate, trial, replay, compare, metrics, view, logs, plants, rig)
+VERBS = (acquire, imports, datasets, train, evaluate, trial, replay, compare, metrics, view, logs,
+         plants, rig, run)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Identify and control piezoelectric actuators: excite a rig or simulator, "
                     "log to MCAP, version datasets, train models, run controllers.",
         epilog="Run `workbench VERB --help` for a verb's options. Docs: docs/plants.md, "
-               "log-format.md, datasets.md, models.md, control.md, viz.md, rigs.md.")
+               "log-format.md, datasets.md, models.md, control.md, viz.md, rigs.md, "
+               "pipelines.md.")
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
     parents = [workspace_parent()]

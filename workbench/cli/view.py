@@ -22,7 +22,7 @@ def add(sub, parents) -> None:
                        parents=parents)
     p.add_argument("paths", nargs="+", type=Path, metavar="PATH",
                    help="session logs (.mcap), a model folder (models/NAME) or a dataset "
-                        "version (NAME@vN)")
+                        "(NAME@vN, or NAME for its latest version)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun file")
     out.add_argument("--serve", action="store_true", help="serve to a viewer (the default)")
@@ -38,7 +38,7 @@ def add(sub, parents) -> None:
 
 def run(args) -> int:
     ws = workspace(args)
-    if len(args.paths) == 1 and "@" in str(args.paths[0]):
+    if len(args.paths) == 1 and _is_dataset(ws, str(args.paths[0])):
         return _dataset(args, ws, str(args.paths[0]))
     paths = [ws.input(p) for p in args.paths]
     models = [p for p in paths if p.is_dir()]
@@ -72,6 +72,12 @@ def run(args) -> int:
     finally:
         _finish(rec, spec)
     return 0
+
+
+def _is_dataset(ws, ref: str) -> bool:
+    from workbench.datasets.store import Store
+
+    return "@" in ref or (not ws.input(ref).exists() and bool(Store(ws).versions(ref)))
 
 
 def _dataset(args, ws, ref: str) -> int:

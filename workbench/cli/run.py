@@ -1,0 +1,106 @@
+"""``workbench run``: run a pipeline recipe, reusing the stages whose inputs are unchanged.
+
+A recipe (``pipelines/*.toml``) lists stages; each is one `workbench` command written as a
+TOML table whose keys are the command's long options. A stage whose command line and input
+content hashes match an earlier successful run is not re-run: its outputs are reused and the
+run says so. A failed stage stops the run, naming it; what finished stays reusable. Each run
+writes runs/<pipeline>/<id>/run.json, report.md and every stage's console output.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from workbench.cli.common import workspace
+
+EXCLUDED = {"run", "rig emulate"}  # a recipe may not recurse, nor start a server that never ends
+RUNNER_OWNED = {"help", "workspace", "force"}
+
+
+def add(sub, parents) -> None:
+    p = sub.add_parser("run", help="run a pipeline recipe (pipelines/*.toml) with cached stages",
+                       description=__doc__, parents=parents,
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="examples:\n"
+                              "  workbench run pipelines/quickstart.toml\n"
+                              "  workbench run pipelines/quickstart.toml --set duration=5\n"
+                              "  workbench run pipelines/quickstart.toml --set train.max-iter=50 "
+                              "--from train\n"
+                              "  workbench run pipelines/quickstart.toml --dry-run\n"
+                              "Recipe format: docs/pipelines.md")
+    p.add_argument("recipe", type=Path, metavar="RECIPE.toml")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a [vars] variable (NAME=VALUE) or one stage's option "
+                        "(STAGE.OPTION=VALUE); repeatable")
+    p.add_argument("--from", dest="start", metavar="STAGE",
+                   help="re-run this stage and every later one; earlier ones are not run")
+    p.add_argument("--only", metavar="STAGE", help="re-run this one stage only")
+    p.add_argument("--force", action="store_true", help="re-run every stage, cached or not")
+    p.add_argument("--dry-run", action="store_true",
+                   help="check the recipe and print the commands, without running them")
+    p.set_defaults(run=run)
+
+
+def verbs(parser: argparse.ArgumentParser) -> dict:
+    """Every command a recipe may name, with the options its parser accepts."""
+    from workbench.pipeline import Verb
+
+    found = {}
+
+    def walk(p: argparse.ArgumentParser, prefix: str) -> None:
+        subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+        if subs:
+            for name, child in subs[0].choices.items():
+                walk(child, f"{prefix} {name}".strip())
+            return
+        if prefix in EXCLUDED:
+            return
+        options, flags, repeatable = set(), set(), set()
+        for action in p._actions:
+            for opt in action.option_strings:
+                if not opt.startswith("--") or opt[2:] in RUNNER_OWNED:
+                    continue
+                options.add(opt[2:])
+                if action.nargs == 0:
+                    flags.add(opt[2:])
+                if isinstance(action, argparse._AppendAction):
+                    repeatable.add(opt[2:])
+        found[prefix] = Verb(prefix, frozenset(options), frozenset(flags), frozenset(repeatable))
+
+    walk(parser, "")
+    return found
+
+
+def _forceable(parser: argparse.ArgumentParser):
+    def leaf(verb: str) -> argparse.ArgumentParser:
+        p = parser
+        for word in verb.split():
+            p = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
+        return p
+
+    return lambda verb: any("--force" in a.option_strings for a in leaf(verb)._actions)
+
+
+def run(args) -> int:
+    from workbench.cli import build_parser, main
+    from workbench.errors import ConfigError
+    from workbench.pipeline import Runner, load
+
+    parser = build_parser()
+    overrides = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. --set duration=5")
+        overrides[key.strip()] = value
+    recipe = load(args.recipe, verbs(parser), overrides)
+    runner = Runner(recipe, workspace(args), execute=main, forceable=_forceable(parser))
+    if args.dry_run:
+        stages = runner.select(start=args.start, only=args.only)
+        runner.check(stages)
+        for stage in stages:
+            print(f"{stage.name}: workbench {' '.join(stage.argv())}")
+        return 0
+    runner.run(start=args.start, only=args.only, force=args.force)
+    return 0

@@ -1,0 +1,157 @@
+"""What each stage reads and writes, and the content hashes that decide whether it re-runs.
+
+A stage's inputs and outputs are read off its own command line through the table ``IO``: the
+options (or positional arguments, ``ARGS``) that name a file, a folder or a dataset version.
+A file hashes to its SHA-256; a folder (a model) to the hash of its files' names and hashes; a
+dataset ``NAME[@vN]`` to the hash of the version's manifest, which itself lists the SHA-256 of
+every Parquet file and of every source log.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from workbench.datasets.store import Store
+from workbench.errors import ConfigError
+from workbench.pipeline.recipe import Stage
+from workbench.provenance import sha256_file
+from workbench.workspace import Workspace
+
+ARGS = "<args>"  # the positional arguments
+
+
+@dataclass(frozen=True)
+class Io:
+    inputs: tuple[str, ...] = ()      # options naming files/folders read (or datasets, for view)
+    datasets: tuple[str, ...] = ()    # options naming a dataset NAME[@vN] read
+    outputs: tuple[str, ...] = ()     # options naming files/folders written
+    dataset_out: bool = False         # the first positional argument names the dataset written
+
+
+IO: dict[str, Io] = {
+    "acquire": Io(outputs=("out",)),
+    "import": Io(inputs=(ARGS,), outputs=("out",)),
+    "datasets create": Io(inputs=("from",), dataset_out=True),
+    "train": Io(datasets=("dataset", "hysteresis-dataset"), outputs=("out",)),
+    "evaluate": Io(inputs=(ARGS, "log"), datasets=("dataset",)),
+    "trial": Io(inputs=("model", "reference"), outputs=("out",)),
+    "replay": Io(inputs=(ARGS, "model", "plant"), outputs=("out",)),
+    "compare": Io(inputs=("model",), outputs=("out-dir", "markdown")),
+    "metrics": Io(inputs=(ARGS,)),
+    "view": Io(inputs=(ARGS, "log"), outputs=("save",)),
+}
+
+LIVE_PLANTS = ("gcs:",)  # a real device: what it does is not a function of the command line
+
+
+def _values(stage: Stage, key: str) -> list[str]:
+    return list(stage.args) if key == ARGS else stage.values(key)
+
+
+def _as_path(value: str) -> str | None:
+    """The path a value names, or None for one that names none (``sine``, ``p753``)."""
+    for prefix in ("file:", "model:"):
+        if value.startswith(prefix):
+            return value[len(prefix):]
+    if ":" in value or value in ("",):
+        return None
+    return value
+
+
+def inputs(stage: Stage) -> tuple[list[str], list[str]]:
+    """(paths, dataset refs) a stage reads. For ``view``, a positional that is not a path on
+    disk is a dataset reference."""
+    io = IO.get(stage.verb, Io())
+    paths, refs = [], []
+    for key in io.inputs:
+        for value in _values(stage, key):
+            if key in ("reference", "plant") and not value.startswith(("file:", "model:")):
+                continue
+            if (p := _as_path(value)) is not None:
+                paths.append(p)
+    for key in io.datasets:
+        refs += _values(stage, key)
+    return paths, refs
+
+
+def outputs(stage: Stage) -> list[str]:
+    io = IO.get(stage.verb, Io())
+    out = [v for key in io.outputs for v in _values(stage, key)]
+    if io.dataset_out and stage.args:
+        out.append(f"dataset:{stage.args[0]}")
+    return out
+
+
+def cacheable(stage: Stage) -> bool:
+    """Whether a stage's outcome is a function of its command line and inputs: not on a real
+    device, and only for commands whose inputs ``IO`` knows (inspections just run again)."""
+    return stage.verb in IO and not any(v.startswith(LIVE_PLANTS) for v in stage.values("plant"))
+
+
+def hash_tree(path: Path) -> str:
+    if path.is_file():
+        return sha256_file(path)
+    digest = hashlib.sha256()
+    for f in sorted(p for p in path.rglob("*") if p.is_file() and not p.name.startswith(".")):
+        digest.update(f"{f.relative_to(path)}\0{sha256_file(f)}\n".encode())
+    return digest.hexdigest()
+
+
+class Hasher:
+    """Content hashes of the artifacts a stage names, resolved in one workspace."""
+
+    def __init__(self, ws: Workspace):
+        self.ws = ws
+        self.store = Store(ws)
+
+    def path(self, value: str) -> str | None:
+        p = self.ws.input(value)
+        return hash_tree(p) if p.exists() else None
+
+    def dataset(self, ref: str) -> str | None:
+        try:
+            version = self.store.resolve(ref)
+        except ConfigError:
+            return None
+        return f"{version.id}:{sha256_file(version.path / 'manifest.json')}"
+
+    def artifact(self, value: str) -> str | None:
+        """An output (a path, or ``dataset:NAME``) as it is on disk now; None if missing."""
+        if value.startswith("dataset:"):
+            return self.dataset(value[len("dataset:"):])
+        return self.path(value)
+
+    def stage_inputs(self, stage: Stage) -> dict[str, str | None]:
+        paths, refs = inputs(stage)
+        found = {p: self.path(p) for p in paths}
+        for ref in refs:
+            found[f"dataset:{ref}"] = self.dataset(ref)
+        if stage.verb == "view":  # a positional that is no file is a dataset version
+            for p in list(found):
+                if found[p] is None and (h := self.dataset(p)) is not None:
+                    del found[p]
+                    found[f"dataset:{p}"] = h
+        return found
+
+
+def missing_inputs(stages: Iterable[Stage], exists: Callable[[str], bool]) -> tuple[Stage, str] | None:
+    """The first input that is neither on disk now nor written by an earlier stage."""
+    produced: set[str] = set()
+    for stage in stages:
+        paths, refs = inputs(stage)
+        for p in paths:
+            if p not in produced and not exists(p):
+                if stage.verb == "view" and f"dataset:{p.partition('@')[0]}" in produced:
+                    continue
+                if stage.verb == "view" and exists(f"dataset:{p}"):
+                    continue
+                return stage, p
+        for ref in refs:
+            if f"dataset:{ref.partition('@')[0]}" not in produced and not exists(f"dataset:{ref}"):
+                return stage, ref
+        for out in outputs(stage):
+            produced.add(out.partition("@")[0] if out.startswith("dataset:") else out)
+    return None

@@ -1,0 +1,245 @@
+"""A pipeline recipe: a TOML file listing stages, each one `workbench` command written as a table.
+
+    [pipeline]
+    name = "quickstart"
+
+    [vars]                      # `--set NAME=VALUE` overrides one; stages use "${NAME}"
+    duration = 10
+
+    [stage.acquire]             # stages run in file order; the table's name is the stage's
+    verb = "acquire"            # the command: acquire, datasets create, train, trial, …
+    args = []                   # positional arguments
+    duration = "${duration}"    # every other key is the command's long option: --duration 10
+    out = "runs/multisine.mcap"
+    note = "…"                  # Markdown put beside the stage's output in report.md
+
+A key is the option as typed on the command line (``plant-arg``, not ``plant_arg``): ``true``
+passes a flag, ``false`` omits it, a list repeats the option. So a recipe is exactly the
+commands a user would type, and what a stage accepts is what its command's ``--help`` lists.
+Everything is checked before any stage runs, and errors point at the recipe's line.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from workbench.config import parse_value
+from workbench.errors import ConfigError
+
+RESERVED = ("verb", "args", "note")
+STAGE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
+VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
+
+
+class RecipeError(ConfigError):
+    """A recipe refused before anything ran; the message names the file and line."""
+
+
+@dataclass(frozen=True)
+class Verb:
+    """What the command line accepts for one command: taken from its argparse parser."""
+
+    name: str
+    options: frozenset[str]           # long options without the dashes
+    flags: frozenset[str]             # options that take no value
+    repeatable: frozenset[str] = frozenset()
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    verb: str
+    args: tuple[str, ...]
+    options: Mapping[str, Any]        # resolved: variables substituted, --set applied
+    note: str = ""
+    line: int = 0
+
+    def argv(self) -> list[str]:
+        """The command line this stage runs, e.g. ``["train", "narmax", "--dataset", "d"]``."""
+        out = [*self.verb.split(), *self.args]
+        for key, value in self.options.items():
+            if value is True:
+                out.append(f"--{key}")
+            elif value is False or value is None:
+                continue
+            elif isinstance(value, list):
+                for item in value:
+                    out += [f"--{key}", _text(item)]
+            else:
+                out += [f"--{key}", _text(value)]
+        return out
+
+    def values(self, key: str) -> list[str]:
+        value = self.options.get(key)
+        if value is None or isinstance(value, bool):
+            return []
+        return [_text(v) for v in value] if isinstance(value, list) else [_text(value)]
+
+
+@dataclass(frozen=True)
+class Recipe:
+    path: Path
+    name: str
+    description: str
+    stages: tuple[Stage, ...]
+    vars: Mapping[str, Any] = field(default_factory=dict)
+
+    def stage(self, name: str) -> Stage:
+        for s in self.stages:
+            if s.name == name:
+                return s
+        raise RecipeError(f"{self.path}: no stage {name!r}; its stages are "
+                          f"{', '.join(s.name for s in self.stages)}")
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, float) and value.is_integer():
+        return repr(value)
+    return str(value)
+
+
+class _Lines:
+    """Line numbers of stage headers and keys (tomllib keeps none)."""
+
+    HEADER = re.compile(r"^\s*\[\s*([A-Za-z0-9_.\-\"]+)\s*\]\s*(#.*)?$")
+    KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
+
+    def __init__(self, text: str):
+        self.table: dict[str, int] = {}
+        self.keys: dict[tuple[str, str], int] = {}
+        current = ""
+        for number, line in enumerate(text.splitlines(), start=1):
+            if m := self.HEADER.match(line):
+                current = m.group(1).replace('"', "")
+                self.table.setdefault(current, number)
+            elif (m := self.KEY.match(line)) and current:
+                self.keys.setdefault((current, m.group(1)), number)
+
+    def of(self, table: str, key: str | None = None) -> int:
+        if key is not None and (table, key) in self.keys:
+            return self.keys[(table, key)]
+        return self.table.get(table, 0)
+
+
+def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | None = None
+         ) -> Recipe:
+    """Parse, substitute and check a recipe against the commands' own options.
+
+    ``overrides`` are ``--set`` pairs: ``NAME=VALUE`` sets a variable, ``STAGE.KEY=VALUE`` one
+    stage's option. An override nothing reads is an error, like an unknown key in the file.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise RecipeError(f"cannot read recipe {path}: {exc.strerror or exc}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise RecipeError(f"{path}: not valid TOML: {exc}") from exc
+    lines = _Lines(text)
+
+    def where(table: str, key: str | None = None) -> str:
+        n = lines.of(table, key)
+        return f"{path}:{n}" if n else str(path)
+
+    unknown = set(data) - {"pipeline", "vars", "stage"}
+    if unknown:
+        key = sorted(unknown)[0]
+        raise RecipeError(f"{where(key)}: unknown table [{key}]; a recipe has [pipeline], "
+                          "[vars] and [stage.NAME] tables")
+    head = data.get("pipeline", {})
+    name = str(head.get("name") or path.stem)
+    if not STAGE_NAME.match(name):
+        raise RecipeError(f"{where('pipeline', 'name')}: pipeline name {name!r} must be letters, "
+                          "digits, - or _")
+    extra = sorted(set(head) - {"name", "description"})
+    if extra:
+        raise RecipeError(f"{where('pipeline', extra[0])}: [pipeline] has no key {extra[0]!r} "
+                          "(it has name, description)")
+
+    variables = dict(data.get("vars", {}))
+    stage_sets: dict[str, dict[str, Any]] = {}
+    for key, raw in (overrides or {}).items():
+        stage, dot, option = key.partition(".")
+        if dot:
+            stage_sets.setdefault(stage, {})[option] = parse_value(raw)
+        elif key in variables:
+            variables[key] = parse_value(raw)
+        else:
+            known = ", ".join(sorted(variables)) or "none"
+            raise RecipeError(f"--set {key}={raw}: {path} has no variable {key!r} (variables: "
+                              f"{known}); a stage option is set as STAGE.OPTION=VALUE")
+
+    tables = data.get("stage", {})
+    if not tables:
+        raise RecipeError(f"{path}: no stages; add a [stage.NAME] table with verb = \"…\"")
+    used: set[str] = set()
+    stages = []
+    for sname, table in tables.items():
+        tag = f"stage.{sname}"
+        if not STAGE_NAME.match(sname) or not isinstance(table, dict):
+            raise RecipeError(f"{where(tag)}: stage names are letters, digits, - or _, and a "
+                              "stage is a table")
+        verb_name = table.get("verb")
+        if verb_name not in verbs:
+            raise RecipeError(f"{where(tag, 'verb')}: stage {sname!r} has "
+                              f"{'no verb' if verb_name is None else f'unknown verb {verb_name!r}'}"
+                              f"; the verbs are {', '.join(sorted(verbs))}")
+        verb = verbs[verb_name]
+        options = {k: v for k, v in table.items() if k not in RESERVED}
+        for key, value in stage_sets.pop(sname, {}).items():
+            options[key] = value
+        for key, value in options.items():
+            if key not in verb.options:
+                hint = (f" (write it as {key.replace('_', '-')!r})"
+                        if key.replace("_", "-") in verb.options else "")
+                raise RecipeError(f"{where(tag, key)}: stage {sname!r}: `workbench {verb_name}` "
+                                  f"has no option --{key}{hint}; see `workbench {verb_name} "
+                                  "--help`")
+            if key in verb.flags and not isinstance(value, bool):
+                raise RecipeError(f"{where(tag, key)}: stage {sname!r}: --{key} is a flag; write "
+                                  f"{key} = true or false")
+            if isinstance(value, list) and key not in verb.repeatable:
+                raise RecipeError(f"{where(tag, key)}: stage {sname!r}: --{key} takes one value, "
+                                  f"not a list; write a comma-separated string if the command "
+                                  "takes A,B,…")
+
+        def substitute(value: Any, key: str) -> Any:
+            if isinstance(value, list):
+                return [substitute(v, key) for v in value]
+            if not isinstance(value, str):
+                return value
+            for var in VAR.findall(value):
+                if var not in variables:
+                    raise RecipeError(f"{where(tag, key)}: stage {sname!r} uses ${{{var}}}, which "
+                                      f"[vars] does not define")
+                used.add(var)
+            whole = VAR.fullmatch(value)
+            if whole:
+                return variables[whole.group(1)]
+            return VAR.sub(lambda m: _text(variables[m.group(1)]), value)
+
+        args = table.get("args", [])
+        if isinstance(args, str):
+            args = [args]
+        stages.append(Stage(
+            name=sname, verb=verb_name,
+            args=tuple(_text(a) for a in substitute(list(args), "args")),
+            options={k: substitute(v, k) for k, v in options.items()},
+            note=str(table.get("note", "")), line=lines.of(tag)))
+    if stage_sets:
+        stage = sorted(stage_sets)[0]
+        raise RecipeError(f"--set {stage}.…: {path} has no stage {stage!r}; its stages are "
+                          f"{', '.join(tables)}")
+    unused = sorted(set(variables) - used)
+    if unused:
+        raise RecipeError(f"{where('vars', unused[0])}: variable {unused[0]!r} is read by no "
+                          "stage; use it as \"${" + unused[0] + "}\" or remove it")
+    return Recipe(path=path, name=name, description=str(head.get("description", "")),
+                  stages=tuple(stages), vars=variables)

@@ -1,0 +1,253 @@
+"""Run a recipe's stages in order, reusing every stage whose inputs and command are unchanged.
+
+A stage's *key* is the SHA-256 of its command line and the content hashes of its inputs. After
+a stage succeeds, its key and the hashes of its outputs go to ``runs/<pipeline>/cache.json``;
+next time, a stage with the same key whose outputs are still on disk, unmodified, is not
+re-run. A failed or interrupted stage records nothing, so it runs again, and everything before
+it stays reused. Stages on a real device (``--plant gcs:…``) and inspections (``logs info``…)
+always run.
+
+Every run writes ``runs/<pipeline>/<id>/run.json`` after each stage (atomically, so a crash
+leaves the run up to its last finished stage), each stage's console output under ``logs/`` and,
+at the end, ``report.md``: the stages, their tables, and links to the ``.rrd`` recordings.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from workbench import __version__
+from workbench.errors import WorkbenchError
+from workbench.pipeline.artifacts import Hasher, cacheable, missing_inputs, outputs
+from workbench.pipeline.recipe import Recipe, RecipeError, Stage
+from workbench.pipeline.report import write_report
+from workbench.provenance import software
+from workbench.workspace import Workspace
+
+Execute = Callable[[list[str]], int]  # runs one command line in-process, returns its exit code
+
+
+class StageFailed(WorkbenchError, RuntimeError):
+    """A stage exited non-zero; what finished before it stays valid and is reused next time."""
+
+
+@dataclass
+class StageResult:
+    name: str
+    command: list[str]
+    status: str = "pending"          # ran | cached | failed | interrupted | not run
+    seconds: float = 0.0
+    key: str = ""
+    inputs: dict[str, str | None] = field(default_factory=dict)
+    outputs: dict[str, str | None] = field(default_factory=dict)
+    exit_code: int | None = None
+    stdout: str = ""
+
+    def record(self) -> dict[str, Any]:
+        return {"name": self.name, "command": self.command, "status": self.status,
+                "seconds": round(self.seconds, 3), "key": self.key, "inputs": self.inputs,
+                "outputs": self.outputs, "exit_code": self.exit_code}
+
+
+class _Tee(io.TextIOBase):
+    """Writes to the console and to a stage's log; reports the console's tty-ness so progress
+    bars behave as they would outside a pipeline."""
+
+    def __init__(self, console, *copies):
+        self.console, self.copies = console, copies
+
+    def write(self, text: str) -> int:
+        self.console.write(text)
+        for c in self.copies:
+            c.write(text)
+        return len(text)
+
+    def flush(self) -> None:
+        self.console.flush()
+        for c in self.copies:
+            c.flush()
+
+    def isatty(self) -> bool:
+        return self.console.isatty()
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def _key(stage: Stage, inputs: dict[str, str | None]) -> str:
+    text = json.dumps({"command": stage.argv(), "inputs": inputs, "workbench": __version__},
+                      sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class Runner:
+    def __init__(self, recipe: Recipe, ws: Workspace, execute: Execute, *,
+                 forceable: Callable[[str], bool] = lambda verb: True):
+        self.recipe, self.ws, self.execute, self.forceable = recipe, ws, execute, forceable
+        self.hasher = Hasher(ws)
+        self.home = ws.runs / recipe.name
+        self.cache_path = self.home / "cache.json"
+
+    # -- plan --------------------------------------------------------------------------------
+    def select(self, *, start: str | None = None, only: str | None = None) -> list[Stage]:
+        """The stages to consider: all, from ``start`` on, or ``only`` one."""
+        names = [s.name for s in self.recipe.stages]
+        if only is not None:
+            return [self.recipe.stage(only)]
+        if start is not None:
+            self.recipe.stage(start)
+            return list(self.recipe.stages[names.index(start):])
+        return list(self.recipe.stages)
+
+    def check(self, stages: Sequence[Stage]) -> None:
+        """Refuse a run whose inputs are neither on disk nor made by an earlier stage."""
+        def exists(value: str) -> bool:
+            return self.hasher.artifact(value) is not None
+
+        if (gap := missing_inputs(stages, exists)) is not None:
+            stage, value = gap
+            raise RecipeError(f"{self.recipe.path}:{stage.line}: stage {stage.name!r} reads "
+                              f"{value!r}, which is not in {self.ws.root} and no earlier stage "
+                              "writes it")
+
+    def _cache(self) -> dict[str, Any]:
+        try:
+            return json.loads(self.cache_path.read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def _reusable(self, stage: Stage, key: str, cache: dict[str, Any]) -> dict[str, str] | None:
+        entry = cache.get(stage.name)
+        if not entry or entry.get("key") != key or not cacheable(stage):
+            return None
+        now = {out: self.hasher.artifact(out) for out in entry.get("outputs", {})}
+        return now if now == entry["outputs"] else None
+
+    # -- run ---------------------------------------------------------------------------------
+    def run(self, *, start: str | None = None, only: str | None = None, force: bool = False,
+            echo=print) -> tuple[Path, list[StageResult]]:
+        stages = self.select(start=start, only=only)
+        self.check(stages)
+        forced = force or start is not None or only is not None
+        self.home.mkdir(parents=True, exist_ok=True)
+        run_dir = self._run_dir()
+        (run_dir / "logs").mkdir()
+        results = [StageResult(s.name, ["workbench", *s.argv()]) for s in self.recipe.stages]
+        by_name = {r.name: r for r in results}
+        for r in results:
+            if r.name not in {s.name for s in stages}:
+                r.status = "not selected"
+        started = datetime.now(timezone.utc)
+        record = {"pipeline": self.recipe.name, "recipe": str(self.recipe.path),
+                  "id": run_dir.name, "workspace": str(self.ws.root),
+                  "started_utc": started.isoformat(timespec="seconds"),
+                  "vars": dict(self.recipe.vars), "software": software(), "status": "running"}
+
+        def save(status: str) -> None:
+            record["status"] = status
+            record["seconds"] = round((datetime.now(timezone.utc) - started).total_seconds(), 3)
+            record["stages"] = [r.record() for r in results]
+            _write_json(run_dir / "run.json", record)
+
+        save("running")
+        status = "succeeded"
+        try:
+            for i, stage in enumerate(stages, start=1):
+                result = by_name[stage.name]
+                echo(f"[{i}/{len(stages)}] {stage.name}: {' '.join(result.command)}")
+                self._stage(stage, result, run_dir, forced=forced, echo=echo)
+                save("running")
+        except StageFailed:
+            status = "failed"
+            raise
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
+        finally:
+            for r in results:
+                if r.status == "pending":
+                    r.status = "not run"
+            save(status)
+            report = write_report(run_dir, self.recipe, results, record, self.ws)
+            echo(f"run {run_dir.name} {status}: {self.ws.relative(run_dir / 'run.json')}, "
+                 f"report {self.ws.relative(report)}")
+        return run_dir, results
+
+    def _run_dir(self) -> Path:
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+        for n in range(1, 1000):
+            path = self.home / (stamp if n == 1 else f"{stamp}-{n}")
+            try:
+                path.mkdir()
+                return path
+            except FileExistsError:
+                continue
+        raise RecipeError(f"cannot make a run folder under {self.home}")
+
+    def _stage(self, stage: Stage, result: StageResult, run_dir: Path, *, forced: bool,
+               echo) -> None:
+        cache = self._cache()
+        result.inputs = self.hasher.stage_inputs(stage)
+        result.key = _key(stage, result.inputs)
+        log_path = run_dir / "logs" / f"{stage.name}.log"
+        reused = None if forced else self._reusable(stage, result.key, cache)
+        if reused is not None:
+            result.status, result.outputs = "cached", reused
+            result.stdout = cache[stage.name].get("stdout", "")
+            log_path.write_text(result.stdout)
+            sys.stdout.write(result.stdout)
+            echo(f"    unchanged since run {cache[stage.name].get('run', '?')}: "
+                 "reused from the cache")
+            return
+        argv = stage.argv()
+        if self.forceable(stage.verb):
+            argv.append("--force")
+        argv += ["--workspace", str(self.ws.root)]
+        captured = io.StringIO()
+        t0 = time.perf_counter()
+        with open(log_path, "w") as log, \
+                contextlib.redirect_stdout(_Tee(sys.stdout, log, captured)), \
+                contextlib.redirect_stderr(_Tee(sys.stderr, log)):
+            try:
+                code = self.execute(argv)
+            except SystemExit as exc:  # argparse refusing an option value
+                code = exc.code if isinstance(exc.code, int) else 2
+            except KeyboardInterrupt:
+                result.status, result.seconds = "interrupted", time.perf_counter() - t0
+                raise
+        result.seconds, result.exit_code = time.perf_counter() - t0, code
+        result.stdout = captured.getvalue()
+        if code == 130:
+            result.status = "interrupted"
+            raise KeyboardInterrupt
+        if code != 0:
+            result.status = "failed"
+            raise StageFailed(f"stage {stage.name!r} (`workbench {stage.verb}`) failed with exit "
+                              f"code {code}; its output is in {self.ws.relative(log_path)}. "
+                              f"Earlier stages stay cached: fix it and run again, or "
+                              f"`--from {stage.name}`")
+        result.status = "ran"
+        result.outputs = {out: self.hasher.artifact(out) for out in outputs(stage)}
+        lost = [o for o, h in result.outputs.items() if h is None]
+        if lost:
+            result.status = "failed"
+            raise StageFailed(f"stage {stage.name!r} exited 0 but did not write {lost[0]!r}")
+        cache = self._cache()  # re-read: nothing else should write it, but never lose entries
+        cache[stage.name] = {"key": result.key, "outputs": result.outputs,
+                             "stdout": result.stdout, "run": run_dir.name}
+        _write_json(self.cache_path, cache)
+        echo(f"    done in {result.seconds:.1f} s")
