@@ -14,7 +14,13 @@ from conftest import ROOT, run_cli
 # The tiny form of every committed recipe: --set overrides that keep it to seconds.
 TINY = {
     "quickstart": ["duration=2", "trial=0.1", "train.max-iter=10", "compare.references=sine:50"],
+    "rig_emulated": ["duration=4", "trial=1", "check.trips=20", "train.max-iter=10"],
 }
+# What a second run re-runs anyway: stages on a (here emulated) device, and everything fed by
+# what they measured afresh.
+RERUN = {"rig_emulated": {"emulator": "serving", "check": "ran", "acquire": "ran", "dataset": "ran",
+                          "train": "ran", "pid": "ran", "nmpc": "ran", "metrics": "ran",
+                          "view": "ran"}}
 RECIPES = sorted((ROOT / "pipelines").glob("*.toml"))
 
 
@@ -30,7 +36,7 @@ def test_every_recipe_runs_tiny_and_a_second_run_reuses_every_stage(recipe, tmp_
     run_cli("run", recipe, *sets, "--workspace", tmp_path, timeout=600)
     first = last_run(tmp_path, recipe.stem)
     assert first["status"] == "succeeded"
-    assert {s["status"] for s in first["stages"]} == {"ran"}
+    assert {s["status"] for s in first["stages"]} <= {"ran", "serving"}
     for stage in first["stages"]:
         for out, digest in stage["outputs"].items():
             assert digest, f"{stage['name']} recorded no hash for {out}"
@@ -38,13 +44,19 @@ def test_every_recipe_runs_tiny_and_a_second_run_reuses_every_stage(recipe, tmp_
     again = run_cli("run", recipe, *sets, "--workspace", tmp_path, timeout=600)
     second = last_run(tmp_path, recipe.stem)
     assert second["id"] != first["id"]
-    assert {s["status"] for s in second["stages"]} == {"cached"}
-    assert "reused from the cache" in again.stdout
+    expected = RERUN.get(recipe.stem) or {s["name"]: "cached" for s in first["stages"]}
+    assert {s["name"]: s["status"] for s in second["stages"]} == expected
+    if recipe.stem not in RERUN:
+        assert "reused from the cache" in again.stdout
     report = (tmp_path / "runs" / recipe.stem / second["id"] / "report.md").read_text()
     for stage in first["stages"]:
         assert f"## {stage['name']}" in report
     if recipe.stem == "quickstart":
         assert "(../../demo.rrd)" in report and "| sine 50 Hz |" in report
+    if recipe.stem == "rig_emulated":
+        assert "stopped background stage emulator" in again.stdout
+        assert not (tmp_path / "runs" / "pea0").exists()  # the emulator took its link away
+        assert "rig_nmpc.mcap" in report
 
 
 def write(path: Path, text: str) -> Path:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from workbench.cli.common import workspace
 
-EXCLUDED = {"run", "rig emulate"}  # a recipe may not recurse, nor start a server that never ends
+EXCLUDED = {"run"}  # a recipe may not recurse
 RUNNER_OWNED = {"help", "workspace", "force"}
 
 
@@ -72,14 +72,14 @@ def verbs(parser: argparse.ArgumentParser) -> dict:
     return found
 
 
-def _forceable(parser: argparse.ArgumentParser):
+def _accepts(parser: argparse.ArgumentParser):
     def leaf(verb: str) -> argparse.ArgumentParser:
         p = parser
         for word in verb.split():
             p = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
         return p
 
-    return lambda verb: any("--force" in a.option_strings for a in leaf(verb)._actions)
+    return lambda verb, option: any(f"--{option}" in a.option_strings for a in leaf(verb)._actions)
 
 
 def run(args) -> int:
@@ -94,8 +94,9 @@ def run(args) -> int:
         if not sep or not key.strip():
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. --set duration=5")
         overrides[key.strip()] = value
-    recipe = load(args.recipe, verbs(parser), overrides)
-    runner = Runner(recipe, workspace(args), execute=main, forceable=_forceable(parser))
+    ws = workspace(args)
+    recipe = load(args.recipe, verbs(parser), overrides, builtins={"workspace": str(ws.root)})
+    runner = Runner(recipe, ws, execute=main, accepts=_accepts(parser))
     if args.dry_run:
         stages = runner.select(start=args.start, only=args.only)
         runner.check(stages)

@@ -13,6 +13,11 @@
     out = "runs/multisine.mcap"
     note = "…"                  # Markdown put beside the stage's output in report.md
 
+    [stage.emulator]            # a server the later stages talk to, e.g. `rig emulate`:
+    verb = "rig emulate"        # started in the background, ready once the path ``ready``
+    background = true           # exists, stopped when the run ends
+    ready = "${workspace}/runs/pea0"
+
 A key is the option as typed on the command line (``plant-arg``, not ``plant_arg``): ``true``
 passes a flag, ``false`` omits it, a list repeats the option. So a recipe is exactly the
 commands a user would type, and what a stage accepts is what its command's ``--help`` lists.
@@ -31,7 +36,8 @@ from typing import Any
 from workbench.config import parse_value
 from workbench.errors import ConfigError
 
-RESERVED = ("verb", "args", "note")
+RESERVED = ("verb", "args", "note", "background", "ready")
+BUILTINS = ("workspace",)  # variables the runner provides: ${workspace} is its absolute root
 STAGE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 
@@ -58,6 +64,8 @@ class Stage:
     options: Mapping[str, Any]        # resolved: variables substituted, --set applied
     note: str = ""
     line: int = 0
+    background: bool = False
+    ready: str | None = None
 
     def argv(self) -> list[str]:
         """The command line this stage runs, e.g. ``["train", "narmax", "--dataset", "d"]``."""
@@ -126,8 +134,8 @@ class _Lines:
         return self.table.get(table, 0)
 
 
-def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | None = None
-         ) -> Recipe:
+def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | None = None,
+         *, builtins: Mapping[str, Any] | None = None) -> Recipe:
     """Parse, substitute and check a recipe against the commands' own options.
 
     ``overrides`` are ``--set`` pairs: ``NAME=VALUE`` sets a variable, ``STAGE.KEY=VALUE`` one
@@ -164,6 +172,10 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
                           "(it has name, description)")
 
     variables = dict(data.get("vars", {}))
+    taken = sorted(set(variables) & set(BUILTINS))
+    if taken:
+        raise RecipeError(f"{where('vars', taken[0])}: ${{{taken[0]}}} is provided by the runner; "
+                          "name the variable otherwise")
     stage_sets: dict[str, dict[str, Any]] = {}
     for key, raw in (overrides or {}).items():
         stage, dot, option = key.partition(".")
@@ -176,6 +188,15 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
             raise RecipeError(f"--set {key}={raw}: {path} has no variable {key!r} (variables: "
                               f"{known}); a stage option is set as STAGE.OPTION=VALUE")
 
+    variables.update(builtins or {})
+    for var, value in list(variables.items()):  # a variable may use the builtins and earlier ones
+        if isinstance(value, str) and VAR.search(value):
+            def known(m, var=var):
+                if m.group(1) not in variables or m.group(1) == var:
+                    raise RecipeError(f"{where('vars', var)}: variable {var!r} uses "
+                                      f"${{{m.group(1)}}}, which is not defined before it")
+                return _text(variables[m.group(1)])
+            variables[var] = VAR.sub(known, value)
     tables = data.get("stage", {})
     if not tables:
         raise RecipeError(f"{path}: no stages; add a [stage.NAME] table with verb = \"…\"")
@@ -225,6 +246,11 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
                 return variables[whole.group(1)]
             return VAR.sub(lambda m: _text(variables[m.group(1)]), value)
 
+        background, ready = table.get("background", False), table.get("ready")
+        if not isinstance(background, bool) or (ready is not None and not background):
+            raise RecipeError(f"{where(tag, 'background')}: stage {sname!r}: background is true "
+                              "or false, and ready (a path that appears once the server is up) "
+                              "goes with background = true")
         args = table.get("args", [])
         if isinstance(args, str):
             args = [args]
@@ -232,14 +258,16 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
             name=sname, verb=verb_name,
             args=tuple(_text(a) for a in substitute(list(args), "args")),
             options={k: substitute(v, k) for k, v in options.items()},
-            note=str(table.get("note", "")), line=lines.of(tag)))
+            note=str(table.get("note", "")), line=lines.of(tag), background=background,
+            ready=None if ready is None else _text(substitute(ready, "ready"))))
     if stage_sets:
         stage = sorted(stage_sets)[0]
         raise RecipeError(f"--set {stage}.…: {path} has no stage {stage!r}; its stages are "
                           f"{', '.join(tables)}")
-    unused = sorted(set(variables) - used)
+    unused = sorted(set(variables) - used - set(BUILTINS))
     if unused:
         raise RecipeError(f"{where('vars', unused[0])}: variable {unused[0]!r} is read by no "
                           "stage; use it as \"${" + unused[0] + "}\" or remove it")
     return Recipe(path=path, name=name, description=str(head.get("description", "")),
-                  stages=tuple(stages), vars=variables)
+                  stages=tuple(stages),
+                  vars={k: v for k, v in variables.items() if k not in BUILTINS})

@@ -19,6 +19,8 @@ import hashlib
 import io
 import json
 import os
+import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -46,7 +48,7 @@ class StageFailed(WorkbenchError, RuntimeError):
 class StageResult:
     name: str
     command: list[str]
-    status: str = "pending"          # ran | cached | failed | interrupted | not run
+    status: str = "pending"  # ran | cached | serving | failed | interrupted | not run | not selected
     seconds: float = 0.0
     key: str = ""
     inputs: dict[str, str | None] = field(default_factory=dict)
@@ -96,22 +98,24 @@ def _key(stage: Stage, inputs: dict[str, str | None]) -> str:
 
 class Runner:
     def __init__(self, recipe: Recipe, ws: Workspace, execute: Execute, *,
-                 forceable: Callable[[str], bool] = lambda verb: True):
-        self.recipe, self.ws, self.execute, self.forceable = recipe, ws, execute, forceable
+                 accepts: Callable[[str, str], bool] = lambda verb, option: True):
+        self.recipe, self.ws, self.execute, self.accepts = recipe, ws, execute, accepts
         self.hasher = Hasher(ws)
         self.home = ws.runs / recipe.name
         self.cache_path = self.home / "cache.json"
+        self.servers: list[tuple[str, subprocess.Popen]] = []
 
     # -- plan --------------------------------------------------------------------------------
     def select(self, *, start: str | None = None, only: str | None = None) -> list[Stage]:
-        """The stages to consider: all, from ``start`` on, or ``only`` one."""
+        """The stages to consider: all, from ``start`` on, or ``only`` one, plus the background
+        servers before them."""
         names = [s.name for s in self.recipe.stages]
-        if only is not None:
-            return [self.recipe.stage(only)]
-        if start is not None:
-            self.recipe.stage(start)
-            return list(self.recipe.stages[names.index(start):])
-        return list(self.recipe.stages)
+        if only is None and start is None:
+            return list(self.recipe.stages)
+        first = names.index(self.recipe.stage(only or start).name)
+        chosen = [self.recipe.stages[first]] if only else list(self.recipe.stages[first:])
+        servers = [s for s in self.recipe.stages[:first] if s.background]  # what they talk to
+        return servers + chosen
 
     def check(self, stages: Sequence[Stage]) -> None:
         """Refuse a run whose inputs are neither on disk nor made by an earlier stage."""
@@ -178,6 +182,7 @@ class Runner:
             status = "interrupted"
             raise
         finally:
+            self._stop_servers(echo)
             for r in results:
                 if r.status == "pending":
                     r.status = "not run"
@@ -198,8 +203,53 @@ class Runner:
                 continue
         raise RecipeError(f"cannot make a run folder under {self.home}")
 
+    def _argv(self, stage: Stage, *, force: bool) -> list[str]:
+        """The stage's command plus what the runner owns: the workspace, and --force (a stage
+        that runs again replaces what it wrote before)."""
+        argv = stage.argv()
+        if force and self.accepts(stage.verb, "force"):
+            argv.append("--force")
+        if self.accepts(stage.verb, "workspace"):
+            argv += ["--workspace", str(self.ws.root)]
+        return argv
+
+    def _serve(self, stage: Stage, result: StageResult, run_dir: Path, echo,
+               timeout_s: float = 60.0) -> None:
+        """Start a background stage as its own process; ready when ``stage.ready`` exists."""
+        log_path = run_dir / "logs" / f"{stage.name}.log"
+        argv = [sys.executable, "-m", "workbench", *self._argv(stage, force=False)]
+        t0 = time.perf_counter()
+        with open(log_path, "w") as log:
+            proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL)
+        self.servers.append((stage.name, proc))
+        ready = self.ws.output(stage.ready) if stage.ready else None
+        while ready is not None and not ready.exists():
+            if proc.poll() is not None or time.perf_counter() - t0 > timeout_s:
+                result.status, result.exit_code = "failed", proc.poll()
+                raise StageFailed(f"background stage {stage.name!r} did not come up ({ready} "
+                                  f"never appeared); see {self.ws.relative(log_path)}")
+            time.sleep(0.05)
+        result.status, result.seconds = "serving", time.perf_counter() - t0
+        echo(f"    serving in the background (pid {proc.pid}) until the run ends")
+
+    def _stop_servers(self, echo) -> None:
+        for name, proc in reversed(self.servers):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            echo(f"stopped background stage {name}")
+        self.servers.clear()
+
     def _stage(self, stage: Stage, result: StageResult, run_dir: Path, *, forced: bool,
                echo) -> None:
+        if stage.background:
+            self._serve(stage, result, run_dir, echo)
+            return
         cache = self._cache()
         result.inputs = self.hasher.stage_inputs(stage)
         result.key = _key(stage, result.inputs)
@@ -213,10 +263,7 @@ class Runner:
             echo(f"    unchanged since run {cache[stage.name].get('run', '?')}: "
                  "reused from the cache")
             return
-        argv = stage.argv()
-        if self.forceable(stage.verb):
-            argv.append("--force")
-        argv += ["--workspace", str(self.ws.root)]
+        argv = self._argv(stage, force=True)
         captured = io.StringIO()
         t0 = time.perf_counter()
         with open(log_path, "w") as log, \
