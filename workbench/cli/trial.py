@@ -152,6 +152,12 @@ def report(summary, as_json: bool) -> None:
     if tuning:
         how = tuning.get("method") or (f"IAE {tuning['iae']:.4g} over {tuning['evaluations']} "
                                        "runs on a twin")
-        print(f"  PID tuned     kp {tuning['kp']:.4g} V/um, ki {tuning['ki']:.4g} V/(um·s), "
-              f"kd {tuning['kd']:.3g} V·s/um ({how})")
+        if "kp" in tuning:
+            gains = (f"kp {tuning['kp']:.4g} V/um, ki {tuning['ki']:.4g} V/(um·s), "
+                     f"kd {tuning['kd']:.3g} V·s/um")
+        else:
+            skip = {"iae", "evaluations", "method", "start", "static_gain_um_per_v"}
+            gains = ", ".join(f"{k} {v:.4g}" for k, v in tuning.items()
+                              if k not in skip and isinstance(v, (int, float)))
+        print(f"  tuned         {gains} ({how})")
     print(f"  inspect       workbench metrics {s.path}")

@@ -90,15 +90,32 @@ def _feedforward(ctx: dict) -> Controller:
     if model is None:
         raise ConfigError("the feedforward controller needs --model models/NAME, an inverse "
                           "model (`workbench train gru --inverse …`)")
-    _check_rate(model, info)
     if ctx["options"]:
         raise ConfigError(f"feedforward takes no options (got {', '.join(ctx['options'])})")
-    return InverseFeedforward(model, Limits.of(info))
+    return InverseFeedforward(model, Limits.of(info), info.rate_hz)
+
+
+def _iftsmc(ctx: dict) -> Controller:
+    from workbench.control.iftsmc import IftsmcConfig, IftsmcController, autotune_iftsmc
+
+    info, model = ctx["plant"].info, ctx["model"]
+    if model is None:
+        raise ConfigError("the iftsmc controller needs --model models/NAME, a GRU inverse "
+                          "model (`workbench train gru --inverse …`)")
+    options = ctx.pop_options()
+    config = override(IftsmcConfig(), options, what="iftsmc") if options else IftsmcConfig()
+    if config.tune and ctx["twin"] is not None:
+        given = bool({"alpha", "lam", "K", "beta"} & set(options))
+        config, ctx["tuning"] = autotune_iftsmc(ctx["twin"], model, ctx["reference"], config,
+                                                seed=ctx["tune_seed"], settle_n=ctx["settle_n"],
+                                                given=given, progress=ctx.get("progress"))
+    return IftsmcController(model, Limits.of(info), info.rate_hz, config)
 
 
 CONTROLLERS: dict[str, Callable[[dict], Controller]] = {
     "pid": _pid, "nmpc": _mpc("nmpc", NmpcConfig, NmpcController),
     "dlmpc": _mpc("dlmpc", DlmpcConfig, DlmpcController), "feedforward": _feedforward,
+    "iftsmc": _iftsmc,
 }
 
 

@@ -5,6 +5,10 @@ The baseline of `003_…`'s u_ann: a GRU identified as an inverse model (`workbe
 to the command u(k). No feedback: what the inverse model gets wrong (creep, drift, its own
 error) stays in the displacement. The GRU's state is warmed up on the rest position first, as
 training warms every window up with a burn-in.
+
+A GRU's recurrent dynamics belong to the rate it was identified at (10 kHz in `003_…`, whose
+loop ran at 1 kHz): at a control rate that divides it, `GruInverse` steps the model
+rate_model/rate_control times per control period through the linearly interpolated reference.
 """
 
 from __future__ import annotations
@@ -17,8 +21,54 @@ from workbench.control.base import Limits, internal
 from workbench.errors import ConfigError
 from workbench.models.gru import _run
 
-BURN_IN = 256
+BURN_IN = 256  # model steps at the rest position before the first control step
 CHANNELS = (internal("inverse_output", "V", "the inverse model's command before limits"),)
+
+
+def substeps(model_rate_hz: float, control_rate_hz: float) -> int:
+    ratio = model_rate_hz / control_rate_hz
+    n = round(ratio)
+    if n < 1 or not math.isclose(ratio, n, rel_tol=1e-9):
+        raise ConfigError(f"the GRU was identified at {model_rate_hz:g} Hz; the control rate "
+                          f"{control_rate_hz:g} Hz must divide it (e.g. --rate "
+                          f"{model_rate_hz / max(1, math.ceil(ratio)):g})")
+    return n
+
+
+class GruInverse:
+    """u_ann(k) from r(k): a GRU inverse model stepped at its own rate."""
+
+    def __init__(self, model, control_rate_hz: float):
+        if getattr(model, "family", None) != "gru" or \
+                tuple(model.config.roles) != ("displacement", "command"):
+            raise ConfigError("this controller needs an inverse model from displacement to "
+                              "command: `workbench train gru --inverse …`")
+        self.sub = substeps(model.rate_hz, control_rate_hz)
+        w = model.weights
+        self._w = (w["gru.weight_ih_l0"], w["gru.weight_hh_l0"], w["gru.bias_ih_l0"],
+                   w["gru.bias_hh_l0"], w["fc.weight"][0], float(w["fc.bias"][0]))
+        self.s = model.scales
+        self.h = np.zeros(model.config.hidden)
+        self._x = np.zeros((self.sub, 3))
+        self._frac = np.arange(0, self.sub + 1) / self.sub
+
+    def reset(self, r: float) -> float:
+        s = self.s
+        x = np.zeros((BURN_IN, 3))
+        x[:, 0] = (r - s.x_mean) / s.x_std
+        self.h[:] = 0.0
+        self.r_prev = r
+        return float(_run(*self._w, x, self.h)[-1]) * s.y_std + s.y_mean
+
+    def __call__(self, r: float) -> float:
+        s, x = self.s, self._x
+        path = self.r_prev + (r - self.r_prev) * self._frac  # r(k−1) … r(k), sub + 1 points
+        d = np.diff(path) / s.dx_std
+        x[:, 0] = (path[1:] - s.x_mean) / s.x_std
+        x[:, 1] = d
+        x[:, 2] = np.abs(d)
+        self.r_prev = r
+        return float(_run(*self._w, x, self.h)[-1]) * s.y_std + s.y_mean
 
 
 class InverseFeedforward:
@@ -26,40 +76,22 @@ class InverseFeedforward:
     channels = CHANNELS
     preview = 1
 
-    def __init__(self, model, limits: Limits):
-        if getattr(model, "family", None) != "gru" or \
-                tuple(model.config.roles) != ("displacement", "command"):
-            raise ConfigError("the feedforward controller needs an inverse model from "
-                              "displacement to command: `workbench train gru --inverse …`")
+    def __init__(self, model, limits: Limits, rate_hz: float):
+        self.ann = GruInverse(model, rate_hz)
         self.model, self.limits = model, limits
-        w = model.weights
-        self._w = (w["gru.weight_ih_l0"], w["gru.weight_hh_l0"], w["gru.bias_ih_l0"],
-                   w["gru.bias_hh_l0"], w["fc.weight"][0], float(w["fc.bias"][0]))
-        self.s = model.scales
-        self.h = np.zeros(model.config.hidden)
-        self._x = np.zeros((1, 3))
         self.internals = {"inverse_output": 0.0}
 
-    def _feed(self, r: float) -> float:
-        s = self.s
-        d = (r - self.r_prev) / s.dx_std
-        self._x[0, 0], self._x[0, 1], self._x[0, 2] = (r - s.x_mean) / s.x_std, d, abs(d)
-        self.r_prev = r
-        return float(_run(*self._w, self._x, self.h)[0]) * s.y_std + s.y_mean
-
     def reset(self, *, measurement: float, command: float) -> None:
-        self.h[:] = 0.0
-        self.r_prev = measurement
-        for _ in range(BURN_IN):
-            self._feed(measurement)
+        self.ann.reset(measurement)
         self.u = command
 
     def step(self, *, reference, measurement: float) -> float:
-        raw = self._feed(float(reference[0]))
+        raw = self.ann(float(reference[0]))
         self.internals["inverse_output"] = raw
         u = self.limits.clamp(raw if math.isfinite(raw) else self.u, self.u)
         self.u = u
         return u
 
     def describe(self) -> dict:
-        return {"controller": self.name, "model_family": "gru (inverse)"}
+        return {"controller": self.name, "model_family": "gru (inverse)",
+                "gru_substeps": self.ann.sub}

@@ -22,6 +22,7 @@ from workbench.control.base import Limits
 from workbench.control.pid import PidConfig, PidController
 
 TUNE_S = 0.3  # tracking time per evaluation (at most; the reference's own length if shorter)
+TUNE_MIN_SAMPLES = 1000  # … but never fewer samples: at 1 kHz, 0.3 s is a third of a 1 Hz sine
 
 
 @dataclass
@@ -52,51 +53,71 @@ def static_gain(plant, seed: int | None, ramp_s: float = 0.05) -> float:
     return g if math.isfinite(g) and abs(g) > 1e-12 else 1.0
 
 
-def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed: int | None,
-                 settle_n: int = 0, derivative: bool = True, max_evals: int = 120,
-                 progress: Callable[[int, float], None] | None = None) -> TuningReport:
-    """Tune kp, ki (and kd) on ``make_twin()`` plants for ``reference`` (control-rate samples;
-    the first ``settle_n`` are the settling phase, not scored)."""
+def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
+             x0: np.ndarray, *, seed: int | None, settle_n: int = 0, max_evals: int = 120,
+             step: float = 0.7, progress: Callable[[int, float], None] | None = None
+             ) -> tuple[np.ndarray | None, float, int]:
+    """Nelder–Mead over log10-parameters ``x`` minimising the closed-loop IAE of
+    ``build(10**x)`` on ``twin`` tracking ``reference``; returns (best 10**x or None, its IAE,
+    evaluations). The first ``settle_n`` reference samples are the settling phase, not scored."""
     from workbench.trials import Divergence, closed_loop
 
-    twin = make_twin()
     info = twin.info
-    gain = static_gain(twin, seed)
-    n_tune = min(reference.size, settle_n + max(1, round(TUNE_S * info.rate_hz)))
+    n_tune = min(reference.size,
+                 settle_n + max(TUNE_MIN_SAMPLES, round(TUNE_S * info.rate_hz)))
     ref = reference[:n_tune]
-    limits = Limits.of(info)
     divergence = Divergence.for_reference(ref, info.rate_hz)
     stalled = float(np.sum(np.abs(ref[settle_n:] - ref[0])) / info.rate_hz) + 1e-12
-    # start: an integral loop of ~50 Hz bandwidth with a little proportional action
-    x0 = np.log10([0.1 / abs(gain), 2 * math.pi * 50 / abs(gain)] +
-                  ([1e-5 / abs(gain)] if derivative else []))
     evals = 0
-    best = (math.inf, None)
+    best: tuple[float, np.ndarray | None] = (math.inf, None)
 
     def iae(x: np.ndarray) -> float:
         nonlocal evals, best
         evals += 1
-        gains = 10.0 ** np.clip(x, -12, 12)
-        config = PidConfig(kp=gains[0], ki=gains[1], kd=gains[2] if derivative else 0.0)
-        pid = PidController(config, limits, info.rate_hz)
-        result = closed_loop(twin, pid, ref, seed=seed, divergence=divergence)
+        params = 10.0 ** np.clip(x, -12, 12)
+        result = closed_loop(twin, build(params), ref, seed=seed, divergence=divergence)
         cols = result.columns
         if result.status != "completed":
             return stalled * (2.0 + (n_tune - cols["t_ns"].size) / n_tune)
         e = ref[settle_n:] - cols["displacement"][1 + settle_n:]
         cost = float(np.sum(np.abs(e)) / info.rate_hz)
         if cost < best[0]:
-            best = (cost, config)
+            best = (cost, params)
         if progress is not None:
             progress(evals, best[0])
         return cost
 
+    x0 = np.asarray(x0, dtype=np.float64)
     minimize(iae, x0, method="Nelder-Mead",
              options={"maxfev": max_evals, "xatol": 0.01, "fatol": 1e-9, "initial_simplex":
-                      x0 + np.vstack([np.zeros(x0.size), 0.7 * np.eye(x0.size)])})
-    if best[1] is None:
-        best = (math.inf, PidConfig(kp=10 ** x0[0], ki=10 ** x0[1]))
-    return TuningReport(best[1], best[0], evals, gain)
+                      x0 + np.vstack([np.zeros(x0.size), step * np.eye(x0.size)])})
+    return best[1], best[0], evals
+
+
+def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed: int | None,
+                 settle_n: int = 0, derivative: bool = True, max_evals: int = 120,
+                 progress: Callable[[int, float], None] | None = None) -> TuningReport:
+    """Tune kp, ki (and kd) on ``make_twin()`` plants for ``reference`` (control-rate samples;
+    the first ``settle_n`` are the settling phase, not scored)."""
+    twin = make_twin()
+    info = twin.info
+    gain = static_gain(twin, seed)
+    limits = Limits.of(info)
+    # start: an integral loop of ~50 Hz bandwidth with a little proportional action
+    x0 = np.log10([0.1 / abs(gain), 2 * math.pi * 50 / abs(gain)] +
+                  ([1e-5 / abs(gain)] if derivative else []))
+
+    def build(gains: np.ndarray) -> PidController:
+        config = PidConfig(kp=gains[0], ki=gains[1], kd=gains[2] if derivative else 0.0)
+        return PidController(config, limits, info.rate_hz)
+
+    best, cost, evals = tune_iae(twin, reference, build, x0, seed=seed, settle_n=settle_n,
+                                 max_evals=max_evals, progress=progress)
+    if best is None:
+        config = PidConfig(kp=10 ** x0[0], ki=10 ** x0[1])
+    else:
+        config = PidConfig(kp=best[0], ki=best[1], kd=best[2] if derivative else 0.0)
+    return TuningReport(config, cost, evals, gain)
 
 
 def rule_pid(plant, *, seed: int | None, bandwidth_fraction: float = 0.05

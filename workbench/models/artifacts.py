@@ -45,7 +45,8 @@ def _arx(doc, w):
 
 
 def _gru(doc, w):
-    return GruModel(GruConfig(**doc["config"]), GruScales(**doc["scales"]), doc["rate_hz"], w)
+    return GruModel(GruConfig(**doc["config"]), GruScales(**doc["scales"]), doc["rate_hz"], w,
+                    second_order=doc.get("second_order"))
 
 
 def _lagged(doc, w):

@@ -111,6 +111,7 @@ class GruModel:
     rate_hz: float
     weights: dict[str, np.ndarray] = field(repr=False)
     family: str = "gru"
+    second_order: dict | None = None  # inverse models: eq. 9's m/d, b/d, k/d for the IFTSMC
 
     @classmethod
     def from_torch(cls, config: GruConfig, scales: GruScales, rate_hz: float,
@@ -138,6 +139,9 @@ class GruModel:
         return self.simulate(x)
 
     def describe(self) -> dict:
-        return {"family": self.family, "config": asdict(self.config),
-                "scales": asdict(self.scales), "rate_hz": self.rate_hz,
-                "inputs": [self.config.roles[0]], "output": self.config.roles[1]}
+        doc = {"family": self.family, "config": asdict(self.config),
+               "scales": asdict(self.scales), "rate_hz": self.rate_hz,
+               "inputs": [self.config.roles[0]], "output": self.config.roles[1]}
+        if self.second_order is not None:
+            doc["second_order"] = self.second_order
+        return doc

@@ -29,7 +29,8 @@ P_KINV = 22  # compliance [um/N], for a reaction force on the stack
 P_NC = 23
 P_CA = 24  # creep: 1 - exp(-dt/tau_i), MAX_CREEP entries
 P_CG = P_CA + MAX_CREEP  # creep gains
-PEA_P = P_CG + MAX_CREEP
+P_H0 = P_CG + MAX_CREEP  # hysteresis state at rest (0 for a virgin stage): x_s is zero there
+PEA_P = P_H0 + 1
 # --- sensor parameters, relative to a sensor's offset ---
 SP_A, SP_SIGMA, SP_LSB, SP_EVERY, SP_DELAY, SP_JITTER, SP_R = 0, 1, 2, 3, 4, 5, 6
 SENSOR_P = 7
@@ -90,7 +91,7 @@ def _pea_substep(P, S, u, reaction_um):
             gain = -math.expm1(-cdv) / c
         h = h + (P[P_ALPHAD] - c * h) * gain
         S[S_H] = h
-    xs = P[P_D] * va_new - h
+    xs = P[P_D] * va_new - (h - P[P_H0])
     # Creep: first-order stages z_i' = (g_i·x_s − z_i) / τ_i, exact for x_s held.
     x_in = xs
     for i in range(int(P[P_NC])):

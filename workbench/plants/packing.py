@@ -47,6 +47,7 @@ def pack_pea(params: PEAParams, period_s: float) -> np.ndarray:
     P[K.P_AG0:K.P_AG1 + 1] = gamma
     P[K.P_ALPHAD] = hys.alpha * mech.gain_um_per_v
     P[K.P_BETA], P[K.P_GAMMA], P[K.P_D] = hys.beta_per_v, hys.gamma_per_v, mech.gain_um_per_v
+    P[K.P_H0] = cycled_rest_h(params) if hys.rest == "cycled" else 0.0
     f_loaded, zeta_loaded = mech.loaded()
     phi, gamma, ramp = K.foh_second_order(2 * math.pi * f_loaded, zeta_loaded, dt)
     P[K.P_M00:K.P_M11 + 1] = phi.ravel()
@@ -59,6 +60,26 @@ def pack_pea(params: PEAParams, period_s: float) -> np.ndarray:
         P[K.P_CG + i] = params.creep.per_decade
     P[K.PEA_P:] = pack_sensor(params.sensor, dt, n_sub, what="sensor")
     return P
+
+
+def cycled_rest_h(params: PEAParams, cycles: int = 4, steps: int = 4000) -> float:
+    """The Bouc–Wen state at rest after ``cycles`` quasi-static full-range cycles
+    rest → max → min → rest (the kernel's exact step, in volts)."""
+    amp, hys, d = params.amplifier, params.hysteresis, params.mechanics.gain_um_per_v
+    legs = [(amp.rest_v, amp.command_max_v), (amp.command_max_v, amp.command_min_v),
+            (amp.command_min_v, amp.rest_v)]
+    h = 0.0
+    for _ in range(cycles):
+        for a, b in legs:
+            if a == b:
+                continue
+            dv = (b - a) / steps
+            for _ in range(steps):
+                c = hys.beta_per_v * (1.0 if dv > 0 else -1.0) + \
+                    hys.gamma_per_v * (1.0 if h >= 0 else -1.0)
+                gain = dv if abs(c * dv) < 1e-12 else -math.expm1(-c * dv) / c
+                h += (hys.alpha * d - c * h) * gain
+    return h
 
 
 def pack_sensor(sensor: Sensor, dt: float, n_sub: int, *, what: str) -> np.ndarray:

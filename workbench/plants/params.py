@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from workbench.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Amplifier:
@@ -26,11 +28,22 @@ class Amplifier:
 
 @dataclass(frozen=True)
 class Hysteresis:
-    """Bouc–Wen with n = 1: dh = α·d·dv − β|dv|h − γ·dv|h| (h in um, v in V)."""
+    """Bouc–Wen with n = 1: dh = α·d·dv − β|dv|h − γ·dv|h| (h in um, v in V).
+
+    ``rest`` is the state the stage rests in: ``virgin`` (h = 0, never driven) or ``cycled``
+    (after full-range cycles ending at the rest command, with the sensor zeroed there — how a
+    strain-gauge reader such as the KSG101 is zeroed on a stage that has been exercised). A
+    cycled stage's steady loop starts at 0 µm instead of above it.
+    """
 
     alpha: float
     beta_per_v: float
     gamma_per_v: float
+    rest: str = "virgin"
+
+    def __post_init__(self) -> None:
+        if self.rest not in ("virgin", "cycled"):
+            raise ConfigError(f"hysteresis.rest must be virgin or cycled, got {self.rest!r}")
 
 
 @dataclass(frozen=True)

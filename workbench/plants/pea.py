@@ -110,11 +110,13 @@ class KernelPlant(PlantBase):
 
 
 def pea_rest_state(params: PEAParams, P: np.ndarray, size: int) -> np.ndarray:
-    """States at rest: command held at ``rest_v`` long enough for creep to settle, virgin
-    hysteresis (h = 0), mechanics and sensor filters at equilibrium."""
+    """States at rest: command held at ``rest_v`` long enough for creep to settle, hysteresis
+    virgin (h = 0) or cycled (``hysteresis.rest``), mechanics and sensor filters at
+    equilibrium."""
     S = np.zeros(size)
     rest = params.amplifier.rest_v
     S[K.S_UPREV] = S[K.S_VA] = rest
+    S[K.S_H] = P[K.P_H0]
     xs = params.mechanics.gain_um_per_v * rest
     x = xs
     for i in range(int(P[K.P_NC])):

@@ -62,7 +62,7 @@ P753_SOURCES = {
 PK4FYC2 = PEAParams(
     amplifier=Amplifier(command_min_v=0.0, command_max_v=150.0, slew_v_per_s=1.0e4,
                         bandwidth_hz=1000.0, damping=0.0),
-    hysteresis=Hysteresis(alpha=0.4103, beta_per_v=0.006, gamma_per_v=0.006),
+    hysteresis=Hysteresis(alpha=0.4103, beta_per_v=0.006, gamma_per_v=0.006, rest="cycled"),
     creep=Creep(per_decade=0.01),
     mechanics=Mechanics(gain_um_per_v=0.36752, resonance_hz=34_000.0, damping=0.1,
                         stiffness_n_per_um=10.0),
@@ -75,6 +75,8 @@ PK4FYC2_SOURCES = {
     "amplifier.slew_v_per_s": "assumed, high enough for the paper's 10 Hz tests",
     "hysteresis": "calibrated: 14 % loop width; 003_… quotes a 15 % maximum error, mostly "
     "hysteresis",
+    "hysteresis.rest": "cycled: the KSG101 gauge reader is zeroed on an exercised stage, so the "
+    "steady 0–150 V loop runs from 0 to its 38.5 µm travel (a virgin rest would put it 8 µm up)",
     "creep.per_decade": "assumed 1 % per decade (strain-gauge stacks creep less in closed loop; "
     "open-loop value from the PI law's low end)",
     "mechanics.gain_um_per_v": "calibrated: 38.5 µm at 150 V (003_… Table 1)",

@@ -11,6 +11,7 @@ import torch
 
 from workbench.errors import ConfigError
 from workbench.models.gru import GruConfig, GruModel, GruScales, TorchGru, features
+from workbench.models.second_order import fit_second_order
 from workbench.training.adam import AdamConfig, train_adam
 from workbench.training.records import Records
 
@@ -68,4 +69,9 @@ def fit_gru(config: GruConfig, fit: GruFitConfig, train: Records, val: Records, 
     report = train_adam(net, batch_loss, validate, fit.adam, progress=progress)
     if not np.isfinite(report["best_val"]):
         raise ConfigError("GRU training produced no finite validation score")
-    return GruModel.from_torch(config, scales, train.rate_hz, net.double()), report
+    model = GruModel.from_torch(config, scales, train.rate_hz, net.double())
+    if config.inverse:  # the IFTSMC's u_eq needs eq. 9's plant, identified on the same record
+        plant2 = fit_second_order(list(zip(train.inputs, train.outputs)), train.rate_hz)
+        model.second_order = plant2.as_dict()
+        report = {**report, "second_order": plant2.as_dict()}
+    return model, report

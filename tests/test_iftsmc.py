@@ -1,0 +1,90 @@
+"""GRU feedforward + IFTSMC (`003_…`) on the pk4fyc2 simulator: eq. 9's plant identified from
+data, the controller closing the loop around the GRU at the paper's 1 kHz with the GRU at the
+10 kHz it was identified at, its ablations, and what it refuses."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from workbench.logs import read_log
+from workbench.models import artifacts
+from workbench.models.second_order import fit_second_order
+
+
+def test_the_second_order_fit_recovers_a_linear_plant():
+    rate = 10_000.0
+    t = np.arange(40_000) / rate
+    x = sum(a * np.sin(2 * np.pi * f * t + p) for a, f, p in [(5, 1.3, 0), (2, 17, 1), (1, 90, 2)])
+    v = sum(a * 2 * np.pi * f * np.cos(2 * np.pi * f * t + p)
+            for a, f, p in [(5, 1.3, 0), (2, 17, 1), (1, 90, 2)])
+    acc = sum(-a * (2 * np.pi * f) ** 2 * np.sin(2 * np.pi * f * t + p)
+              for a, f, p in [(5, 1.3, 0), (2, 17, 1), (1, 90, 2)])
+    m, b, k = 2e-5, 3e-3, 4.0
+    u = m * acc + b * v + k * x + 7.0
+    fit = fit_second_order([(x, u)], rate, smoothing_s=2e-4)
+    assert fit.k_over_d == pytest.approx(k, rel=1e-3)
+    assert fit.b_over_d == pytest.approx(b, rel=0.02)
+    assert fit.m_over_d == pytest.approx(m, rel=0.05)
+    assert fit.r2 > 0.999
+    with pytest.raises(ValueError, match="not physical"):
+        fit_second_order([(x, -u)], rate)
+
+
+@pytest.fixture(scope="module")
+def ws(tmp_path_factory):
+    root = tmp_path_factory.mktemp("iftsmc")
+    run_cli("acquire", "--plant", "pk4fyc2", "--excitation", "triangle", "--frequency", "1",
+            "--duration", "4", "--rate", "10000", "--seed", "22", "--out", "runs/pk.mcap",
+            "--workspace", root)
+    run_cli("datasets", "create", "pk", "--from", "runs/pk.mcap", "--workspace", root)
+    run_cli("train", "gru", "--inverse", "--dataset", "pk", "--hidden", "8", "--max-iter", "300",
+            "--window", "256", "--burn-in", "64", "--out", "models/gru", "--workspace", root,
+            timeout=600)
+    return root
+
+
+def _trial(ws, controller, *extra, check=True):
+    return run_cli("trial", "--plant", "pk4fyc2", "--controller", controller, "--model",
+                   "models/gru", "--reference", "sine", "--frequency", "1", "--amplitude", "17",
+                   "--offset", "19", "--duration", "1", "--rate", "1000", "--seed", "3",
+                   "--out", f"runs/{controller}.mcap", "--force", "--json", *extra,
+                   "--workspace", ws, check=check, timeout=300)
+
+
+def test_the_inverse_gru_records_the_plant_of_eq_9(ws):
+    model = artifacts.load(ws / "models" / "gru")
+    plant = model.second_order
+    # a cycled stage's loop: 38.5 um over 150 V, so about 3.9 V per um of stiffness over gain
+    assert 3.0 < plant["k_over_d"] < 5.0 and plant["b_over_d"] >= 0 and plant["r2"] > 0.9
+
+
+def test_iftsmc_closes_the_loop_around_the_gru_feedforward(ws):
+    ff = json.loads(_trial(ws, "feedforward").stdout)
+    smc = json.loads(_trial(ws, "iftsmc").stdout)
+    assert smc["status"] == "completed"
+    assert smc["rmse"] < ff["rmse"] / 5  # the sliding mode removes what the GRU gets wrong
+    assert smc["rmse"] < 0.2  # a tiny GRU here; with the check's (32 units) about 0.02 um
+    frame = read_log(ws / "runs" / "iftsmc.mcap").frame()
+    for channel in ("ctl.surface", "ctl.u_ann", "ctl.u_eq", "ctl.u_sw", "ctl.integral"):
+        assert np.isfinite(frame[channel].to_numpy()).all()
+    u = frame["command"].to_numpy()
+    assert u.min() >= 0.0 and u.max() <= 150.0  # 003_…'s saturation, 0–150 V
+
+
+def test_iftsmc_ablations_and_refusals(ws):
+    no_eq = json.loads(_trial(ws, "iftsmc", "--set", "equivalent=false").stdout)
+    assert no_eq["status"] == "completed"
+    fixed = _trial(ws, "iftsmc", "--set", "tune=false", "--set", "K=5", "--set", "beta=0.001",
+                   check=False)
+    assert fixed.returncode in (0, 3) and (ws / "runs" / "iftsmc.mcap").exists()
+    bad = run_cli("trial", "--plant", "pk4fyc2", "--controller", "iftsmc", "--model",
+                  "models/gru", "--reference", "sine", "--frequency", "1", "--amplitude", "5",
+                  "--offset", "19", "--duration", "0.1", "--rate", "3000", "--out",
+                  "runs/bad.mcap", "--workspace", ws, check=False)
+    assert bad.returncode == 2 and "must divide" in bad.stderr
+    bad = run_cli("trial", "--plant", "pk4fyc2", "--controller", "iftsmc", "--reference",
+                  "sine", "--frequency", "1", "--amplitude", "5", "--offset", "19",
+                  "--duration", "0.1", "--out", "runs/bad.mcap", "--workspace", ws, check=False)
+    assert bad.returncode == 2 and "GRU inverse" in bad.stderr
