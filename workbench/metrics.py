@@ -42,24 +42,34 @@ def errors(predicted: np.ndarray, measured: np.ndarray) -> dict[str, float]:
             "samples": int(e.size)}
 
 
+FINAL_S = 0.05  # ``final_error`` averages the last 50 ms, so one noisy sample does not decide it
+
+
+def _final(e: np.ndarray, rate_hz: float) -> float:
+    n = max(1, round(FINAL_S * rate_hz))
+    return float(np.mean(e[-n:])) if e.size else float("nan")
+
+
 def tracking(reference: np.ndarray, measured: np.ndarray, rate_hz: float) -> dict[str, float]:
     """Tracking errors of `003_…` eq. 1, e = r − y, in the displacement unit.
 
-    ``iae`` = Σ|e|·Δt (unit·s), ``mean_iae`` = IAE/N, ``rrmse`` = 100·sqrt(Σe² / Σr²) %.
+    ``iae`` = Σ|e|·Δt (unit·s), ``mean_iae`` = IAE/N, ``rrmse`` = 100·sqrt(Σe² / Σr²) %;
+    ``final_error`` is the mean signed error over the last ``FINAL_S`` (a positioning
+    task's result, as `004_…` reports it).
     The paper prints Σr under the root, which is not scale-free (and undefined for a
     reference through zero); Σr² is the usual relative RMSE and the one used here.
     """
     r = np.asarray(reference, dtype=np.float64)
     e = r - np.asarray(measured, dtype=np.float64)
     if e.size == 0:
-        return {k: float("nan") for k in ("mae", "rmse", "max", "iae", "mean_iae", "rrmse")} | {
-            "samples": 0}
+        return {k: float("nan") for k in ("mae", "rmse", "max", "iae", "mean_iae", "rrmse",
+                                          "final_error")} | {"samples": 0}
     iae = float(np.sum(np.abs(e)) / rate_hz)
     r2 = float(np.sum(r * r))
     return {"mae": float(np.mean(np.abs(e))), "rmse": float(np.sqrt(np.mean(e * e))),
             "max": float(np.max(np.abs(e))), "iae": iae, "mean_iae": iae / e.size,
             "rrmse": 100.0 * float(np.sqrt(np.sum(e * e) / r2)) if r2 > 0 else float("nan"),
-            "samples": int(e.size)}
+            "final_error": _final(e, rate_hz), "samples": int(e.size)}
 
 
 class TrackingAccumulator:
@@ -75,6 +85,7 @@ class TrackingAccumulator:
         self.max = 0.0
         self.true = None
         self.hist = np.zeros(self.EDGES.size + 1, dtype=np.int64)
+        self.tail = np.empty(0)  # the last FINAL_S of errors
 
     def add(self, reference, measured, true=None, compute_us=None) -> None:
         r = np.asarray(reference, dtype=np.float64)
@@ -88,6 +99,7 @@ class TrackingAccumulator:
         self.sq += float(np.sum(e * e))
         self.r2 += float(np.sum(r * r))
         self.max = max(self.max, float(np.max(np.abs(e))))
+        self.tail = np.concatenate([self.tail, e])[-max(1, round(FINAL_S * self.rate_hz)):]
         if true is not None:
             if self.true is None:
                 self.true = TrackingAccumulator(self.rate_hz)
@@ -103,7 +115,8 @@ class TrackingAccumulator:
         return {"mae": self.abs / self.n, "rmse": float(np.sqrt(self.sq / self.n)),
                 "max": self.max, "iae": iae, "mean_iae": iae / self.n,
                 "rrmse": 100.0 * float(np.sqrt(self.sq / self.r2)) if self.r2 > 0
-                else float("nan"), "samples": self.n}
+                else float("nan"), "final_error": _final(self.tail, self.rate_hz),
+                "samples": self.n}
 
     def percentile(self, q: float) -> float:
         """Upper edge of the histogram bin holding the q-th percentile [µs]."""

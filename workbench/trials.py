@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from workbench.control import TRACKS
 from workbench.control.base import Controller, Limits
 from workbench.errors import ConfigError
 from workbench.logs import SessionWriter, prepare_output
@@ -53,10 +54,13 @@ class Divergence:
     samples: int
 
     @classmethod
-    def for_reference(cls, ref: np.ndarray, rate_hz: float, bound: float | None = None
-                      ) -> Divergence:
+    def for_reference(cls, ref: np.ndarray, rate_hz: float, bound: float | None = None, *,
+                      slack_um: float = 1.0) -> Divergence:
+        """Default bound: the reference's span plus ``slack_um`` (a controller's own
+        ``divergence_slack_um``: a stick–slip stage drags its end-effector a stroke back)."""
         span = float(np.ptp(ref)) if ref.size else 0.0
-        return cls(bound if bound is not None else span + 1.0, max(1, round(0.005 * rate_hz)))
+        return cls(bound if bound is not None else span + slack_um,
+                   max(1, round(0.005 * rate_hz)))
 
 
 @dataclass
@@ -65,6 +69,12 @@ class LoopResult:
     status: str = "completed"
     reason: str = ""
     overruns: int = 0
+
+
+def tracked_channel(controller) -> str:
+    """The channel a controller makes follow the reference: the stack's displacement, or
+    (stick–slip) the end-effector's."""
+    return getattr(controller, "tracks", DISPLACEMENT.name)
 
 
 def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: int | None,
@@ -86,10 +96,15 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
     row = _Row(info, controller)
     block_n = max(1, round((0.01 if realtime else BLOCK_S) * info.rate_hz))
     blocks: list[dict[str, np.ndarray]] = []
+    tracked = tracked_channel(controller)
+    observe = getattr(controller, "observe", None)  # a controller that needs every channel
     rest = plant.reset(seed)
-    controller.reset(measurement=rest.displacement_um, command=rest.command_v)
-    buf: list[tuple] = [row(rest, rest.displacement_um, 0.0)]  # rows in `names` order
-    y, u_prev = rest.displacement_um, rest.command_v
+    y = rest.displacement_um if tracked == DISPLACEMENT.name else rest.states[tracked]
+    if observe is not None:
+        observe(rest)
+    controller.reset(measurement=y, command=rest.command_v)
+    buf: list[tuple] = [row(rest, y, 0.0)]  # rows in `names` order
+    u_prev = rest.command_v
     timer = LoopTimer(info.period_ns) if realtime else None
     result = LoopResult({})
     above = 0
@@ -117,7 +132,10 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
                 raise Diverged(f"the controller returned {u} at sample {k + 1}")
             u = limits.clamp(u, u_prev)
             s = plant.step(u)
-            y, u_prev = s.displacement_um, s.command_v
+            y = s.displacement_um if tracked == DISPLACEMENT.name else s.states[tracked]
+            u_prev = s.command_v
+            if observe is not None:
+                observe(s)
             buf.append(row(s, reference[k], dt_us))
             if divergence is not None:
                 e = abs(reference[k] - y)
@@ -248,20 +266,27 @@ def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
         info = plant.info
         prepare_output(config.out, force=config.force)
         rest = plant.reset(config.seed)
+        tracked = TRACKS.get(config.controller, DISPLACEMENT.name)
+        if tracked != DISPLACEMENT.name and tracked not in rest.states:
+            raise ConfigError(f"the {config.controller} controller positions the {tracked}, "
+                              f"which {info.name} does not measure (it has "
+                              f"{', '.join(rest.states) or 'only the displacement'})")
+        start = rest.displacement_um if tracked == DISPLACEMENT.name else rest.states[tracked]
         if replayed is not None:
             settle, track = replayed
         else:
             track = render(config.reference, rate_hz=info.rate_hz,
                            duration_s=config.duration_s, seed=config.seed,
-                           start=rest.displacement_um, reachable=reachable)
-            settle = settling(rest.displacement_um, float(track[0]), config.settle_s,
-                              info.rate_hz)
+                           start=start, reachable=reachable)
+            settle = settling(start, float(track[0]), config.settle_s, info.rate_hz)
         reference = np.concatenate([settle, track])
         controller = make_controller(plant, reference)
-        divergence = Divergence.for_reference(reference, info.rate_hz, config.divergence_um)
+        divergence = Divergence.for_reference(
+            reference, info.rate_hz, config.divergence_um,
+            slack_um=getattr(controller, "divergence_slack_um", 1.0))
         channels = (*info.all_channels(), REFERENCE, *controller.channels, COMPUTE)
         session = trial_session(config, info, controller, settle.size, track.size,
-                                session_extra or {})
+                                {"tracks": tracked, **(session_extra or {})})
         started = time.perf_counter()
         total = reference.size + 1
         with SessionWriter(config.out, session=session, force=config.force,
@@ -270,6 +295,7 @@ def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
                        "application/json")
             done = 0
             acc = TrackingAccumulator(info.rate_hz)
+            truth = f"true_{tracked}"
             first, last = 1 + settle.size, 1 + settle.size + track.size
 
             def logged(block):
@@ -279,9 +305,9 @@ def run_trial(config: TrialConfig, make_controller: Callable, *, reachable=None,
                     on_block(block)
                 lo, hi = max(first - done, 0), min(last - done, block[T_NS.name].size)
                 if hi > lo:
-                    acc.add(block[REFERENCE.name][lo:hi], block[DISPLACEMENT.name][lo:hi],
-                            block["true_displacement"][lo:hi] if "true_displacement" in block
-                            else None, block[COMPUTE.name][lo:hi])
+                    acc.add(block[REFERENCE.name][lo:hi], block[tracked][lo:hi],
+                            block[truth][lo:hi] if truth in block else None,
+                            block[COMPUTE.name][lo:hi])
                 done += block[T_NS.name].size
                 if on_progress is not None:
                     on_progress(min(done, total), total)

@@ -38,10 +38,11 @@ def log_metrics(path: Path) -> dict:
     ref = frame["reference"].to_numpy()[sel]
     ok = np.isfinite(ref)
     rate = float(session["rate_hz"])
+    tracked = session.get("tracks", "displacement")  # the end-effector, for stick–slip
     out = {"log": str(path), "controller": session.get("controller", {}).get("controller"),
-           **tracking(ref[ok], frame["displacement"].to_numpy()[sel][ok], rate)}
-    if "true_displacement" in frame.columns:
-        out["true"] = tracking(ref[ok], frame["true_displacement"].to_numpy()[sel][ok], rate)
+           "tracks": tracked, **tracking(ref[ok], frame[tracked].to_numpy()[sel][ok], rate)}
+    if f"true_{tracked}" in frame.columns:
+        out["true"] = tracking(ref[ok], frame[f"true_{tracked}"].to_numpy()[sel][ok], rate)
     out["status"] = log.end.get("status") if log.end else "unfinished"
     return out
 

@@ -31,6 +31,12 @@ controllers:
           --set n1= n2= nu= rho= max_iter= eps= lam0=
   dlmpc   dynamic-linearised NN MPC (004_… eq. 4–6); --model (narmax); --set ny= rho=
   feedforward  open-loop inverse model (003_…'s u_ann alone); --model (gru --inverse)
+  iftsmc  GRU feedforward + integral fast terminal sliding mode (003_… eq. 4–19);
+          --model (gru --inverse); IAE-tuned on a twin; --set tune=false alpha= lam= K=
+          beta= p= q= feedforward=false equivalent=false
+  passd   stick–slip positioning (004_…): sawtooth steps, then sub-steps; tracks the
+          end-effector (--reference step --target 30); --model (inverse) for F⁻¹,
+          --set pea_model=models/NAME for its DL-MPC, step_hz= high_v= substep_um_per_s=
 
 example (001_…'s 10 Hz test):
   workbench trial --plant p753 --controller nmpc --model models/m --reference sine \\
@@ -60,6 +66,17 @@ def add(sub, parents) -> None:
     p.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
     add_viewer_option(p)
     p.set_defaults(run=run)
+
+
+PATH_OPTIONS = ("pea_model",)  # --set options that name a model folder (workspace-relative)
+
+
+def controller_options(args, ws) -> dict:
+    options = parse_assignments(args.set, option="--set")
+    for key in PATH_OPTIONS:
+        if isinstance(options.get(key), str) and options[key]:
+            options[key] = str(ws.input(options[key]))
+    return options
 
 
 def add_controller_options(p) -> None:
@@ -117,7 +134,7 @@ def run(args) -> int:
             plant=args.plant, plant_args=parse_assignments(args.plant_arg, option="--plant-arg"),
             rate_hz=args.rate, controller=args.controller,
             model=ws.input(args.model) if args.model else None,
-            options=parse_assignments(args.set, option="--set"), reference=reference_from(args),
+            options=controller_options(args, ws), reference=reference_from(args),
             duration_s=args.duration, settle_s=args.settle, seed=trial_seed,
             out=ws.output(args.out), force=args.force, realtime=args.realtime,
             divergence_um=args.divergence, on_progress=bar,

@@ -20,7 +20,10 @@ from workbench.control.nmpc import NmpcConfig, NmpcController
 from workbench.control.pid import PidConfig, PidController
 from workbench.errors import ConfigError
 
-__all__ = ["CONTROLLERS", "Controller", "Limits", "make_controller", "check_model"]
+__all__ = ["CONTROLLERS", "TRACKS", "Controller", "Limits", "make_controller", "check_model"]
+
+# what a controller makes follow the reference when it is not the stack's displacement
+TRACKS = {"passd": "end_effector"}
 
 
 def check_model(model, info, name: str) -> None:
@@ -112,10 +115,40 @@ def _iftsmc(ctx: dict) -> Controller:
     return IftsmcController(model, Limits.of(info), info.rate_hz, config)
 
 
+def _passd(ctx: dict) -> Controller:
+    from workbench.control.passd import PassdConfig, PassdController
+    from workbench.control.tuning import static_gain
+
+    info, model = ctx["plant"].info, ctx["model"]
+    options = ctx.pop_options()
+    config = override(PassdConfig(), options, what="passd") if options else PassdConfig()
+    if model is not None and getattr(model, "family", None) != "inverse":
+        raise ConfigError("passd takes --model models/NAME of an inverse-motion pair (F, F⁻¹: "
+                          "`workbench train inverse …`), or no model; a stack model for its "
+                          "DL-MPC goes in --set pea_model=models/NAME")
+    if model is not None:
+        _check_rate(model, info)
+    if ctx["twin"] is None:
+        raise ConfigError("passd measures the stack's static gain on a twin; on a real device "
+                          "give --set pea_model=models/NAME")
+    twin = ctx["twin"]()
+    gain = static_gain(twin, ctx["tune_seed"])
+    stack = None
+    if config.pea_model:
+        from workbench.models.artifacts import load
+
+        pea = load(config.pea_model)
+        check_model(pea, info, "passd (its DL-MPC)")
+        stack = DlmpcController(pea, Limits.of(info), DlmpcConfig())
+    ctx["tuning"] = {"stack_gain_um_per_v": gain, "method": "static gain on a twin"}
+    return PassdController(Limits.of(info), info.rate_hz, config, gain_um_per_v=gain,
+                           motion=model, stack=stack)
+
+
 CONTROLLERS: dict[str, Callable[[dict], Controller]] = {
     "pid": _pid, "nmpc": _mpc("nmpc", NmpcConfig, NmpcController),
     "dlmpc": _mpc("dlmpc", DlmpcConfig, DlmpcController), "feedforward": _feedforward,
-    "iftsmc": _iftsmc,
+    "iftsmc": _iftsmc, "passd": _passd,
 }
 
 
