@@ -34,6 +34,9 @@ controllers:
   iftsmc  GRU feedforward + integral fast terminal sliding mode (003_… eq. 4–19);
           --model (gru --inverse); IAE-tuned on a twin; --set tune=false alpha= lam= K=
           beta= p= q= feedforward=false equivalent=false
+  nmpc-multistep  delay-robust multi-step NMPC with EKF fusion (000_…); --model
+          (multistep); --set b= gc= ekf=false interpolate=false mfnn2=models/NAME c_q= c_r1=
+          c_r2= a= b_s= n_r= max_iter=
   passd   stick–slip positioning (004_…): sawtooth steps, then sub-steps; tracks the
           end-effector (--reference step --target 30); --model (inverse) for F⁻¹,
           --set pea_model=models/NAME for its DL-MPC, step_hz= high_v= substep_um_per_s=
@@ -68,7 +71,7 @@ def add(sub, parents) -> None:
     p.set_defaults(run=run)
 
 
-PATH_OPTIONS = ("pea_model",)  # --set options that name a model folder (workspace-relative)
+PATH_OPTIONS = ("pea_model", "mfnn2")  # --set options that name a model folder (workspace-relative)
 
 
 def controller_options(args, ws) -> dict:

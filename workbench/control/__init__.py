@@ -145,10 +145,33 @@ def _passd(ctx: dict) -> Controller:
                            motion=model, stack=stack)
 
 
+def _multistep(ctx: dict) -> Controller:
+    from workbench.control.multistep import MultistepConfig, MultistepNmpc
+
+    info, model = ctx["plant"].info, ctx["model"]
+    if model is None:
+        raise ConfigError("nmpc-multistep needs --model models/NAME, a multi-step NARMAX model "
+                          "(`workbench train multistep …`)")
+    _check_rate(model, info)
+    options = ctx.pop_options()
+    config = override(MultistepConfig(), options, what="nmpc-multistep") if options else \
+        MultistepConfig()
+    mfnn2 = None
+    if config.mfnn2:
+        from workbench.models.artifacts import load
+
+        mfnn2 = load(config.mfnn2)
+        if mfnn2.family != "feedforward":
+            raise ConfigError(f"mfnn2={config.mfnn2} is a {mfnn2.family} model; MFNN2 is a "
+                              "`workbench train feedforward` model")
+        _check_rate(mfnn2, info)
+    return MultistepNmpc(model, Limits.of(info), config, mfnn2)
+
+
 CONTROLLERS: dict[str, Callable[[dict], Controller]] = {
     "pid": _pid, "nmpc": _mpc("nmpc", NmpcConfig, NmpcController),
     "dlmpc": _mpc("dlmpc", DlmpcConfig, DlmpcController), "feedforward": _feedforward,
-    "iftsmc": _iftsmc, "passd": _passd,
+    "iftsmc": _iftsmc, "passd": _passd, "nmpc-multistep": _multistep,
 }
 
 
