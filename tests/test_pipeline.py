@@ -14,7 +14,16 @@ from conftest import ROOT, run_cli
 # The tiny form of every committed recipe: --set overrides that keep it to seconds.
 TINY = {
     "quickstart": ["duration=2", "trial=0.1", "train.max-iter=10", "compare.references=sine:50"],
-    "rig_emulated": ["duration=4", "trial=1", "check.trips=20", "train.max-iter=10"],
+    "rig_emulated": ["duration=4", "trial=1", "check.trips=20"],
+    "cheng2016_nmpc": ["duration=2", "trial=0.1", "test=0.2", "na0.max-iter=5", "na3.max-iter=5",
+                       "model.max-iter=5", "table4.references=sine:50",
+                       "table5-260g.references=sine:50"],
+    "delay_ekf": ["duration=20", "iterations=200", "trial=0.5", "table1.references=sine:1",
+                  "narmax.max-iter=5", "step.duration=1", "step-no-ekf.duration=1"],
+    "gru_iftsmc": ["duration=2", "iterations=30", "trial=0.3", "train.hidden=4",
+                   "train.window=128", "train.burn-in=32", "table4.references=sine:1",
+                   "table5.references=sine:10"],
+    "stick_slip": ["duration=2", "iterations=3", "positioning=3", "train.windows=100"],
 }
 # What a second run re-runs anyway: stages on a (here emulated) device, and everything fed by
 # what they measured afresh.

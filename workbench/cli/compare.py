@@ -12,6 +12,7 @@ import secrets
 from pathlib import Path
 
 from workbench.cli.common import add_plant_options, positive_float, print_json, seed, workspace
+from workbench.cli.trial import PATH_OPTIONS
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
 
@@ -31,9 +32,13 @@ def add(sub, parents) -> None:
     p.add_argument("--settle", type=float, default=0.2, metavar="S")
     p.add_argument("--seed", type=seed, metavar="N")
     p.add_argument("--set", action="append", default=[], metavar="CONTROLLER.KEY=VALUE",
-                   help="an option for one controller, e.g. nmpc.rho=0.1")
+                   help="an option for one controller, e.g. nmpc.rho=0.1, or a model of its "
+                        "own: nmpc-multistep.model=models/ms (default: --model)")
     p.add_argument("--out-dir", type=Path, default=Path("runs/compare"), metavar="DIR")
     p.add_argument("--markdown", type=Path, metavar="FILE.md")
+    p.add_argument("--metrics", default="rmse,max", metavar="A,B,…",
+                   help="columns per controller: mae, rmse, max, iae, mean_iae, rrmse, "
+                        "final_error (default: %(default)s; the first gives the ratios)")
     p.add_argument("--force", action="store_true", help="replace existing trial logs")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=run)
@@ -66,6 +71,10 @@ def run(args) -> int:
                               f"e.g. {controllers[0]}.{key}")
         options[ctl][name] = value
     rows = parse_references(args.references)
+    metrics = [m.strip() for m in args.metrics.split(",") if m.strip()]
+    unknown = [m for m in metrics if m not in METRICS]
+    if unknown or not metrics:
+        raise ConfigError(f"--metrics {args.metrics!r}: choose from {', '.join(METRICS)}")
     trial_seed = args.seed if args.seed is not None else secrets.randbelow(2**31)
     out_dir = ws.output(args.out_dir)
     results = []
@@ -75,19 +84,24 @@ def run(args) -> int:
         row = {"reference": kind, "frequency_hz": f, "controllers": {}}
         for ctl in controllers:
             out = out_dir / f"{ctl}_{kind}{f:g}.mcap"
+            opts = dict(options[ctl])
+            model = opts.pop("model", args.model)  # --set CTL.model=models/X: its own model
+            for key in PATH_OPTIONS:
+                if isinstance(opts.get(key), str) and opts[key]:
+                    opts[key] = str(ws.input(opts[key]))
             s = run_controlled_trial(
                 plant=args.plant, plant_args=parse_assignments(args.plant_arg,
                                                               option="--plant-arg"),
                 rate_hz=args.rate, controller=ctl,
-                model=ws.input(args.model) if args.model else None, options=options[ctl],
+                model=ws.input(model) if model else None, options=opts,
                 reference=spec, duration_s=args.duration, settle_s=args.settle,
                 seed=trial_seed, out=out, force=args.force)
-            row["controllers"][ctl] = {"rmse": s.metrics["rmse"], "max": s.metrics["max"],
+            row["controllers"][ctl] = {**{k: s.metrics[k] for k in METRICS},
                                        "status": s.status, "log": str(out)}
             print(f"  {kind} {f:g} Hz  {ctl:<8} RMS {s.metrics['rmse']:.4g} um  "
                   f"[{s.status}]", flush=True)
         results.append(row)
-    table = markdown(results, controllers)
+    table = markdown(results, controllers, metrics)
     if args.markdown:
         path = ws.output(args.markdown)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -99,9 +113,17 @@ def run(args) -> int:
     return 0
 
 
-def markdown(results: list[dict], controllers: list[str]) -> str:
-    base = controllers[0]
-    head = "| reference | " + " | ".join(f"{c} RMS / MAX (um)" for c in controllers)
+METRICS = {"mae": "MAE", "rmse": "RMS", "max": "MAX", "iae": "IAE", "mean_iae": "mean IAE",
+           "rrmse": "RRMSE %", "final_error": "final"}
+
+
+def markdown(results: list[dict], controllers: list[str],
+             metrics: list[str] = ("rmse", "max")) -> str:
+    """The table: one row per reference, each controller's ``metrics`` (the first one gives
+    the ratios of the baseline, the first controller, to each other)."""
+    base, first = controllers[0], metrics[0]
+    names = " / ".join(METRICS[m] for m in metrics)
+    head = "| reference | " + " | ".join(f"{c} {names} (um)" for c in controllers)
     head += "".join(f" | {base}/{c}" for c in controllers[1:]) + " |\n"
     head += "|---" * (1 + len(controllers) + len(controllers) - 1) + "|\n"
     lines = []
@@ -110,9 +132,9 @@ def markdown(results: list[dict], controllers: list[str]) -> str:
         for c in controllers:
             r = row["controllers"][c]
             mark = "" if r["status"] == "completed" else f" ({r['status']})"
-            cells.append(f"{r['rmse']:.4g} / {r['max']:.4g}{mark}")
+            cells.append(" / ".join(f"{r[m]:.4g}" for m in metrics) + mark)
         for c in controllers[1:]:
-            b, r = row["controllers"][base]["rmse"], row["controllers"][c]["rmse"]
+            b, r = row["controllers"][base][first], row["controllers"][c][first]
             cells.append(f"{b / r:.1f}×" if r > 0 else "—")
         lines.append("| " + " | ".join(cells) + " |")
     return head + "\n".join(lines) + "\n"

@@ -53,10 +53,10 @@ def run(args) -> int:
     if args.json:
         print_json(rows[0] if len(rows) == 1 else rows)
         return 0
-    print(f"  {'log':<32} {'controller':<10} {'MAE':>10} {'RMSE':>10} {'MAX':>10} "
-          f"{'IAE um·s':>10} {'RRMSE %':>8}")
+    print(f"  {'log':<32} {'controller':<14} {'MAE':>10} {'RMSE':>10} {'MAX':>10} "
+          f"{'IAE um·s':>10} {'RRMSE %':>8} {'final':>10}")
     for r in rows:
-        print(f"  {Path(r['log']).name[:32]:<32} {str(r['controller'])[:10]:<10} "
+        print(f"  {Path(r['log']).name[:32]:<32} {str(r['controller'])[:14]:<14} "
               f"{r['mae']:>10.4g} {r['rmse']:>10.4g} {r['max']:>10.4g} {r['iae']:>10.4g} "
-              f"{r['rrmse']:>8.3g}")
+              f"{r['rrmse']:>8.3g} {r['final_error']:>10.3g}")
     return 0

@@ -44,7 +44,8 @@ IO: dict[str, Io] = {
     "view": Io(inputs=(ARGS, "log"), outputs=("save",)),
 }
 
-LIVE_PLANTS = ("gcs:",)  # a real device: what it does is not a function of the command line
+LIVE_PLANTS = ("gcs:",)
+MODEL_KEYS = ("model", "pea_model", "mfnn2")  # `--set [CTL.]KEY=models/NAME` reads a model  # a real device: what it does is not a function of the command line
 
 
 def _values(stage: Stage, key: str) -> list[str]:
@@ -74,6 +75,10 @@ def inputs(stage: Stage) -> tuple[list[str], list[str]]:
                 paths.append(p)
     for key in io.datasets:
         refs += _values(stage, key)
+    for item in stage.values("set"):
+        key, _, value = item.partition("=")
+        if key.rpartition(".")[2] in MODEL_KEYS and value:
+            paths.append(value)
     return paths, refs
 
 
@@ -143,7 +148,8 @@ def missing_inputs(stages: Iterable[Stage], exists: Callable[[str], bool]) -> tu
     for stage in stages:
         paths, refs = inputs(stage)
         for p in paths:
-            if p not in produced and not exists(p):
+            made = p in produced or any(p.startswith(f"{out.rstrip('/')}/") for out in produced)
+            if not made and not exists(p):
                 if stage.verb == "view" and f"dataset:{p.partition('@')[0]}" in produced:
                     continue
                 if stage.verb == "view" and exists(f"dataset:{p}"):

@@ -12,6 +12,7 @@
     duration = "${duration}"    # every other key is the command's long option: --duration 10
     out = "runs/multisine.mcap"
     note = "…"                  # Markdown put beside the stage's output in report.md
+    accept-exit = [0, 3]        # exit codes that count as done (3: a trial that diverged)
 
     [stage.emulator]            # a server the later stages talk to, e.g. `rig emulate`:
     verb = "rig emulate"        # started in the background, ready once the path ``ready``
@@ -36,7 +37,7 @@ from typing import Any
 from workbench.config import parse_value
 from workbench.errors import ConfigError
 
-RESERVED = ("verb", "args", "note", "background", "ready")
+RESERVED = ("verb", "args", "note", "background", "ready", "accept-exit")
 BUILTINS = ("workspace",)  # variables the runner provides: ${workspace} is its absolute root
 STAGE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
@@ -66,6 +67,7 @@ class Stage:
     line: int = 0
     background: bool = False
     ready: str | None = None
+    accept_exit: tuple[int, ...] = (0,)  # e.g. (0, 3): a trial that diverged is a result too
 
     def argv(self) -> list[str]:
         """The command line this stage runs, e.g. ``["train", "narmax", "--dataset", "d"]``."""
@@ -246,6 +248,10 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
                 return variables[whole.group(1)]
             return VAR.sub(lambda m: _text(variables[m.group(1)]), value)
 
+        accept = table.get("accept-exit", [0])
+        if not (isinstance(accept, list) and all(isinstance(c, int) for c in accept)):
+            raise RecipeError(f"{where(tag, 'accept-exit')}: stage {sname!r}: accept-exit is a "
+                              "list of exit codes, e.g. [0, 3] for a trial that may diverge")
         background, ready = table.get("background", False), table.get("ready")
         if not isinstance(background, bool) or (ready is not None and not background):
             raise RecipeError(f"{where(tag, 'background')}: stage {sname!r}: background is true "
@@ -259,6 +265,7 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
             args=tuple(_text(a) for a in substitute(list(args), "args")),
             options={k: substitute(v, k) for k, v in options.items()},
             note=str(table.get("note", "")), line=lines.of(tag), background=background,
+            accept_exit=tuple(accept),
             ready=None if ready is None else _text(substitute(ready, "ready"))))
     if stage_sets:
         stage = sorted(stage_sets)[0]

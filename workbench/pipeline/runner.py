@@ -281,7 +281,7 @@ class Runner:
         if code == 130:
             result.status = "interrupted"
             raise KeyboardInterrupt
-        if code != 0:
+        if code not in stage.accept_exit:
             result.status = "failed"
             raise StageFailed(f"stage {stage.name!r} (`workbench {stage.verb}`) failed with exit "
                               f"code {code}; its output is in {self.ws.relative(log_path)}. "
