@@ -18,6 +18,7 @@ import bench_datasets  # noqa: E402
 import bench_identification  # noqa: E402
 import bench_logs  # noqa: E402
 import bench_memory  # noqa: E402
+import bench_paper_controllers  # noqa: E402
 import bench_rig  # noqa: E402
 import bench_simulation  # noqa: E402
 import bench_viz  # noqa: E402
@@ -28,7 +29,8 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="skip the 1-hour memory run")
     args = parser.parse_args()
     suites = [bench_simulation, bench_logs, bench_datasets, bench_viz, bench_rig]
-    suites += [] if args.quick else [bench_memory, bench_identification, bench_control]
+    suites += [] if args.quick else [bench_memory, bench_identification, bench_control,
+                                    bench_paper_controllers]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}")
     print(f"{'benchmark':<38} {'value':>14}  {'budget':<13} {'ratio':>8}  baseline")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from workbench.control.base import Limits, internal
@@ -35,6 +36,20 @@ def substeps(model_rate_hz: float, control_rate_hz: float) -> int:
     return n
 
 
+@numba.njit(cache=True)
+def _substeps(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc, h, x, r_prev, r, x_mean, x_std, dx_std):
+    """Feed r(k−1) → r(k) linearly in ``x.shape[0]`` model steps (features as in training:
+    value, increment, |increment|, normalised) and return the last normalised output."""
+    n = x.shape[0]
+    inc = (r - r_prev) / n
+    for i in range(n):
+        v = r_prev + inc * (i + 1)
+        x[i, 0] = (v - x_mean) / x_std
+        x[i, 1] = inc / dx_std
+        x[i, 2] = abs(inc) / dx_std
+    return _run(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc, x, h)[n - 1]
+
+
 class GruInverse:
     """u_ann(k) from r(k): a GRU inverse model stepped at its own rate."""
 
@@ -50,7 +65,6 @@ class GruInverse:
         self.s = model.scales
         self.h = np.zeros(model.config.hidden)
         self._x = np.zeros((self.sub, 3))
-        self._frac = np.arange(0, self.sub + 1) / self.sub
 
     def reset(self, r: float) -> float:
         s = self.s
@@ -61,14 +75,10 @@ class GruInverse:
         return float(_run(*self._w, x, self.h)[-1]) * s.y_std + s.y_mean
 
     def __call__(self, r: float) -> float:
-        s, x = self.s, self._x
-        path = self.r_prev + (r - self.r_prev) * self._frac  # r(k−1) … r(k), sub + 1 points
-        d = np.diff(path) / s.dx_std
-        x[:, 0] = (path[1:] - s.x_mean) / s.x_std
-        x[:, 1] = d
-        x[:, 2] = np.abs(d)
+        s = self.s
+        out = _substeps(*self._w, self.h, self._x, self.r_prev, r, s.x_mean, s.x_std, s.dx_std)
         self.r_prev = r
-        return float(_run(*self._w, x, self.h)[-1]) * s.y_std + s.y_mean
+        return float(out) * s.y_std + s.y_mean
 
 
 class InverseFeedforward:

@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from workbench.control.base import Limits, internal
-from workbench.control.multistep_kernels import forward, solve
+from workbench.control.multistep_kernels import forward, plan, shift_in
 from workbench.errors import ConfigError
 
 
@@ -103,6 +103,7 @@ class MultistepNmpc:
         self._dy = np.empty(1)
         self._out = np.empty(4)
         self._R = np.empty(self.np)
+        self._applied = np.empty(self.np)
         self.sqrt_b = math.sqrt(config.b)
         self.internals = {ch.name[4:]: 0.0 for ch in CHANNELS}
 
@@ -123,8 +124,7 @@ class MultistepNmpc:
         c = self.config
         du = self.uh[0] - self.u_prev2
         rho = du * du / ((ys - self.ys_prev) ** 2 + 0.1)                      # eq. 27
-        self.ratios = np.roll(self.ratios, 1)
-        self.ratios[0] = rho
+        shift_in(self.ratios, rho)
         top = float(self.ratios.max())
         R = c.c_r1 + c.c_r2 / (1.0 + math.exp(-c.a * (top - c.b_s)))           # eq. 28–29
         p_minus = self.g * self.P * self.g + c.c_q                             # eq. 22
@@ -140,35 +140,28 @@ class MultistepNmpc:
         ys = measurement
         y = self._fuse(ys) if c.ekf else ys
         self.ys_prev = ys
-        self.yh = np.roll(self.yh, 1)
-        self.yh[0] = y
+        shift_in(self.yh, y)
         r0, r1 = float(reference[0]), float(reference[1])
-        if c.interpolate:                                                      # eq. 9
-            step = 2.0 * (r1 - r0) / (self.np - 1) if self.np > 1 else 0.0
-            self._R[:] = r0 + step * np.arange(self.np)
-        else:
-            self._R[:] = np.concatenate((reference, np.full(self.np, reference[-1])))[:self.np]
-        U = np.empty(self.np)  # initial guess: the previous solution shifted …
-        U[:-1], U[-1] = self.U[1:], self.U[-1]
+        U = self.U
+        U[:-1] = U[1:]  # initial guess: the previous solution shifted …
         if self.mfnn2 is not None:  # … with MFNN2's u(k) first
             U[0] = self._mfnn2(r0)
-        lo, hi = self.limits.lo, self.limits.hi
-        W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y = self.net
-        solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, self.yh, self.uh, U, self._R,
-              self.uh[0], self.sqrt_b, c.tau, lo, hi, c.max_iter, c.eps, self._out)
-        self.U = U
+        if not c.interpolate:
+            self._R[:] = np.concatenate((reference, np.full(self.np, reference[-1])))[:self.np]
+        plan(*self.net, self.yh, self.uh, U, self._R, r0, r1, c.interpolate,      # eq. 9–17
+             self.sqrt_b, c.tau, self.limits.lo, self.limits.hi, c.max_iter, c.eps, self._out,
+             self._f, self._Jf, self._dy)
         self.acc += self.r_last - y                                            # eq. 18
         self.r_last = r0
         comp = c.gc * self.acc
         u = self.limits.clamp(U[0] + comp, self.uh[0])                         # eq. 19
-        applied = U.copy()
+        applied = self._applied
+        applied[:] = U
         applied[0] = u
-        self.g = forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, self.yh, self.uh,
-                         applied, self._f, self._Jf, self._dy)
+        self.g = forward(*self.net, self.yh, self.uh, applied, self._f, self._Jf, self._dy)
         self.pred = float(self._f[0])
         self.u_prev2 = self.uh[0]
-        self.uh = np.roll(self.uh, 1)
-        self.uh[0] = u
+        shift_in(self.uh, u)
         it = self.internals
         it["fused"], it["compensation"], it["cost"] = y, comp, self._out[1]
         it["predicted"] = self.pred

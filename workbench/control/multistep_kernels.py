@@ -138,3 +138,26 @@ def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, u_prev
     out[1] = J
     out[2] = it
     out[3] = lam
+
+
+@numba.njit(cache=True)
+def shift_in(a, value):
+    """a ← [value, a[0], …, a[n−2]]: the newest sample first."""
+    for i in range(a.size - 1, 0, -1):
+        a[i] = a[i - 1]
+    a[0] = value
+
+
+@numba.njit(cache=True)
+def plan(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, r0, r1, interpolate,
+         sqrt_b, tau, lo, hi, max_iter, eps, out, f, Jf, dy0):
+    """One period's decision: eq. 9's reference, the shifted warm start (U[0] kept when the
+    caller set it from MFNN2), Algorithm 1. ``R`` holds the true preview when not
+    ``interpolate``."""
+    n = U.size
+    if interpolate:
+        step = 2.0 * (r1 - r0) / (n - 1) if n > 1 else 0.0
+        for i in range(n):
+            R[i] = r0 + step * i
+    solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, uh[0], sqrt_b, tau,
+          lo, hi, max_iter, eps, out)
