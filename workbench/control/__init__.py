@@ -17,13 +17,15 @@ from workbench.config import override
 from workbench.control.base import Controller, Limits
 from workbench.control.dlmpc import DlmpcConfig, DlmpcController
 from workbench.control.nmpc import NmpcConfig, NmpcController
+from workbench.control.passd import PassdConfig, PassdController
 from workbench.control.pid import PidConfig, PidController
 from workbench.errors import ConfigError
 
 __all__ = ["CONTROLLERS", "TRACKS", "Controller", "Limits", "make_controller", "check_model"]
 
-# what a controller makes follow the reference when it is not the stack's displacement
-TRACKS = {"passd": "end_effector"}
+# what a controller makes follow the reference when it is not the stack's displacement (a trial
+# needs it before the controller exists, to start the reference where that channel rests)
+TRACKS = {"passd": PassdController.tracks}
 
 
 def check_model(model, info, name: str) -> None:
@@ -116,7 +118,6 @@ def _iftsmc(ctx: dict) -> Controller:
 
 
 def _passd(ctx: dict) -> Controller:
-    from workbench.control.passd import PassdConfig, PassdController
     from workbench.control.tuning import static_gain
 
     info, model = ctx["plant"].info, ctx["model"]
@@ -128,9 +129,9 @@ def _passd(ctx: dict) -> Controller:
                           "DL-MPC goes in --set pea_model=models/NAME")
     if model is not None:
         _check_rate(model, info)
-    if ctx["twin"] is None:
-        raise ConfigError("passd measures the stack's static gain on a twin; on a real device "
-                          "give --set pea_model=models/NAME")
+    if not ctx["plant"].info.simulated:
+        raise ConfigError("passd measures the stack's static gain on a simulator twin; it does "
+                          "not run on a real device yet")
     twin = ctx["twin"]()
     gain = static_gain(twin, ctx["tune_seed"])
     stack = None
