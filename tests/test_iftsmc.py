@@ -74,8 +74,11 @@ def test_iftsmc_closes_the_loop_around_the_gru_feedforward(ws):
 
 
 def test_iftsmc_ablations_and_refusals(ws):
-    no_eq = json.loads(_trial(ws, "iftsmc", "--set", "equivalent=false").stdout)
-    assert no_eq["status"] == "completed"
+    gains = ["--set", "tune=false", "--set", "alpha=40", "--set", "lam=4000", "--set", "K=90",
+             "--set", "beta=0.001"]  # about what the tuner finds: no tuning in the ablation
+    no_eq = json.loads(_trial(ws, "iftsmc", *gains, "--set", "equivalent=false").stdout)
+    no_ff = json.loads(_trial(ws, "iftsmc", *gains, "--set", "feedforward=false").stdout)
+    assert no_eq["status"] == "completed" and no_ff["status"] == "completed"
     fixed = _trial(ws, "iftsmc", "--set", "tune=false", "--set", "K=5", "--set", "beta=0.001",
                    check=False)
     assert fixed.returncode in (0, 3) and (ws / "runs" / "iftsmc.mcap").exists()
