@@ -11,7 +11,11 @@ The end-effector is the tracked output; the stack (PEA) only drags it. Two phase
    inverse motion network F⁻¹ (eq. 11–13, ``--model`` an `inverse` pair) when given, else
    through the stick relation (the end-effector moves as the stack while they stick:
    target = y + (r_ef − y_ef), with the measured error, so it converges without a model).
-   The target's speed is limited (``substep_um_per_s``) so the stack never slips. The stack
+   The target's acceleration and speed are bounded (``substep_um_per_s2``,
+   ``substep_um_per_s``) so the end-effector is never jerked loose. The speed bound is the
+   tight one: at speed v every control period steps the command by v·Ts, and through the
+   amplifier's bandwidth ω_a that jerks the stack at ≈ v·Ts·ω_a²; on `passd` (1 kHz, 1.3 kHz
+   amplifier) static friction holds the 20 g end-effector up to ≈ 2.5 m/s², i.e. v ≲ 37 µm/s. The stack
    tracks it with DL-MPC (eq. 4–6) on a NARMAX model of the stack (``pea_model``) or, without
    one, a PI from the stack's static gain measured on a twin.
 
@@ -49,17 +53,20 @@ class PassdConfig:
     low_v: float = 0.0                # sawtooth bottom and top
     high_v: float = 100.0
     fast_s: float = 0.002             # the edge the end-effector slips over
-    substep_um_per_s: float = 20.0    # stack target speed in the sub-step phase (sticks)
+    substep_um_per_s: float = 20.0    # stack target: top speed in the sub-step phase …
+    substep_um_per_s2: float = 2.0e5  # … and acceleration (0.2 m/s²)
     margin: float = 0.9               # enter the sub-step phase below margin·Δ_step
     bandwidth_hz: float = 40.0        # the PI inner loop without a stack model
     pea_model: str = ""               # models/NAME: a NARMAX of the stack, for DL-MPC
 
     def __post_init__(self) -> None:
         if not (self.step_hz > 0 and self.high_v > self.low_v and self.fast_s > 0
-                and self.substep_um_per_s > 0 and 0 < self.margin <= 1
+                and self.substep_um_per_s > 0 and self.substep_um_per_s2 > 0
+                and 0 < self.margin <= 1
                 and self.bandwidth_hz > 0):
             raise ConfigError("passd needs step_hz > 0, high_v > low_v, fast_s > 0, "
-                              "substep_um_per_s > 0, 0 < margin ≤ 1 and bandwidth_hz > 0")
+                              "substep_um_per_s > 0, substep_um_per_s2 > 0, 0 < margin ≤ 1 "
+                              "and bandwidth_hz > 0")
 
 
 class PassdController:
@@ -113,6 +120,7 @@ class PassdController:
     def _enter_substep(self) -> None:
         self.phase = 2
         self.target = self.y
+        self.speed = 0.0
         self.stack.reset(measurement=self.y, command=self.u)
 
     def step(self, *, reference, measurement: float) -> float:
@@ -177,8 +185,7 @@ class PassdController:
             self.phase, self.j = 3, 0
             return self._recentre()
         wanted = min(hi, max(lo, wanted))
-        dv = self.config.substep_um_per_s * self.ts
-        self.target += min(dv, max(-dv, wanted - self.target))
+        self._approach(wanted)
         return self._substep_u(y)
 
     def _recentre(self) -> float:
@@ -192,6 +199,18 @@ class PassdController:
             return self._substep_u(self.y)
         return self.u + (end - self.u) * self.j / self.n_fast if self.j == 1 else \
             start + (end - start) * self.j / self.n_fast
+
+    def _approach(self, wanted: float) -> None:
+        """Move the stack target toward ``wanted`` with bounded acceleration and speed (the
+        fastest approach that stops on it): the end-effector is dragged, never jerked, so it
+        keeps sticking; slow references pass through with a lag of a few periods."""
+        c, ts = self.config, self.ts
+        gap = wanted - self.target
+        v_stop = math.copysign(math.sqrt(2.0 * c.substep_um_per_s2 * abs(gap)), gap)
+        v_want = min(c.substep_um_per_s, max(-c.substep_um_per_s, v_stop))
+        dv = c.substep_um_per_s2 * ts
+        self.speed += min(dv, max(-dv, v_want - self.speed))
+        self.target += self.speed * ts
 
     def _substep_u(self, y: float) -> float:
         return self.stack.step(reference=np.array([self.target]), measurement=y)
