@@ -15,7 +15,8 @@ from conftest import ROOT, run_cli
 TINY = {
     "quickstart": ["duration=2", "trial=0.1", "train.max-iter=10", "compare.references=sine:50"],
     "rig_emulated": ["duration=4", "trial=1", "check.trips=20"],
-    "cheng2016_nmpc": ["duration=2", "trial=0.1", "test=0.2", "na0.max-iter=5", "na3.max-iter=5",
+    "cheng2016_nmpc": ["duration=2", "control=2", "trial=0.1", "test=0.2", "na0.max-iter=5",
+                       "na3.max-iter=5", "control-model.max-iter=5",
                        "model.max-iter=5", "table4.references=sine:50",
                        "table5-260g.references=sine:50"],
     "delay_ekf": ["duration=20", "iterations=200", "trial=0.5", "table1.references=sine:1",
