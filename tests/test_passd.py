@@ -48,3 +48,16 @@ def test_passd_on_a_stage_without_an_end_effector_is_refused(tmp_path):
                   "--target", "5", "--duration", "0.5", "--out", "runs/x.mcap", "--workspace",
                   tmp_path, check=False)
     assert bad.returncode == 2 and "end_effector" in bad.stderr
+
+
+def test_the_recording_scores_the_end_effector_and_shows_the_slips(tmp_path):
+    from test_viz import _series, _store
+
+    _trial(tmp_path, "--reference", "step", "--target", "20")
+    run_cli("view", "runs/p.mcap", "--save", "runs/p.rrd", "--workspace", tmp_path)
+    store = _store(tmp_path / "runs" / "p.rrd")
+    assert {"/signals/end_effector", "/signals/displacement", "/controller/relative",
+            "/controller/phase"} <= set(store.schema().entity_paths())
+    frame = read_log(tmp_path / "runs" / "p.mcap").frame()
+    err = _series(store, "/derived/error")
+    np.testing.assert_allclose(err, (frame["reference"] - frame["end_effector"]).to_numpy())

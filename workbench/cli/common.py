@@ -129,11 +129,12 @@ class LiveView:
             from workbench.viz.session import SessionSink
 
             names = list(block)
+            tracks = (self.session or {}).get("tracks", "displacement")
             self.rec = stream.open_stream(self.spec, name=self.name,
-                                          blueprint=blueprints.session(names),
+                                          blueprint=blueprints.session(names, tracks=tracks),
                                           bind=self.args.bind)
             units = {n: BY_NAME[n].unit for n in names if n in BY_NAME}
-            self.sink = SessionSink(self.rec, names, units=units)
+            self.sink = SessionSink(self.rec, names, units=units, tracks=tracks)
             if self.session:
                 self.sink.metadata(self.session)
         self.sink.block(block)

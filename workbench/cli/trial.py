@@ -123,12 +123,15 @@ def reference_from(args):
 def run(args) -> int:
     from workbench.trials import run_controlled_trial
 
+    from workbench.control import TRACKS
+
     ws = workspace(args)
     trial_seed = args.seed if args.seed is not None else secrets.randbelow(2**31)
     bar = Progress(f"trial {args.controller}")
     live = LiveView(args, name=f"trial {args.controller} on {args.plant} → {args.out}",
                     session={"kind": "trial", "plant": {"spec": args.plant, "name": args.plant},
                              "controller": {"controller": args.controller},
+                             "tracks": TRACKS.get(args.controller, "displacement"),
                              "reference": {"kind": args.reference}, "seed": trial_seed,
                              "rate_hz": args.rate})
 

@@ -64,7 +64,9 @@ def run(args) -> int:
     read = [read_log(p) for p in logs]
     names = list(read[0].frame().columns)
     labels = _labels(logs) if len(logs) > 1 else None
-    bp = blueprints.side_by_side(labels, names) if labels else blueprints.session(names)
+    tracks = read[0].session.get("tracks", "displacement")
+    bp = blueprints.side_by_side(labels, names) if labels else blueprints.session(names,
+                                                                                   tracks=tracks)
     rec = stream.open_stream(spec, name=", ".join(p.name for p in logs), blueprint=bp,
                              bind=args.bind)
     try:

@@ -17,10 +17,13 @@ def _trailing() -> rrb.VisibleTimeRange:
                                 end=rrb.TimeRangeBoundary.cursor_relative())
 
 
-def session(names: list[str], prefix: str = "") -> rrb.Blueprint:
-    """One session: tracking signals, error, command, controller internals, loop, metadata."""
-    tracking = [E.channel_path(c, prefix) for c in (REFERENCE.name, DISPLACEMENT.name,
-                                                    TRUE_DISPLACEMENT.name) if c in names]
+def session(names: list[str], prefix: str = "", tracks: str = DISPLACEMENT.name
+            ) -> rrb.Blueprint:
+    """One session: tracking signals, error, command, controller internals, loop, metadata.
+    ``tracks`` is the channel the reference is for: the end-effector of a stick–slip stage
+    is drawn with the stack's displacement, so the slips show between them."""
+    shown = (REFERENCE.name, tracks, f"true_{tracks}", DISPLACEMENT.name, TRUE_DISPLACEMENT.name)
+    tracking = [E.channel_path(c, prefix) for c in dict.fromkeys(shown) if c in names]
     left = [rrb.TimeSeriesView(name="reference and displacement", origin="/",
                                contents=[f"/{p}" for p in tracking])]
     if E.has_reference(names):
@@ -28,8 +31,7 @@ def session(names: list[str], prefix: str = "") -> rrb.Blueprint:
                                        contents=[f"/{E.derived_path(E.ERROR, prefix)}"]))
     left.append(rrb.TimeSeriesView(name="command", origin="/",
                                    contents=[f"/{E.channel_path(COMMAND, prefix)}"]))
-    others = [n for n in E.plotted(names) if n not in (REFERENCE.name, DISPLACEMENT.name,
-                                                       TRUE_DISPLACEMENT.name, COMMAND.name)
+    others = [n for n in E.plotted(names) if n not in (*shown, COMMAND.name)
               and not n.startswith(E.CONTROLLER_PREFIX)]
     tabs = []
     if any(n.startswith(E.CONTROLLER_PREFIX) for n in names):

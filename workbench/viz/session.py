@@ -28,8 +28,11 @@ class SessionSink:
 
     def __init__(self, rec: rr.RecordingStream, names: list[str], *, prefix: str = "",
                  units: Mapping[str, str] | None = None,
-                 ranges: tuple[tuple[float, float], tuple[float, float]] | None = None):
+                 ranges: tuple[tuple[float, float], tuple[float, float]] | None = None,
+                 tracks: str = DISPLACEMENT.name):
+        """``tracks``: the channel the reference is for (a stick–slip end-effector)."""
         self.rec, self.names, self.prefix = rec, [n for n in names if n != T_NS.name], prefix
+        self.tracks = tracks
         self.ranges = ranges
         self.units = dict(units or {})
         self.samples = 0
@@ -42,7 +45,7 @@ class SessionSink:
                     rr.SeriesLines(names=f"{name} [{unit}]" if unit else name), static=True)
         if E.has_reference(self.names):
             rec.log(E.derived_path(E.ERROR, prefix),
-                    rr.SeriesLines(names=f"r − y [{self.units.get(DISPLACEMENT.name, '')}]"),
+                    rr.SeriesLines(names=f"r − y [{self.units.get(tracks, '')}]"),
                     static=True)
 
     def metadata(self, session: Mapping, end: Mapping | None = None) -> None:
@@ -71,8 +74,8 @@ class SessionSink:
                 self.rec.send_columns(E.channel_path(name, self.prefix), indexes=index,
                                       columns=rr.Scalars.columns(
                                           scalars=np.asarray(block[name], dtype=np.float64)))
-        if REFERENCE.name in block and DISPLACEMENT.name in block:
-            err = np.asarray(block[REFERENCE.name]) - np.asarray(block[DISPLACEMENT.name])
+        if REFERENCE.name in block and self.tracks in block:
+            err = np.asarray(block[REFERENCE.name]) - np.asarray(block[self.tracks])
             self.rec.send_columns(E.derived_path(E.ERROR, self.prefix), indexes=index,
                                   columns=rr.Scalars.columns(scalars=err))
         if COMMAND.name in block and DISPLACEMENT.name in block:
@@ -133,6 +136,7 @@ def log_sessions(rec: rr.RecordingStream, logs: list, labels: list[str] | None =
         if COMMAND.name in frame.columns and DISPLACEMENT.name in frame.columns and len(frame):
             ranges = ((frame[COMMAND.name].min(), frame[COMMAND.name].max()),
                       (frame[DISPLACEMENT.name].min(), frame[DISPLACEMENT.name].max()))
-        sink = SessionSink(rec, frame.columns, prefix=prefix, units=log.units(), ranges=ranges)
+        sink = SessionSink(rec, frame.columns, prefix=prefix, units=log.units(), ranges=ranges,
+                           tracks=log.session.get("tracks", DISPLACEMENT.name))
         sink.metadata(log.session, log.end)
         sink.block({name: frame[name].to_numpy() for name in frame.columns})
