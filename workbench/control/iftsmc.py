@@ -18,9 +18,10 @@ Readings of the paper, each a decision:
 - Table 3 has p/q = 2/3 although the text asks 1 < p/q < 2. The power is the sign-preserving
   ``sign(z)|z|^{p/q}``, so a negative integral keeps its sign, and in eq. 19 the factor
   ``|∫e|^{(p−q)/q}`` (singular at 0 when p < q) is taken with |∫e| ≥ 1e-9 µm·s.
-- Units: µm, s and V, the units of the rest of the workbench; Table 3's gains are the
-  defaults and, as in the paper ("online tuning … based on the IAE"), the starting point of
-  an IAE tuner run on a twin before the trial (``tune = false`` keeps them as given).
+- Units: µm, s and V, the units of the rest of the workbench. Table 3's gains are the
+  config's defaults (``tune = false`` runs them as given; in these units they diverge). As in
+  the paper ("online tuning … based on the IAE"), α, λ, K, β are IAE-tuned on a twin before
+  the trial, from gains the user gives or else from `plant_scaled_start`.
 - ė is a backward difference through a first-order low-pass (``derivative_hz``): sensor noise
   differentiated at the control rate would otherwise dominate s.
 - The error at step k is the same-instant error y(k−1) − r(k−1); anti-windup stops the
