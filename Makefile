@@ -20,8 +20,9 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(WB) run pipelines/quickstart.toml --workspace $(DEMO)
 
+# two workers, one test file each (a file's fixtures are shared by its tests): 5 min, not 8
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
