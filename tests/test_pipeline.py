@@ -14,7 +14,7 @@ from conftest import ROOT, run_cli
 # The tiny form of every committed recipe: --set overrides that keep it to seconds.
 TINY = {
     "quickstart": ["duration=2", "trial=0.1", "train.max-iter=10", "compare.references=sine:50"],
-    "rig_emulated": ["duration=4", "trial=1", "check.trips=20"],
+    "rig_emulated": ["duration=10", "trial=1", "check.trips=20"],
     "cheng2016_nmpc": ["duration=2", "control=2", "trial=0.1", "test=0.2", "na0.max-iter=5",
                        "na3.max-iter=5", "control-model.max-iter=5",
                        "model.max-iter=5", "table4.references=sine:50",

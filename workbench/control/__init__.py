@@ -23,6 +23,8 @@ from workbench.errors import ConfigError
 
 __all__ = ["CONTROLLERS", "TRACKS", "Controller", "Limits", "make_controller", "check_model"]
 
+RIG_LOOP_GAIN = 0.5  # kp·|gain| on a real stage: a gain margin of 2 against its model's error
+
 # what a controller makes follow the reference when it is not the stack's displacement (a trial
 # needs it before the controller exists, to start the reference where that channel rests)
 TRACKS = {"passd": PassdController.tracks}
@@ -67,12 +69,22 @@ def _pid(ctx: dict) -> Controller:
     else:
         from workbench.control.tuning import autotune_pid
 
+        on_model = not ctx["plant"].info.simulated  # a real stage, tuned on its model
         report = autotune_pid(ctx["twin"], ctx["reference"], seed=ctx["tune_seed"],
                               settle_n=ctx["settle_n"], progress=ctx.get("progress"),
-                              derivative=given.pop("kd", None) != 0.0)
-        config = PidConfig(kp=report.config.kp, ki=report.config.ki, kd=report.config.kd,
-                           **given)
-        ctx["tuning"] = report.as_dict()
+                              derivative=given.pop("kd", None) != 0.0,
+                              max_loop_gain=RIG_LOOP_GAIN if on_model else None)
+        if report is None:  # the model twin tracks nothing: fall back to the safe rule
+            from workbench.control.tuning import rule_pid
+
+            config, ctx["tuning"] = rule_pid(ctx["plant"], seed=ctx["tune_seed"])
+            ctx["tuning"]["method"] = ("rule: the model twin could not be tuned on (no gains "
+                                       "tracked 5× better than holding still); an integral "
+                                       "loop from the stage's measured gain instead")
+        else:
+            config = PidConfig(kp=report.config.kp, ki=report.config.ki,
+                               kd=report.config.kd, **given)
+            ctx["tuning"] = report.as_dict()
     pid = PidController(config, limits, info.rate_hz)
     return pid
 

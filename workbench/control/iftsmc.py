@@ -187,7 +187,7 @@ def autotune_iftsmc(make_twin, model, reference: np.ndarray, config: IftsmcConfi
         tuned = replace(config, alpha=params[0], lam=params[1], K=params[2], beta=params[3])
         return IftsmcController(model, limits, info.rate_hz, tuned)
 
-    best, cost, evals = tune_iae(twin, reference, build, np.log10(start), seed=seed,
+    best, cost, evals, _ = tune_iae(twin, reference, build, np.log10(start), seed=seed,
                                  settle_n=settle_n, max_evals=max_evals, progress=progress)
     tuned = config if best is None else replace(config, alpha=float(best[0]),
                                                 lam=float(best[1]), K=float(best[2]),

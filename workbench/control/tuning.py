@@ -22,6 +22,7 @@ from workbench.control.base import Limits
 from workbench.control.pid import PidConfig, PidController
 
 TUNE_S = 0.3  # tracking time per evaluation (at most; the reference's own length if shorter)
+TRACKS_FRACTION = 0.2  # a tuned loop's IAE must be below this share of holding still's
 TUNE_MIN_SAMPLES = 1000  # … but never fewer samples: at 1 kHz, 0.3 s is a third of a 1 Hz sine
 
 
@@ -56,10 +57,11 @@ def static_gain(plant, seed: int | None, ramp_s: float = 0.05) -> float:
 def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
              x0: np.ndarray, *, seed: int | None, settle_n: int = 0, max_evals: int = 120,
              step: float = 0.7, progress: Callable[[int, float], None] | None = None
-             ) -> tuple[np.ndarray | None, float, int]:
+             ) -> tuple[np.ndarray | None, float, int, float]:
     """Nelder–Mead over log10-parameters ``x`` minimising the closed-loop IAE of
     ``build(10**x)`` on ``twin`` tracking ``reference``; returns (best 10**x or None, its IAE,
-    evaluations). The first ``settle_n`` reference samples are the settling phase, not scored."""
+    evaluations, the IAE of holding still). The first ``settle_n`` reference samples are the
+    settling phase, not scored."""
     from workbench.trials import Divergence, closed_loop
 
     info = twin.info
@@ -91,14 +93,19 @@ def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
     minimize(iae, x0, method="Nelder-Mead",
              options={"maxfev": max_evals, "xatol": 0.01, "fatol": 1e-9, "initial_simplex":
                       x0 + np.vstack([np.zeros(x0.size), step * np.eye(x0.size)])})
-    return best[1], best[0], evals
+    return best[1], best[0], evals, stalled
 
 
 def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed: int | None,
                  settle_n: int = 0, derivative: bool = True, max_evals: int = 120,
-                 progress: Callable[[int, float], None] | None = None) -> TuningReport:
+                 max_loop_gain: float | None = None,
+                 progress: Callable[[int, float], None] | None = None) -> TuningReport | None:
     """Tune kp, ki (and kd) on ``make_twin()`` plants for ``reference`` (control-rate samples;
-    the first ``settle_n`` are the settling phase, not scored)."""
+    the first ``settle_n`` are the settling phase, not scored). ``max_loop_gain`` caps
+    kp·|gain|: a twin that is an identified model flatters a stiff proportional loop (its
+    gain error goes straight into the loop gain), so a real stage tuned on its model keeps a
+    gain margin. Returns None when no candidate tracked even 5× better than holding still (a
+    twin too poor to tune on)."""
     twin = make_twin()
     info = twin.info
     gain = static_gain(twin, seed)
@@ -107,17 +114,26 @@ def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed
     x0 = np.log10([0.1 / abs(gain), 2 * math.pi * 50 / abs(gain)] +
                   ([1e-5 / abs(gain)] if derivative else []))
 
-    def build(gains: np.ndarray) -> PidController:
-        config = PidConfig(kp=gains[0], ki=gains[1], kd=gains[2] if derivative else 0.0)
-        return PidController(config, limits, info.rate_hz)
+    kp_max = math.inf
+    if max_loop_gain is not None:
+        kp_max = max_loop_gain / abs(gain)
+        x0[0] = min(x0[0], math.log10(kp_max))
 
-    best, cost, evals = tune_iae(twin, reference, build, x0, seed=seed, settle_n=settle_n,
-                                 max_evals=max_evals, progress=progress)
-    if best is None:
-        config = PidConfig(kp=10 ** x0[0], ki=10 ** x0[1])
-    else:
-        config = PidConfig(kp=best[0], ki=best[1], kd=best[2] if derivative else 0.0)
-    return TuningReport(config, cost, evals, gain)
+    def config_of(gains: np.ndarray) -> PidConfig:
+        return PidConfig(kp=min(gains[0], kp_max), ki=gains[1],
+                         kd=gains[2] if derivative else 0.0)
+
+    def build(gains: np.ndarray) -> PidController:
+        return PidController(config_of(gains), limits, info.rate_hz)
+
+    best, cost, evals, stalled = tune_iae(twin, reference, build, x0, seed=seed,
+                                          settle_n=settle_n, max_evals=max_evals,
+                                          progress=progress)
+    if max_loop_gain is not None and (best is None or not cost < TRACKS_FRACTION * stalled):
+        return None
+    if best is None:  # nothing completed on a simulator twin: the slow integral start
+        return TuningReport(config_of(10.0 ** x0), cost, evals, gain)
+    return TuningReport(config_of(best), cost, evals, gain)
 
 
 def rule_pid(plant, *, seed: int | None, bandwidth_fraction: float = 0.05
