@@ -23,8 +23,6 @@ from workbench.errors import ConfigError
 
 __all__ = ["CONTROLLERS", "TRACKS", "Controller", "Limits", "make_controller", "check_model"]
 
-RIG_LOOP_GAIN = 0.5  # kp·|gain| on a real stage: a gain margin of 2 against its model's error
-
 # what a controller makes follow the reference when it is not the stack's displacement (a trial
 # needs it before the controller exists, to start the reference where that channel rests)
 TRACKS = {"passd": PassdController.tracks}
@@ -73,7 +71,7 @@ def _pid(ctx: dict) -> Controller:
         report = autotune_pid(ctx["twin"], ctx["reference"], seed=ctx["tune_seed"],
                               settle_n=ctx["settle_n"], progress=ctx.get("progress"),
                               derivative=given.pop("kd", None) != 0.0,
-                              max_loop_gain=RIG_LOOP_GAIN if on_model else None)
+                              on_model=on_model)
         if report is None:  # the model twin tracks nothing: fall back to the safe rule
             from workbench.control.tuning import rule_pid
 

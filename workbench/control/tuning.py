@@ -98,14 +98,13 @@ def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
 
 def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed: int | None,
                  settle_n: int = 0, derivative: bool = True, max_evals: int = 120,
-                 max_loop_gain: float | None = None,
+                 on_model: bool = False,
                  progress: Callable[[int, float], None] | None = None) -> TuningReport | None:
     """Tune kp, ki (and kd) on ``make_twin()`` plants for ``reference`` (control-rate samples;
-    the first ``settle_n`` are the settling phase, not scored). ``max_loop_gain`` caps
-    kp·|gain|: a twin that is an identified model flatters a stiff proportional loop (its
-    gain error goes straight into the loop gain), so a real stage tuned on its model keeps a
-    gain margin. Returns None when no candidate tracked even 5× better than holding still (a
-    twin too poor to tune on)."""
+    the first ``settle_n`` are the settling phase, not scored). ``on_model``: the twin is an
+    identified model of a real stage; then None is returned when no candidate tracked even 5×
+    better than holding still — a twin too poor to tune on, whose "best" gains diverged on the
+    stage itself."""
     twin = make_twin()
     info = twin.info
     gain = static_gain(twin, seed)
@@ -114,14 +113,8 @@ def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed
     x0 = np.log10([0.1 / abs(gain), 2 * math.pi * 50 / abs(gain)] +
                   ([1e-5 / abs(gain)] if derivative else []))
 
-    kp_max = math.inf
-    if max_loop_gain is not None:
-        kp_max = max_loop_gain / abs(gain)
-        x0[0] = min(x0[0], math.log10(kp_max))
-
     def config_of(gains: np.ndarray) -> PidConfig:
-        return PidConfig(kp=min(gains[0], kp_max), ki=gains[1],
-                         kd=gains[2] if derivative else 0.0)
+        return PidConfig(kp=gains[0], ki=gains[1], kd=gains[2] if derivative else 0.0)
 
     def build(gains: np.ndarray) -> PidController:
         return PidController(config_of(gains), limits, info.rate_hz)
@@ -129,7 +122,7 @@ def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed
     best, cost, evals, stalled = tune_iae(twin, reference, build, x0, seed=seed,
                                           settle_n=settle_n, max_evals=max_evals,
                                           progress=progress)
-    if max_loop_gain is not None and (best is None or not cost < TRACKS_FRACTION * stalled):
+    if on_model and (best is None or not cost < TRACKS_FRACTION * stalled):
         return None
     if best is None:  # nothing completed on a simulator twin: the slow integral start
         return TuningReport(config_of(10.0 ** x0), cost, evals, gain)
