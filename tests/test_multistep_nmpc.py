@@ -43,14 +43,14 @@ def test_the_kernel_is_the_network_and_its_jacobian_is_exact(ws):
     j = 300
     first = max(lag for _, lag in m.config.terms)
     yh, uh, U = y[j - np.arange(3)], u[j - np.arange(2)], u[j + 1:j + 4].copy()
-    f, Jf, dy = np.empty(3), np.empty((3, 3)), np.empty(1)
-    forward(*_net(m), yh, uh, U, f, Jf, dy)
+    f, Jf = np.empty(3), np.empty((3, 3))
+    forward(*_net(m), yh, uh, U, f, Jf)
     np.testing.assert_allclose(f, y[j] + inc[j - first], rtol=0, atol=1e-12)
     for i in range(3):
         U2 = U.copy()
         U2[i] += 1e-5
         f2 = np.empty(3)
-        forward(*_net(m), yh, uh, U2, f2, np.empty((3, 3)), dy)
+        forward(*_net(m), yh, uh, U2, f2, np.empty((3, 3)))
         np.testing.assert_allclose((f2 - f) / 1e-5, Jf[:, i], rtol=1e-4, atol=1e-8)
     R = f + 0.3  # a reference the current guess misses
     out = np.empty(4)

@@ -12,7 +12,7 @@ import secrets
 from pathlib import Path
 
 from workbench.cli.common import add_plant_options, positive_float, print_json, seed, workspace
-from workbench.cli.trial import PATH_OPTIONS
+from workbench.cli.trial import model_paths
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
 
@@ -70,6 +70,8 @@ def run(args) -> int:
             raise ConfigError(f"--set {key}=…: prefix the option with one of the controllers, "
                               f"e.g. {controllers[0]}.{key}")
         options[ctl][name] = value
+    models = {c: options[c].pop("model", args.model) for c in controllers}  # CTL.model=…
+    options = {c: model_paths(o, ws) for c, o in options.items()}
     rows = parse_references(args.references)
     metrics = [m.strip() for m in args.metrics.split(",") if m.strip()]
     unknown = [m for m in metrics if m not in METRICS]
@@ -84,16 +86,11 @@ def run(args) -> int:
         row = {"reference": kind, "frequency_hz": f, "controllers": {}}
         for ctl in controllers:
             out = out_dir / f"{ctl}_{kind}{f:g}.mcap"
-            opts = dict(options[ctl])
-            model = opts.pop("model", args.model)  # --set CTL.model=models/X: its own model
-            for key in PATH_OPTIONS:
-                if isinstance(opts.get(key), str) and opts[key]:
-                    opts[key] = str(ws.input(opts[key]))
             s = run_controlled_trial(
                 plant=args.plant, plant_args=parse_assignments(args.plant_arg,
                                                               option="--plant-arg"),
                 rate_hz=args.rate, controller=ctl,
-                model=ws.input(model) if model else None, options=opts,
+                model=ws.input(models[ctl]) if models[ctl] else None, options=options[ctl],
                 reference=spec, duration_s=args.duration, settle_s=args.settle,
                 seed=trial_seed, out=out, force=args.force)
             row["controllers"][ctl] = {**{k: s.metrics[k] for k in METRICS},

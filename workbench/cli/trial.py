@@ -71,15 +71,16 @@ def add(sub, parents) -> None:
     p.set_defaults(run=run)
 
 
-PATH_OPTIONS = ("pea_model", "mfnn2")  # --set options that name a model folder (workspace-relative)
+def model_paths(options: dict, ws) -> dict:
+    """``options`` with the model folders a controller names resolved in the workspace."""
+    from workbench.control.base import MODEL_OPTIONS
+
+    return {k: str(ws.input(v)) if k in MODEL_OPTIONS and isinstance(v, str) and v else v
+            for k, v in options.items()}
 
 
 def controller_options(args, ws) -> dict:
-    options = parse_assignments(args.set, option="--set")
-    for key in PATH_OPTIONS:
-        if isinstance(options.get(key), str) and options[key]:
-            options[key] = str(ws.input(options[key]))
-    return options
+    return model_paths(parse_assignments(args.set, option="--set"), ws)
 
 
 def add_controller_options(p) -> None:

@@ -38,6 +38,10 @@ class Limits:
         return cls(info.command_min_v, info.command_max_v, slew)
 
 
+# `--set` options of controllers that name another model folder (workspace-relative paths)
+MODEL_OPTIONS = ("pea_model", "mfnn2")
+
+
 def internal(name: str, unit: str, description: str) -> Channel:
     """A controller internal as a log channel (``ctl.`` prefix keeps it apart from signals)."""
     return Channel(f"ctl.{name}", unit, Role.STATE, description)

@@ -100,7 +100,6 @@ class MultistepNmpc:
                     np.ascontiguousarray(model.x_std), self.lags, self.is_y)
         self._f = np.empty(self.np)
         self._Jf = np.empty((self.np, self.np))
-        self._dy = np.empty(1)
         self._out = np.empty(4)
         self._R = np.empty(self.np)
         self._applied = np.empty(self.np)
@@ -149,8 +148,7 @@ class MultistepNmpc:
         if not c.interpolate:
             self._R[:] = np.concatenate((reference, np.full(self.np, reference[-1])))[:self.np]
         plan(*self.net, self.yh, self.uh, U, self._R, r0, r1, c.interpolate,      # eq. 9–17
-             self.sqrt_b, c.tau, self.limits.lo, self.limits.hi, c.max_iter, c.eps, self._out,
-             self._f, self._Jf, self._dy)
+             self.sqrt_b, c.tau, self.limits.lo, self.limits.hi, c.max_iter, c.eps, self._out)
         self.acc += self.r_last - y                                            # eq. 18
         self.r_last = r0
         comp = c.gc * self.acc
@@ -158,7 +156,7 @@ class MultistepNmpc:
         applied = self._applied
         applied[:] = U
         applied[0] = u
-        self.g = forward(*self.net, self.yh, self.uh, applied, self._f, self._Jf, self._dy)
+        self.g = forward(*self.net, self.yh, self.uh, applied, self._f, self._Jf)
         self.pred = float(self._f[0])
         self.u_prev2 = self.uh[0]
         shift_in(self.uh, u)

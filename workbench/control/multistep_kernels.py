@@ -15,7 +15,7 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, f, Jf, dy0):
+def forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, f, Jf):
     """f ← ŷ(k … k+np−1); Jf ← ∂f/∂U (np × nU); returns ∂f[0]/∂ŷ(k−1) (the EKF's g)."""
     H, d = W1.shape
     n_out = W2.shape[0]
@@ -57,7 +57,6 @@ def forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, f, Jf, 
             j = min(-1 - L, nU - 1)
             for i in range(n_out):
                 Jf[i, j] += W2[i, h] * w * t_std[i]
-    dy0[0] = g0
     return g0
 
 
@@ -85,14 +84,13 @@ def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, u_prev
     nU = U.size
     f = np.empty(n)
     Jf = np.empty((n, nU))
-    dy0 = np.empty(1)
     hvec = np.empty(n + nU)
     G = np.zeros((n + nU, nU))
     for j in range(nU):  # the ΔU rows of G are constant
         G[n + j, j] = sqrt_b
         if j > 0:
             G[n + j, j - 1] = -sqrt_b
-    forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, f, Jf, dy0)
+    forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, f, Jf)
     J = _residual(f, R, U, u_prev, sqrt_b, hvec)
     out[0] = J
     lam = -1.0
@@ -115,7 +113,7 @@ def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, u_prev
             norm += (trial[j] - U[j]) ** 2
         if norm == 0.0:
             break
-        forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, trial, f2, Jf2, dy0)
+        forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, trial, f2, Jf2)
         J2 = _residual(f2, R, trial, u_prev, sqrt_b, h2)
         m = trial - U
         predicted = J - np.sum((hvec + G @ m) ** 2)  # ΔL of the Gauss–Newton model
@@ -150,7 +148,7 @@ def shift_in(a, value):
 
 @numba.njit(cache=True)
 def plan(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, r0, r1, interpolate,
-         sqrt_b, tau, lo, hi, max_iter, eps, out, f, Jf, dy0):
+         sqrt_b, tau, lo, hi, max_iter, eps, out):
     """One period's decision: eq. 9's reference, the shifted warm start (U[0] kept when the
     caller set it from MFNN2), Algorithm 1. ``R`` holds the true preview when not
     ``interpolate``."""

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from workbench.control.base import Limits, internal
+from workbench.control.multistep_kernels import shift_in
 from workbench.control.pid import PidConfig, PidController
 from workbench.errors import ConfigError
 
@@ -139,10 +140,8 @@ class PassdController:
             u = self._recentre()
         else:
             u = self._substep(r, e, y_ef, y)
-        self.hist_ef = np.roll(self.hist_ef, 1)
-        self.hist_ef[0] = y_ef
-        self.hist_y = np.roll(self.hist_y, 1)
-        self.hist_y[0] = y
+        shift_in(self.hist_ef, y_ef)
+        shift_in(self.hist_y, y)
         u = self.limits.clamp(u, self.u)
         self.u = u
         it = self.internals

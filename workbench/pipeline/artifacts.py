@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from workbench.control.base import MODEL_OPTIONS
 from workbench.datasets.store import Store
 from workbench.errors import ConfigError
 from workbench.pipeline.recipe import Stage
@@ -44,8 +45,8 @@ IO: dict[str, Io] = {
     "view": Io(inputs=(ARGS, "log"), outputs=("save",)),
 }
 
-LIVE_PLANTS = ("gcs:",)
-MODEL_KEYS = ("model", "pea_model", "mfnn2")  # `--set [CTL.]KEY=models/NAME` reads a model  # a real device: what it does is not a function of the command line
+LIVE_PLANTS = ("gcs:",)  # a real device: what it does is not a function of the command line
+MODEL_KEYS = ("model", *MODEL_OPTIONS)  # `--set [CTL.]KEY=models/NAME` reads a model
 
 
 def _values(stage: Stage, key: str) -> list[str]:
@@ -57,7 +58,7 @@ def _as_path(value: str) -> str | None:
     for prefix in ("file:", "model:"):
         if value.startswith(prefix):
             return value[len(prefix):]
-    if ":" in value or value in ("",):
+    if not value or ":" in value:
         return None
     return value
 

@@ -152,8 +152,9 @@ class Runner:
         (run_dir / "logs").mkdir()
         results = [StageResult(s.name, ["workbench", *s.argv()]) for s in self.recipe.stages]
         by_name = {r.name: r for r in results}
+        selected = {s.name for s in stages}
         for r in results:
-            if r.name not in {s.name for s in stages}:
+            if r.name not in selected:
                 r.status = "not selected"
         started = datetime.now(timezone.utc)
         record = {"pipeline": self.recipe.name, "recipe": str(self.recipe.path),
