@@ -1,6 +1,7 @@
 """Control budgets: the NMPC-LM step with the paper's settings (N1 = 1, N2 = 7, ρ = 50,
 ≤ 5 iterations) p99 ≤ 50 µs, against a straightforward torch-autograd implementation of the
-same step (the Hessian by autograd); and the PID step ≤ 2 µs."""
+same step (the Hessian by autograd); the PID step ≤ 2 µs; offline replay with the NMPC
+≥ 20 k steps/s end to end (loop, plant, log, metrics), against the bare controller loop."""
 
 from __future__ import annotations
 
@@ -126,4 +127,46 @@ def nmpc_step(hidden: int = 5) -> list[dict]:
     ]
 
 
-BENCHMARKS = [nmpc_step]
+def replay_throughput() -> list[dict]:
+    """`workbench replay` of a 1 s, 10 kHz PID trial through the NMPC with its default settings
+    and a 10-neuron model: steps per second of the logged loop (`TrialSummary.elapsed_s`,
+    which leaves out loading the model), against the same controller and plant stepped bare."""
+    import tempfile
+    from pathlib import Path
+
+    from workbench.plants import make_plant
+    from workbench.references import ReferenceSpec
+    from workbench.replay import run_replay
+    from workbench.trials import TrialConfig, run_trial
+
+    model = _model(10)
+    model.artifact = {"dataset": {"id": "bench", "ranges": {}}}
+    spec = ReferenceSpec.parse("sine", {"frequency": 10.0, "amplitude": 4.0, "offset": 4.0})
+    with tempfile.TemporaryDirectory(dir=Path.cwd()) as tmp:
+        source = Path(tmp) / "pid.mcap"
+        run_trial(TrialConfig(plant="p753", out=source, duration_s=1.0, reference=spec,
+                              controller="pid", rate_hz=1e4, seed=1),
+                  lambda plant, ref: PidController(PidConfig(kp=1.0, ki=1e4),
+                                                   Limits.of(plant.info), 1e4))
+        rates = []
+        for i in range(3):
+            summary = run_replay(source, controller="nmpc", out=Path(tmp) / f"r{i}.mcap",
+                                 model=model, model_path=Path("bench"), force=True)
+            rates.append(summary.samples / summary.elapsed_s)
+    replay = float(np.median(rates))
+    plant = make_plant("p753")
+    ctl = NmpcController(model, Limits.of(plant.info))
+    rest = plant.reset(1)
+    ctl.reset(measurement=rest.displacement_um, command=rest.command_v)
+    ref = rest.displacement_um + 4 * np.sin(2 * np.pi * 10 * np.arange(10_008) / 1e4) + 4
+    y = rest.displacement_um
+    t0 = time.perf_counter()
+    for k in range(10_000):
+        y = plant.step(ctl.step(reference=ref[k:k + 7], measurement=y)).displacement_um
+    bare = 10_000 / (time.perf_counter() - t0)
+    return [{"name": "replay with NMPC (10 neurons, N2 = 7)", "value": replay / 1e3,
+             "unit": "k/s", "budget": ">= 20 k/s", "ok": replay >= 20e3, "ratio": replay / bare,
+             "baseline": f"controller + plant bare {bare / 1e3:.1f} k/s"}]
+
+
+BENCHMARKS = [nmpc_step, replay_throughput]

@@ -189,14 +189,19 @@ def test_replay_reproduces_a_trial_and_runs_against_the_model_twin(ws):
     assert replayed["rmse"] == direct["rmse"] and replayed["samples"] == direct["samples"]
     log = read_log(ws / "runs" / "replay.mcap")
     assert log.session["replay_of"]["controller"] == "pid"
-    twin = json.loads(run_cli("replay", "runs/nmpc.mcap", "--controller", "pid", "--set",
-                              f"kp={pid['controller']['tuning']['kp']}", "--set",
-                              f"ki={pid['controller']['tuning']['ki']}", "--plant",
-                              "model:models/m", "--out", "runs/twin.mcap", "--json",
+    # a moderate PI (a 200 Hz integral loop): the IAE-tuned gains sit at the simulator's
+    # stability edge, which a twin need not share
+    gains = ["--set", "kp=1", "--set", "ki=10000", "--set", "kd=0"]
+    on_sim = json.loads(run_cli("replay", "runs/nmpc.mcap", "--controller", "pid", *gains,
+                                "--out", "runs/on_sim.mcap", "--json", "--workspace", ws,
+                                timeout=300).stdout)
+    twin = json.loads(run_cli("replay", "runs/nmpc.mcap", "--controller", "pid", *gains,
+                              "--plant", "model:models/m", "--out", "runs/twin.mcap", "--json",
                               "--workspace", ws, timeout=300).stdout)
     assert twin["status"] == "completed" and twin["metrics_true"] is None
-    # the twin is the model, not the simulator: close to the simulated PID, not identical
-    assert twin["rmse"] != pid["rmse"] and twin["rmse"] < 5 * pid["rmse"]
+    # the twin is the model, not the simulator: close to the simulated PI, not identical
+    assert twin["rmse"] != on_sim["rmse"]
+    assert on_sim["rmse"] / 2 < twin["rmse"] < 2 * on_sim["rmse"]
 
 
 def test_compare_lays_out_a_table_iv(ws):

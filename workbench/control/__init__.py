@@ -7,6 +7,7 @@ config; unknown keys are refused with the list of known ones.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any
@@ -53,14 +54,17 @@ def _pid(ctx: dict) -> Controller:
     info, options = ctx["plant"].info, ctx["options"]
     limits = Limits.of(info)
     given = {k: options.pop(k) for k in list(options) if k in ("kp", "ki", "kd", "n",
-                                                                 "tracking_periods")}
+                                                                 "tracking_periods",
+                                                                 "lookahead")}
     if options:
-        raise ConfigError(f"pid takes --set kp=, ki=, kd=, n=, tracking_periods= "
+        raise ConfigError(f"pid takes --set kp=, ki=, kd=, n=, tracking_periods=, lookahead= "
                           f"(unknown: {', '.join(options)})")
     if {"kp", "ki"} & set(given):
         config = PidConfig(**given)
         ctx["tuning"] = None
-    elif ctx["twin"] is None:  # a real stage and no model to tune on: a safe rule instead
+        return PidController(config, limits, info.rate_hz)
+    derivative = given.pop("kd", None) != 0.0
+    if ctx["twin"] is None:  # a real stage and no model to tune on: a safe rule instead
         from workbench.control.tuning import rule_pid
 
         config, ctx["tuning"] = rule_pid(ctx["plant"], seed=ctx["tune_seed"])
@@ -70,8 +74,8 @@ def _pid(ctx: dict) -> Controller:
         on_model = not ctx["plant"].info.simulated  # a real stage, tuned on its model
         report = autotune_pid(ctx["twin"], ctx["reference"], seed=ctx["tune_seed"],
                               settle_n=ctx["settle_n"], progress=ctx.get("progress"),
-                              derivative=given.pop("kd", None) != 0.0,
-                              on_model=on_model)
+                              derivative=derivative, on_model=on_model,
+                              lookahead=int(given.get("lookahead", 0)))
         if report is None:  # the model twin tracks nothing: fall back to the safe rule
             from workbench.control.tuning import rule_pid
 
@@ -80,9 +84,9 @@ def _pid(ctx: dict) -> Controller:
                                        "tracked 5× better than holding still); an integral "
                                        "loop from the stage's measured gain instead")
         else:
-            config = PidConfig(kp=report.config.kp, ki=report.config.ki,
-                               kd=report.config.kd, **given)
+            config = report.config
             ctx["tuning"] = report.as_dict()
+    config = dataclasses.replace(config, **given)  # n, tracking_periods, lookahead
     pid = PidController(config, limits, info.rate_hz)
     return pid
 

@@ -89,7 +89,8 @@ class PassdController:
         self.motion = motion
         if stack is None:
             g = abs(gain_um_per_v)
-            pi = PidConfig(kp=0.1 / g, ki=2 * math.pi * config.bandwidth_hz / g)
+            # its target is planned by this controller for the coming sample: act on it now
+            pi = PidConfig(kp=0.1 / g, ki=2 * math.pi * config.bandwidth_hz / g, lookahead=1)
             stack = PidController(pi, limits, rate_hz)
         self.stack = stack
         self.divergence_slack_um = 1.0 + abs(gain_um_per_v) * (config.high_v - config.low_v)

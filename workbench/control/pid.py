@@ -1,6 +1,10 @@
 """PID/PI with output limits, anti-windup and a filtered derivative — the baseline.
 
-Discrete, positional form at the control period Ts, error e(k) = r(k) − y(k−1):
+Discrete, positional form at the control period Ts. The error compares the reference and the
+measurement at the same instant, e(k) = r(t_k) − y(t_k), the textbook PID the papers use as
+their baseline. (The loop hands every controller the reference for the *coming* measurement,
+r(t_{k+1}), which a predictive controller aims at; a PID acting on it would get one period of
+reference preview for free — worth 5–10× on a fast loop, see ``lookahead``.)
 
     u(k) = u0 + kp e(k) + I(k) + D(k)
     I(k+1) = I(k) + ki Ts e(k) + (Ts / Tt)(u_sat(k) − u(k))      (back-calculation)
@@ -12,6 +16,8 @@ the limit under a large error.
 
 The derivative acts on the measurement (no kick on reference steps) through a first-order
 filter of time constant Tf = kd / (kp N). The anti-windup tracking time Tt defaults to Ts·10.
+``lookahead = 1`` uses e(k) = r(t_{k+1}) − y(t_k) instead: a one-period reference feedforward,
+for an inner loop whose target is a planned trajectory (the stick–slip controller's stack).
 ``autotune`` (`workbench.control.tuning`) picks kp, ki, kd by minimising the IAE.
 """
 
@@ -31,6 +37,7 @@ class PidConfig:
     kd: float = 0.0  # V·s per um
     n: float = 10.0  # derivative filter: Tf = kd / (kp N)
     tracking_periods: float = 10.0  # anti-windup Tt in control periods
+    lookahead: int = 0  # 0: e = r(t_k) − y(t_k); 1: r(t_{k+1}) − y(t_k), one period of preview
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
@@ -39,10 +46,13 @@ class PidConfig:
                 raise ConfigError(f"PID gain {name} must be a finite number ≥ 0, got {v}")
         if not self.n > 0 or not self.tracking_periods > 0:
             raise ConfigError("PID needs a derivative filter N > 0 and a tracking time > 0")
+        if self.lookahead not in (0, 1):
+            raise ConfigError(f"PID lookahead is 0 (r and y at the same instant) or 1 (the "
+                              f"reference one period ahead), got {self.lookahead}")
 
 
 CHANNELS = (
-    internal("error", "um", "r(k) − y(k−1)"),
+    internal("error", "um", "r(t_k) − y(t_k), the reference at the measurement's instant"),
     internal("integral", "V", "integral state after anti-windup"),
     internal("derivative", "V", "filtered derivative term"),
     internal("saturated", "", "1 when the output hit a limit"),
@@ -68,11 +78,14 @@ class PidController:
         self.i = 0.0
         self.d = 0.0
         self.y_prev = measurement
+        self.r_prev = measurement  # the rest sample's reference is its measurement
         self.u = command
 
     def step(self, *, reference, measurement: float) -> float:
         c = self.config
-        e = float(reference[0]) - measurement
+        ahead = float(reference[0])  # the target of the coming measurement, r(t_{k+1})
+        e = (ahead if c.lookahead else self.r_prev) - measurement
+        self.r_prev = ahead
         dy = (measurement - self.y_prev) / self.ts
         self.y_prev = measurement
         self.d = self.a * self.d - c.kd * (1.0 - self.a) * dy

@@ -35,6 +35,7 @@ class TuningReport:
 
     def as_dict(self) -> dict:
         return {"kp": self.config.kp, "ki": self.config.ki, "kd": self.config.kd,
+                "lookahead": self.config.lookahead,
                 "iae": self.iae, "evaluations": self.evaluations,
                 "static_gain_um_per_v": self.static_gain_um_per_v}
 
@@ -98,7 +99,7 @@ def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
 
 def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed: int | None,
                  settle_n: int = 0, derivative: bool = True, max_evals: int = 120,
-                 on_model: bool = False,
+                 on_model: bool = False, lookahead: int = 0,
                  progress: Callable[[int, float], None] | None = None) -> TuningReport | None:
     """Tune kp, ki (and kd) on ``make_twin()`` plants for ``reference`` (control-rate samples;
     the first ``settle_n`` are the settling phase, not scored). ``on_model``: the twin is an
@@ -114,7 +115,8 @@ def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed
                   ([1e-5 / abs(gain)] if derivative else []))
 
     def config_of(gains: np.ndarray) -> PidConfig:
-        return PidConfig(kp=gains[0], ki=gains[1], kd=gains[2] if derivative else 0.0)
+        return PidConfig(kp=gains[0], ki=gains[1], kd=gains[2] if derivative else 0.0,
+                         lookahead=lookahead)
 
     def build(gains: np.ndarray) -> PidController:
         return PidController(config_of(gains), limits, info.rate_hz)
