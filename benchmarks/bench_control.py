@@ -127,35 +127,25 @@ def nmpc_step(hidden: int = 5) -> list[dict]:
     ]
 
 
-def replay_throughput() -> list[dict]:
-    """`workbench replay` of a 1 s, 10 kHz PID trial through the NMPC with its default settings
-    and a 10-neuron model: steps per second of the logged loop (`TrialSummary.elapsed_s`,
-    which leaves out loading the model), against the same controller and plant stepped bare."""
-    import tempfile
+def _replay_rate(source, model, options: dict, tmp) -> float:
     from pathlib import Path
 
-    from workbench.plants import make_plant
-    from workbench.references import ReferenceSpec
     from workbench.replay import run_replay
-    from workbench.trials import TrialConfig, run_trial
 
-    model = _model(10)
-    model.artifact = {"dataset": {"id": "bench", "ranges": {}}}
-    spec = ReferenceSpec.parse("sine", {"frequency": 10.0, "amplitude": 4.0, "offset": 4.0})
-    with tempfile.TemporaryDirectory(dir=Path.cwd()) as tmp:
-        source = Path(tmp) / "pid.mcap"
-        run_trial(TrialConfig(plant="p753", out=source, duration_s=1.0, reference=spec,
-                              controller="pid", rate_hz=1e4, seed=1),
-                  lambda plant, ref: PidController(PidConfig(kp=1.0, ki=1e4),
-                                                   Limits.of(plant.info), 1e4))
-        rates = []
-        for i in range(3):
-            summary = run_replay(source, controller="nmpc", out=Path(tmp) / f"r{i}.mcap",
-                                 model=model, model_path=Path("bench"), force=True)
-            rates.append(summary.samples / summary.elapsed_s)
-    replay = float(np.median(rates))
+    rates = []
+    for i in range(3):
+        summary = run_replay(source, controller="nmpc", out=Path(tmp) / f"r{i}.mcap",
+                             model=model, model_path=Path("bench"), options=dict(options),
+                             force=True)
+        rates.append(summary.samples / summary.elapsed_s)
+    return float(np.median(rates))
+
+
+def _bare_rate(model, config: NmpcConfig) -> float:
+    from workbench.plants import make_plant
+
     plant = make_plant("p753")
-    ctl = NmpcController(model, Limits.of(plant.info))
+    ctl = NmpcController(model, Limits.of(plant.info), config)
     rest = plant.reset(1)
     ctl.reset(measurement=rest.displacement_um, command=rest.command_v)
     ref = rest.displacement_um + 4 * np.sin(2 * np.pi * 10 * np.arange(10_008) / 1e4) + 4
@@ -163,10 +153,41 @@ def replay_throughput() -> list[dict]:
     t0 = time.perf_counter()
     for k in range(10_000):
         y = plant.step(ctl.step(reference=ref[k:k + 7], measurement=y)).displacement_um
-    bare = 10_000 / (time.perf_counter() - t0)
-    return [{"name": "replay with NMPC (10 neurons, N2 = 7)", "value": replay / 1e3,
-             "unit": "k/s", "budget": ">= 20 k/s", "ok": replay >= 20e3, "ratio": replay / bare,
-             "baseline": f"controller + plant bare {bare / 1e3:.1f} k/s"}]
+    return 10_000 / (time.perf_counter() - t0)
+
+
+def replay_throughput() -> list[dict]:
+    """`workbench replay` of a 1 s, 10 kHz PID trial through the NMPC: steps per second of the
+    logged loop (`TrialSummary.elapsed_s`, which leaves out loading the model), against the
+    same controller and plant stepped bare. With the paper's settings (q = 5, ρ = 50) and with
+    the workbench's defaults (10 neurons, ρ = 0.05)."""
+    import tempfile
+    from pathlib import Path
+
+    from workbench.references import ReferenceSpec
+    from workbench.trials import TrialConfig, run_trial
+
+    spec = ReferenceSpec.parse("sine", {"frequency_hz": 10.0, "amplitude_v": 4.0,
+                                        "offset_v": 4.0})  # the excitation fields, in µm
+    results = []
+    with tempfile.TemporaryDirectory(dir=Path.cwd()) as tmp:
+        source = Path(tmp) / "pid.mcap"
+        run_trial(TrialConfig(plant="p753", out=source, duration_s=1.0, reference=spec,
+                              controller="pid", rate_hz=1e4, seed=1),
+                  lambda plant, ref: PidController(PidConfig(kp=1.0, ki=1e4),
+                                                   Limits.of(plant.info), 1e4))
+        for what, hidden, rho in (("paper: q = 5, rho = 50", 5, 50.0),
+                                  ("default: 10 neurons", 10, None)):
+            model = _model(hidden)
+            model.artifact = {"dataset": {"id": "bench", "ranges": {}}}
+            options = {} if rho is None else {"rho": rho}
+            replay = _replay_rate(source, model, options, tmp)
+            bare = _bare_rate(model, NmpcConfig(**options))
+            results.append({"name": f"replay with NMPC ({what})", "value": replay / 1e3,
+                            "unit": "k/s", "budget": ">= 20 k/s", "ok": replay >= 20e3,
+                            "ratio": replay / bare,
+                            "baseline": f"controller + plant bare {bare / 1e3:.1f} k/s"})
+    return results
 
 
 BENCHMARKS = [nmpc_step, replay_throughput]

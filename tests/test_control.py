@@ -170,6 +170,24 @@ def test_a_diverging_trial_stops_safely_with_a_complete_log(ws):
     assert command[-1] == 0.0  # brought back to the rest value
 
 
+def test_nmpc_on_the_model_state_keeps_its_error_under_a_payload(ws):
+    """Table V of `001_…`: the model identified unloaded, the stage loaded with 760 g (its
+    resonance falls from 5.6 to 1.2 kHz). The measured-state predictor feeds the unmodelled
+    ringing back through every lag; the model state sees it only through the filtered d."""
+    robust = ["--set", "state=model", "--set", "disturbance_pole=0.9", "--set", "rho=5"]
+
+    def rmse(payload, *extra):
+        out = _trial(ws, "nmpc", "--plant-arg", f"mechanics.payload_g={payload}", *extra,
+                     frequency=10)
+        return json.loads(out.stdout)["rmse"]
+
+    unloaded, loaded = rmse(0, *robust), rmse(760, *robust)
+    assert abs(loaded / unloaded - 1) < 0.1 and unloaded < 0.02
+    frame = read_log(ws / "runs" / "nmpc.mcap").frame()
+    assert frame["ctl.disturbance"].abs().max() > 0  # logged
+    assert rmse(260) > 10 * loaded  # the measured state, a smaller payload: far off
+
+
 def test_a_model_from_another_rate_is_refused(ws):
     out = run_cli("trial", "--plant", "p753", "--rate", "5000", "--controller", "nmpc",
                   "--model", "models/m", "--reference", "sine", "--frequency", "10",

@@ -12,6 +12,20 @@ standing error while tracking a moving reference (which needs Δu ≠ 0), propor
 the reference's speed; the paper's ρ = 50 in these units costs tens of nm at 10 Hz on `p753`,
 so the default is ρ = 0.05 (``--set rho=50`` gives the paper's number). Nu, not given in the
 paper, defaults to N2.
+
+State, a decision the paper leaves open as well: eq. 12 runs the predictor forward from the
+measured lags (``state = "measured"``, the default). With ``state = "model"`` it runs from the
+model's own state, driven by the commands actually applied, and the filtered output
+disturbance d(k) = α d(k−1) + (1 − α)(y(k−1) − ŷ(k−1)) shifts the whole horizon — the
+independent-model (IMC) form of offset-free MPC. Unmodelled fast dynamics then reach the plan
+only through d, low-passed, instead of through every lag of the regressor: on `p753` with the
+unloaded model, ``state=model, disturbance_pole=0.9, rho=5`` tracks a 10 Hz sine to 9.2 nm
+with no payload and with 760 g alike (Table V's robustness, and about Table IV's 8.7 nm),
+where the measured state reaches 0.8 nm unloaded but 2.4 µm with 260 g.
+
+Algorithm 2's stopping threshold ε is taken relative to J, since J's
+scale follows ρ and the units: |ΔJ| < 10⁻⁶·J. Iterations past that change the applied command
+by nothing measurable (10 Hz on `p753`: the same RMS to 0.01 nm) and cost 10 µs each.
 """
 
 from __future__ import annotations
@@ -34,13 +48,20 @@ class NmpcConfig:
     nu: int = 7
     rho: float = 0.05
     max_iter: int = 5
-    eps: float = 1e-12
+    eps: float = 1e-6  # stop when |ΔJ| < eps·J (Algorithm 2's ε, relative)
     lam0: float = 1e-3
+    state: str = "measured"  # "measured" (eq. 12) or "model": independent model + disturbance
+    disturbance_pole: float = 0.0  # α of the "model" state's disturbance filter, 0 ≤ α < 1
 
     def __post_init__(self) -> None:
         if not (1 <= self.n1 <= self.n2 and 1 <= self.nu <= self.n2 <= 64):
             raise ConfigError(f"NMPC needs 1 ≤ N1 ≤ N2 ≤ 64 and 1 ≤ Nu ≤ N2 (got N1={self.n1}, "
                               f"N2={self.n2}, Nu={self.nu})")
+        if self.state not in ("measured", "model"):
+            raise ConfigError(f"NMPC state is 'measured' or 'model', got {self.state!r}")
+        if not 0.0 <= self.disturbance_pole < 1.0:
+            raise ConfigError(f"NMPC disturbance_pole must be in [0, 1), got "
+                              f"{self.disturbance_pole}")
         if not (self.rho >= 0 and math.isfinite(self.rho)) or self.max_iter < 1:
             raise ConfigError(f"NMPC needs ρ ≥ 0 and max_iter ≥ 1 (got {self.rho}, "
                               f"{self.max_iter})")
@@ -53,6 +74,8 @@ CHANNELS = (
     internal("cholesky_failures", "", "factorisations that failed (λ ← 4λ)"),
     internal("predicted", "um", "model's prediction ŷ(k) of the sample this command produces"),
     internal("predicted_end", "um", "prediction at the horizon's end ŷ(k+N2−1)"),
+    internal("disturbance", "um", "state = model: filtered output disturbance d = y − ŷ added "
+             "over the horizon (0 with the measured state)"),
 )
 
 
@@ -89,20 +112,24 @@ class NmpcController:
         self.U[:] = 0.0
         self.lam = self.config.lam0
         self.u = command
+        self._dist = np.array([1.0 if self.config.state == "model" else 0.0,
+                               self.config.disturbance_pole,
+                               self.state.normalise(measurement), 0.0])
 
     def step(self, *, reference, measurement: float) -> float:
         st, o = self.state, self.out
         o[2] = self.lam
         u = control_step(st.theta, st.Wh, st.ca, st.creep, self._ints, self._floats, self._sf,
                          st.hist, st.z, st.upast, reference, self.R, self.U, self.yhat, o,
-                         float(measurement), self.u)
+                         float(measurement), self.u, self._dist)
         self.lam = min(max(float(o[2]), 1e-9), 1e6)
         self.u = u
         s = st.s
         self.internals.update(cost=o[0], iterations=o[1], damping=o[2],
                               cholesky_failures=o[3],
                               predicted=self.yhat[0] * s.y_std + s.y_mean,
-                              predicted_end=self.yhat[-1] * s.y_std + s.y_mean)
+                              predicted_end=self.yhat[-1] * s.y_std + s.y_mean,
+                              disturbance=self._dist[3] * s.y_std)
         for key, value in zip(self._horizon_keys, self.yhat):
             self.internals[key] = value * s.y_std + s.y_mean
         return u

@@ -358,7 +358,7 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
                 dY, dYt = dYt, dY
                 d2Y, d2Yt = d2Yt, d2Y
                 need = True
-        if change < eps:  # step 8
+        if change < eps * J:  # step 8, relative: J's scale follows ρ and the units
             break
     out[0] = J
     out[1] = it
@@ -369,14 +369,25 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
 
 @numba.njit(cache=True)
 def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, reference, R, U, yhat,
-                 out, measurement, u_prev):
+                 out, measurement, u_prev, dist):
     """One NMPC period in one call: take in y(k−1) (creep inversion, as
     `workbench.control.predictor.NarmaxState.measured`), solve, clamp u(k) to the command
     range and slew limit, shift the plan and the command history. Returns u(k).
-    ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step]."""
+    ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step].
+
+    ``dist`` = [mode, α, ŷ(k−1), d]. Mode 0: the predictor starts from the measured state
+    (eq. 12 as printed). Mode 1: from the model's own state, run on the applied commands, with
+    the output disturbance d = y − ŷ (first-order filtered, pole α) added over the horizon —
+    the independent-model form, in which unmodelled fast dynamics (a payload's resonance)
+    reach the plan only through d instead of through every lag of the regressor."""
     y_mean, y_std, den, lo, hi, slew = sf[0], sf[1], sf[2], sf[3], sf[4], sf[5]
     na, nc = hist.size, z.size
     yn = (measurement - y_mean) / y_std
+    d = 0.0
+    if dist[0] > 0.0:
+        d = dist[1] * dist[3] + (1.0 - dist[1]) * (yn - dist[2])
+        dist[3] = d
+        yn = dist[2]
     acc = yn
     for q in range(nc):
         acc -= creep[q] * ca[q] * z[q]
@@ -388,7 +399,7 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     if na > 0:
         hist[0] = ync
     for j in range(R.size):
-        R[j] = (reference[j] - y_mean) / y_std
+        R[j] = (reference[j] - y_mean) / y_std - d
     solve(theta, Wh, ca, ints, floats, hist, z, upast, R, U, yhat, out)
     du = U[0]
     if not np.isfinite(du):  # a failed solve holds the command and starts afresh
@@ -400,6 +411,16 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     elif u_prev - u > slew:
         u = u_prev - slew
     u = min(hi, max(lo, u))
+    if dist[0] > 0.0:  # the model's ŷ(k) under the command actually applied
+        H, D, na_, eq, form, nk, nb = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5], ints[6]
+        one = np.array([u - u_prev])
+        y1 = np.empty(1)
+        d1 = np.empty((1, 1))
+        d2 = np.empty((1, 1, 1))
+        predict(theta, H, D, na_, Wh, floats[0], eq != 0, floats[1], ca, form, nk, nb,
+                floats[2], floats[3], floats[4], hist, z, upast, one, 1, 0, y1, d1, d2,
+                workspace(na_, nc, D, 1, 1, upast.size))
+        dist[2] = y1[0]
     for l in range(U.size - 1):  # warm start: the rest of this plan, one period on
         U[l] = U[l + 1]
     for i in range(upast.size - 1, 0, -1):
