@@ -4,7 +4,7 @@ Discrete, positional form at the control period Ts. The error compares the refer
 measurement at the same instant, e(k) = r(t_k) − y(t_k), the textbook PID the papers use as
 their baseline. (The loop hands every controller the reference for the *coming* measurement,
 r(t_{k+1}), which a predictive controller aims at; a PID acting on it would get one period of
-reference preview for free — worth 5–10× on a fast loop, see ``lookahead``.)
+reference preview for free — worth 3–4× on `p753` at 10 kHz, see ``lookahead``.)
 
     u(k) = u0 + kp e(k) + I(k) + D(k)
     I(k+1) = I(k) + ki Ts e(k) + (Ts / Tt)(u_sat(k) − u(k))      (back-calculation)
