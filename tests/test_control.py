@@ -17,7 +17,7 @@ from workbench.models import narmax_kernels as NK
 from workbench.models.features import Scales
 from workbench.models.narmax import NarmaxConfig, NarmaxModel, initial_theta
 from workbench.plants import make_plant
-from workbench.trials import closed_loop
+from workbench.trials import closed_loop, settling
 
 
 @pytest.fixture(params=["hysteretic", "paper"])
@@ -115,6 +115,25 @@ def test_autotuned_pid_tracks_and_beats_its_starting_point():
     e0 = ref - closed_loop(plant, start, ref, seed=3).columns["displacement"][1:]
     assert 0.1 < report.static_gain_um_per_v < 0.2  # p753: ~15 um over 120 V
     assert rms < 0.05 and rms < 0.3 * float(np.sqrt(np.mean(e0[500:] ** 2)))
+
+
+def test_the_tuner_backs_off_an_unstable_start():
+    """With 760 g the stage resonates at 1.2 kHz, lightly damped: the tuner's usual start (a
+    50 Hz integral loop, kp·gain = 0.1) limit-cycles, and so did every simplex vertex around
+    it, rail to rail. Scaled down a decade at a time, the start tracks, and so does the result."""
+    make = lambda: make_plant("p753", args={"mechanics.payload_g": 760},  # noqa: E731
+                              rate_hz=10_000)
+    t = np.arange(1, 5001) / 10_000
+    track = 4 * np.sin(2 * np.pi * 10 * t - np.pi / 2) + 4
+    settle = settling(make().reset(1).displacement_um, float(track[0]), 0.2, 10_000)
+    ref = np.concatenate([settle, track])  # as a trial hands it to the tuner
+    report = autotune_pid(make, ref, seed=2, settle_n=settle.size, max_evals=40)
+    result = closed_loop(make(), PidController(report.config, Limits.of(make().info), 10_000),
+                         ref, seed=3)
+    e = (ref - result.columns["displacement"][1:])[settle.size:]
+    held = track - track[0]
+    assert result.status == "completed"
+    assert np.sqrt(np.mean(e ** 2)) < 0.1 * np.sqrt(np.mean(held ** 2))
 
 
 @pytest.fixture(scope="module")

@@ -23,9 +23,9 @@ unloaded model, ``state=model, disturbance_pole=0.9, rho=5`` tracks a 10 Hz sine
 with no payload and with 760 g alike (Table V's robustness, and about Table IV's 8.7 nm),
 where the measured state reaches 0.8 nm unloaded but 2.4 µm with 260 g.
 
-Algorithm 2's stopping threshold ε is taken relative to J, since J's
-scale follows ρ and the units: |ΔJ| < 10⁻⁶·J. Iterations past that change the applied command
-by nothing measurable (10 Hz on `p753`: the same RMS to 0.01 nm) and cost 10 µs each.
+Algorithm 2's stopping threshold ε is taken relative to J, since J's scale follows ρ and the
+units: |ΔJ| < 10⁻⁴·J. Iterations past that change nothing measurable (on `p753`: the same RMS
+to 0.02 nm at 10 and 50 Hz, with ρ = 0.05 and with ρ = 50) and cost 5–10 µs each.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class NmpcConfig:
     nu: int = 7
     rho: float = 0.05
     max_iter: int = 5
-    eps: float = 1e-6  # stop when |ΔJ| < eps·J (Algorithm 2's ε, relative)
+    eps: float = 1e-4  # stop when |ΔJ| < eps·J (Algorithm 2's ε, relative)
     lam0: float = 1e-3
     state: str = "measured"  # "measured" (eq. 12) or "model": independent model + disturbance
     disturbance_pole: float = 0.0  # α of the "model" state's disturbance filter, 0 ≤ α < 1

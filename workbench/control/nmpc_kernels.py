@@ -59,9 +59,11 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
     if want:
         dh[:, :] = 0.0
         dz[:, :] = 0.0
+        dY[:N2, :] = 0.0
         if want > 1:
             d2h[:, :, :] = 0.0
             d2z[:, :, :] = 0.0
+            d2Y[:N2, :, :] = 0.0
     x = np.empty(D - na)
     vq = np.zeros(max(na, 1))
     for j in range(N2):
@@ -161,11 +163,11 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
             z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
             y += theta[pm + q] * z[q]
         yhat[j] = y
-        if want:  # dn, d2n become the derivatives of y_nc(k+j); the creep stages filter them
-            for l in range(Nu):
-                g = 0.0
-                if l < nl:
-                    g = oscale * dn[l] + (skip * dh[0, l] if na > 0 else 0.0)
+        # dn, d2n become the derivatives of y_nc(k+j); the creep stages filter them. Decisions
+        # l ≥ nl cannot reach this sample yet: their entries stay zero (filled at the start)
+        if want:
+            for l in range(nl):
+                g = oscale * dn[l] + (skip * dh[0, l] if na > 0 else 0.0)
                 dn[l] = g
                 vv = g
                 for q in range(nc):
@@ -173,11 +175,9 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
                     vv += theta[pm + q] * dz[q, l]
                 dY[j, l] = vv
             if want > 1:
-                for l in range(Nu):
+                for l in range(nl):
                     for m2 in range(l + 1):
-                        c2 = 0.0
-                        if l < nl:
-                            c2 = oscale * d2n[l, m2] + (skip * d2h[0, l, m2] if na > 0 else 0.0)
+                        c2 = oscale * d2n[l, m2] + (skip * d2h[0, l, m2] if na > 0 else 0.0)
                         d2n[l, m2] = c2
                         vv = c2
                         for q in range(nc):
@@ -188,7 +188,7 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
         for i in range(na - 1, 0, -1):
             hist[i] = hist[i - 1]
             if want:
-                for l in range(Nu):
+                for l in range(nl):
                     dh[i, l] = dh[i - 1, l]
                     if want > 1:
                         for m2 in range(l + 1):
@@ -196,7 +196,7 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
         if na > 0:
             hist[0] = ync
             if want:
-                for l in range(Nu):
+                for l in range(nl):
                     dh[0, l] = dn[l]
                     if want > 1:
                         for m2 in range(l + 1):

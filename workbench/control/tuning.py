@@ -5,8 +5,10 @@ a twin of the plant — a simulator with another noise seed, or an identified mo
 reference to be tracked, and minimises IAE = Σ|e|Δt over log-gains with Nelder–Mead from
 a start derived from the plant's static gain (a slow integral loop). An unstable candidate
 ends early through the divergence detector and scores the IAE of a stalled loop, so the
-search stays in the stable region. Every table's PID baseline is tuned this way, per
-reference, so the comparison is against a well-tuned PID rather than a strawman.
+search stays in the stable region; a start that does not track (a payload's low resonance
+can make even the slow integral loop limit-cycle) is first scaled down a decade at a time.
+Every table's PID baseline is tuned this way, per reference, so the comparison is against a
+well-tuned PID rather than a strawman.
 """
 
 from __future__ import annotations
@@ -57,12 +59,16 @@ def static_gain(plant, seed: int | None, ramp_s: float = 0.05) -> float:
 
 def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
              x0: np.ndarray, *, seed: int | None, settle_n: int = 0, max_evals: int = 120,
-             step: float = 0.7, progress: Callable[[int, float], None] | None = None
+             step: float = 0.7, backtrack: int = 0,
+             progress: Callable[[int, float], None] | None = None
              ) -> tuple[np.ndarray | None, float, int, float]:
     """Nelder–Mead over log10-parameters ``x`` minimising the closed-loop IAE of
     ``build(10**x)`` on ``twin`` tracking ``reference``; returns (best 10**x or None, its IAE,
     evaluations, the IAE of holding still). The first ``settle_n`` reference samples are the
-    settling phase, not scored."""
+    settling phase, not scored. With ``backtrack`` = n, a start that tracks worse than holding
+    still is scaled down a decade at a time, up to n times, before the search: from an
+    unstable start every simplex vertex may be unstable too, and the "best" would be the
+    mildest limit cycle."""
     from workbench.trials import Divergence, closed_loop
 
     info = twin.info
@@ -91,6 +97,10 @@ def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
         return cost
 
     x0 = np.asarray(x0, dtype=np.float64)
+    for _ in range(backtrack):
+        if iae(x0) < stalled:
+            break
+        x0 = x0 - 1.0
     minimize(iae, x0, method="Nelder-Mead",
              options={"maxfev": max_evals, "xatol": 0.01, "fatol": 1e-9, "initial_simplex":
                       x0 + np.vstack([np.zeros(x0.size), step * np.eye(x0.size)])})
@@ -123,7 +133,7 @@ def autotune_pid(make_twin: Callable[[], object], reference: np.ndarray, *, seed
 
     best, cost, evals, stalled = tune_iae(twin, reference, build, x0, seed=seed,
                                           settle_n=settle_n, max_evals=max_evals,
-                                          progress=progress)
+                                          backtrack=4, progress=progress)
     if on_model and (best is None or not cost < TRACKS_FRACTION * stalled):
         return None
     if best is None:  # nothing completed on a simulator twin: the slow integral start
