@@ -129,6 +129,19 @@ def test_a_changed_input_reruns_what_depends_on_it_and_a_tampered_output_is_rema
     assert statuses(ws) == {"acquire": "not selected", "dataset": "ran", "view": "ran"}
 
 
+def test_changed_workbench_code_reruns_every_stage(tmp_path, monkeypatch):
+    from workbench.pipeline import runner
+
+    recipe = write(tmp_path / "small.toml", SMALL)
+    ws = tmp_path / "ws"
+    assert main(["run", str(recipe), "--workspace", str(ws)]) == 0
+    monkeypatch.setattr(runner, "code_fingerprint", lambda: "an edited checkout")
+    assert main(["run", str(recipe), "--workspace", str(ws)]) == 0
+    assert statuses(ws) == {"acquire": "ran", "dataset": "ran", "view": "ran"}
+    assert main(["run", str(recipe), "--workspace", str(ws)]) == 0
+    assert statuses(ws) == {"acquire": "cached", "dataset": "cached", "view": "cached"}
+
+
 def test_a_failed_stage_stops_the_run_naming_it_and_what_finished_stays_cached(tmp_path, capsys):
     recipe = write(tmp_path / "small.toml", SMALL.replace('''[stage.view]
     verb = "view"

@@ -15,6 +15,7 @@ at the end, ``report.md``: the stages, their tables, and links to the ``.rrd`` r
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import io
 import json
@@ -90,9 +91,21 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+@functools.cache
+def code_fingerprint() -> str:
+    """SHA-256 over the package's own sources: a checkout edited since the last run, or a new
+    release, re-runs what its code computes instead of reusing a result the old code made."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def _key(stage: Stage, inputs: dict[str, str | None]) -> str:
-    text = json.dumps({"command": stage.argv(), "inputs": inputs, "workbench": __version__},
-                      sort_keys=True)
+    text = json.dumps({"command": stage.argv(), "inputs": inputs, "workbench": __version__,
+                       "code": code_fingerprint()}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
