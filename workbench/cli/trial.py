@@ -122,9 +122,8 @@ def reference_from(args):
 
 
 def run(args) -> int:
-    from workbench.trials import run_controlled_trial
-
     from workbench.control import TRACKS
+    from workbench.trials import run_controlled_trial
 
     ws = workspace(args)
     trial_seed = args.seed if args.seed is not None else secrets.randbelow(2**31)

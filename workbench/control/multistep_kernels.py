@@ -149,9 +149,9 @@ def shift_in(a, value):
 @numba.njit(cache=True)
 def plan(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, r0, r1, interpolate,
          sqrt_b, tau, lo, hi, max_iter, eps, out):
-    """One period's decision: eq. 9's reference, the shifted warm start (U[0] kept when the
-    caller set it from MFNN2), Algorithm 1. ``R`` holds the true preview when not
-    ``interpolate``."""
+    """One period's decision: eq. 9's reference, then Algorithm 1 from the warm start in ``U``
+    (the caller's shifted previous plan, with MFNN2's u(k) first when it has one). ``R`` holds
+    the true preview when not ``interpolate``."""
     n = U.size
     if interpolate:
         step = 2.0 * (r1 - r0) / (n - 1) if n > 1 else 0.0

@@ -412,15 +412,17 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
         u = u_prev - slew
     u = min(hi, max(lo, u))
     if dist[0] > 0.0:  # the model's ŷ(k) under the command actually applied
-        H, D, na_, eq, form, nk, nb = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5], ints[6]
-        one = np.array([u - u_prev])
-        y1 = np.empty(1)
-        d1 = np.empty((1, 1))
-        d2 = np.empty((1, 1, 1))
-        predict(theta, H, D, na_, Wh, floats[0], eq != 0, floats[1], ca, form, nk, nb,
-                floats[2], floats[3], floats[4], hist, z, upast, one, 1, 0, y1, d1, d2,
-                workspace(na_, nc, D, 1, 1, upast.size))
-        dist[2] = y1[0]
+        if u == u_prev + du:  # as planned: ŷ(k) depends on Δu(k) alone, the solve has it
+            dist[2] = yhat[0]
+        else:  # clamped: predict it again for the applied Δu
+            H, D, na_, eq, form, nk, nb = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5], \
+                ints[6]
+            y1 = np.empty(1)
+            predict(theta, H, D, na_, Wh, floats[0], eq != 0, floats[1], ca, form, nk, nb,
+                    floats[2], floats[3], floats[4], hist, z, upast, np.array([u - u_prev]), 1,
+                    0, y1, np.empty((1, 1)), np.empty((1, 1, 1)),
+                    workspace(na_, nc, D, 1, 1, upast.size))
+            dist[2] = y1[0]
     for l in range(U.size - 1):  # warm start: the rest of this plan, one period on
         U[l] = U[l + 1]
     for i in range(upast.size - 1, 0, -1):

@@ -15,8 +15,8 @@ The end-effector is the tracked output; the stack (PEA) only drags it. Two phase
    ``substep_um_per_s``) so the end-effector is never jerked loose. The speed bound is the
    tight one: at speed v every control period steps the command by v·Ts, and through the
    amplifier's bandwidth ω_a that jerks the stack at ≈ v·Ts·ω_a²; on `passd` (1 kHz, 1.3 kHz
-   amplifier) static friction holds the 20 g end-effector up to ≈ 2.5 m/s², i.e. v ≲ 37 µm/s. The stack
-   tracks it with DL-MPC (eq. 4–6) on a NARMAX model of the stack (``pea_model``) or, without
+   amplifier) static friction holds the 20 g end-effector up to ≈ 2.5 m/s², i.e. v ≲ 37 µm/s.
+   The stack tracks it with DL-MPC (eq. 4–6) on a NARMAX model of the stack (``pea_model``) or, without
    one, a PI from the stack's static gain measured on a twin.
 
 A target that leaves the stack's stroke during the sub-step phase sends the controller back to
@@ -98,6 +98,7 @@ class PassdController:
             c = motion.config
             self.na, self.nb = c.na, c.nb
         self.internals = {ch.name[4:]: 0.0 for ch in CHANNELS}
+        self._target = np.empty(1)  # the inner loop's reference, reused every period
 
     # the closed loop shows every sample before the step: the stack position is needed too
     def observe(self, sample) -> None:
@@ -213,7 +214,8 @@ class PassdController:
         self.target += self.speed * ts
 
     def _substep_u(self, y: float) -> float:
-        return self.stack.step(reference=np.array([self.target]), measurement=y)
+        self._target[0] = self.target
+        return self.stack.step(reference=self._target, measurement=y)
 
     def describe(self) -> dict:
         return {"controller": self.name, "config": asdict(self.config),
