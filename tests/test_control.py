@@ -85,6 +85,39 @@ def test_algorithm2_lowers_the_criterion_within_its_iteration_cap(state):
         np.testing.assert_allclose(yhat, _predict(st, U, 0)[0], atol=1e-12)
 
 
+def _filtered(truth, predicts, sigma, seed=0):
+    """Run the filtered state's estimator on ``truth`` seen through white noise ``sigma``; the
+    model predicts the next sample as ``predicts(estimate)``. Returns estimates and gains."""
+    from workbench.control.nmpc import GAIN_MAX, GAIN_MIN
+    noise = np.random.default_rng(seed).normal(0.0, sigma, truth.size)
+    dist = np.array([2.0, 0.0, truth[0], 0.0, sigma ** 2, 4 * sigma ** 2, 1 / 300, GAIN_MIN,
+                     GAIN_MAX, 1.0])
+    est, gain = np.empty(truth.size), np.empty(truth.size)
+    for k in range(truth.size):
+        est[k] = K._filter(dist, truth[k] + noise[k])
+        gain[k] = dist[9]
+        dist[2] = predicts(est[k])
+    return est, gain
+
+
+def test_the_filtered_state_averages_noise_and_follows_what_the_model_misses():
+    sigma, n = 1.0, 6000
+    # a perfect model: the gain falls to its floor and the estimate beats the sensor 3×
+    still = np.zeros(n)
+    est, gain = _filtered(still, lambda e: e, sigma)
+    assert gain[-1] == pytest.approx(0.05) and np.sqrt(np.mean(est[n // 2:] ** 2)) < sigma / 3
+    # a ramp the model does not know of: the bias term takes it up, no standing lag (α–β)
+    ramp = 0.2 * np.arange(n)
+    est, gain = _filtered(ramp, lambda e: e, sigma)
+    assert abs(np.mean((est - ramp)[n // 2:])) < 0.1 * sigma
+    assert np.sqrt(np.mean((est - ramp)[n // 2:] ** 2)) < sigma
+    # a jump the model misses: the gain rises to follow the sensor, then settles again
+    jump = np.where(np.arange(n) < n // 2, 0.0, 20 * sigma)
+    est, gain = _filtered(jump, lambda e: e, sigma)
+    assert gain[n // 2 - 1] < 0.15 and gain[n // 2:n // 2 + 100].max() == pytest.approx(0.5)
+    assert abs(np.mean((est - jump)[-500:])) < 0.2 * sigma and gain[-1] < 0.1
+
+
 def test_pid_anti_windup_recovers_from_saturation():
     limits = Limits(0.0, 10.0)
     pid = PidController(PidConfig(kp=1.0, ki=1000.0), limits, 1000.0)
@@ -204,7 +237,27 @@ def test_nmpc_on_the_model_state_keeps_its_error_under_a_payload(ws):
     assert abs(loaded / unloaded - 1) < 0.1 and unloaded < 0.02
     frame = read_log(ws / "runs" / "nmpc.mcap").frame()
     assert frame["ctl.disturbance"].abs().max() > 0  # logged
-    assert rmse(260) > 10 * loaded  # the measured state, a smaller payload: far off
+    assert rmse(260, "--set", "state=measured") > 10 * loaded  # a smaller payload: far off
+
+
+def test_the_filtered_state_keeps_the_sensor_noise_out_of_the_loop(ws):
+    """With the measured state every sample's noise enters the prediction through the lags and
+    the loop copies it onto the stage; the filtered state (the default where the simulator
+    declares its 0.5 nm sensor noise) averages it out where the model predicts well."""
+    def run(*extra):
+        return json.loads(_trial(ws, "nmpc", *extra, frequency=10).stdout)
+
+    measured, filtered = run("--set", "state=measured"), run()
+    assert filtered["controller"]["config"]["state"] == "filtered"
+    assert filtered["controller"]["config"]["noise_um"] == pytest.approx(0.000517, rel=0.01)
+    assert filtered["rmse"] < 0.9 * measured["rmse"]
+    gain = read_log(ws / "runs" / "nmpc.mcap").frame()["ctl.filter_gain"].to_numpy()[1:]
+    assert 0.05 <= gain.min() and gain.max() <= 0.5 and gain.std() > 0  # it adapts
+    quiet = run("--plant-arg", "sensor.noise_nm_rms=0", "--plant-arg", "sensor.lsb_nm=0")
+    assert quiet["controller"]["config"]["state"] == "measured"  # nothing to filter
+    refused = _trial(ws, "nmpc", "--plant-arg", "sensor.noise_nm_rms=0", "--plant-arg",
+                     "sensor.lsb_nm=0", "--set", "state=filtered", check=False)
+    assert refused.returncode != 0 and "noise_um" in refused.stderr
 
 
 def test_a_model_from_another_rate_is_refused(ws):

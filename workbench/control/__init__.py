@@ -97,9 +97,22 @@ def _mpc(name: str, config_cls, controller_cls) -> Callable[[dict], Controller]:
         info = ctx["plant"].info
         check_model(ctx["model"], info, name)
         options = ctx.pop_options()
-        config = override(config_cls(), options, what=name) if options else config_cls()
+        noise = sensor_noise_um(info)
+        base = config_cls(noise_um=noise) if config_cls is NmpcConfig else config_cls()
+        config = override(base, options, what=name) if options else base
         return controller_cls(ctx["model"], Limits.of(info), config)
     return build
+
+
+def sensor_noise_um(info) -> float | None:
+    """The displacement sensor's noise RMS a simulator declares (white noise and its ADC's
+    quantisation, LSB/√12), in µm; None for a plant that does not say (a real stage)."""
+    params = info.parameters
+    sensor = params.get("sensor") or params.get("pea", {}).get("sensor")
+    if not isinstance(sensor, dict):
+        return None
+    variance = sensor.get("noise_nm_rms", 0.0) ** 2 + sensor.get("lsb_nm", 0.0) ** 2 / 12.0
+    return math.sqrt(variance) * 1e-3 if variance > 0 else None
 
 
 def _feedforward(ctx: dict) -> Controller:

@@ -13,8 +13,18 @@ the reference's speed; the paper's ρ = 50 in these units costs tens of nm at 10
 so the default is ρ = 0.05 (``--set rho=50`` gives the paper's number). Nu, not given in the
 paper, defaults to N2.
 
-State, a decision the paper leaves open as well: eq. 12 runs the predictor forward from the
-measured lags (``state = "measured"``, the default). With ``state = "model"`` it runs from the
+State, a decision the paper leaves open as well. ``state = "measured"`` runs eq. 12's predictor
+forward from the measured lags, as printed. Every sample's sensor noise then enters the
+prediction a second time through the lags, and the loop, which places the next sample where
+the reference is, copies it onto the stage: on `p753` (0.5 nm RMS noise) the measured error at
+10 Hz is 0.79 nm, of which 0.70 nm is broadband, against 0.52 nm of noise. ``state = "filtered"``
+starts the predictor from an estimate instead: an α–β filter around the model's own one-step
+prediction, with a bias term, whose gain is set from the innovations and the sensor's noise
+``noise_um`` (`nmpc_kernels._filter` has the equations). It needs the noise level, which the
+simulators declare; ``state = "auto"``, the default, is ``filtered`` when the noise is known
+(the plant declares it, or ``noise_um`` is given) and ``measured`` otherwise. On `p753` it
+tracks 1, 10 and 50 Hz sines to 0.55, 0.63 and 1.29 nm against 0.69, 0.79 and 1.84 nm measured.
+With ``state = "model"`` the predictor runs from the
 model's own state, driven by the commands actually applied, and the filtered output
 disturbance d(k) = α d(k−1) + (1 − α)(y(k−1) − ŷ(k−1)) shifts the whole horizon — the
 independent-model (IMC) form of offset-free MPC. Unmodelled fast dynamics then reach the plan
@@ -31,7 +41,7 @@ to 0.02 nm at 10 and 50 Hz, with ρ = 0.05 and with ρ = 50) and cost 5–10 µs
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -39,6 +49,14 @@ from workbench.control.base import Limits, internal
 from workbench.control.nmpc_kernels import control_step, pack
 from workbench.control.predictor import NarmaxState
 from workbench.errors import ConfigError
+
+
+STATES = ("auto", "measured", "filtered", "model")
+MODES = {"measured": 0.0, "model": 1.0, "filtered": 2.0}
+# The filtered state's gain α stays within these: below 0.05 the estimate would trust the model
+# over hundreds of samples, above 0.5 Kalata's bias gain (β = 0.17 at α = 0.5) fights the loop
+# (on `p753` at 50 Hz: 1.29 nm with 0.5, 1.81 nm with 0.6, 45 nm with a fixed α = 1, β = 0.2).
+GAIN_MIN, GAIN_MAX = 0.05, 0.5
 
 
 @dataclass(frozen=True)
@@ -50,15 +68,26 @@ class NmpcConfig:
     max_iter: int = 5
     eps: float = 1e-4  # stop when |ΔJ| < eps·J (Algorithm 2's ε, relative)
     lam0: float = 1e-3
-    state: str = "measured"  # "measured" (eq. 12) or "model": independent model + disturbance
+    state: str = "auto"  # "measured" (eq. 12), "filtered", "model" (independent model), "auto"
     disturbance_pole: float = 0.0  # α of the "model" state's disturbance filter, 0 ≤ α < 1
+    noise_um: float | None = None  # "filtered": the sensor's noise RMS (default: the plant's)
+    innovation_window: int = 300  # "filtered": samples the innovations' mean square averages
 
     def __post_init__(self) -> None:
         if not (1 <= self.n1 <= self.n2 and 1 <= self.nu <= self.n2 <= 64):
             raise ConfigError(f"NMPC needs 1 ≤ N1 ≤ N2 ≤ 64 and 1 ≤ Nu ≤ N2 (got N1={self.n1}, "
                               f"N2={self.n2}, Nu={self.nu})")
-        if self.state not in ("measured", "model"):
-            raise ConfigError(f"NMPC state is 'measured' or 'model', got {self.state!r}")
+        if self.state not in STATES:
+            raise ConfigError(f"NMPC state is one of {', '.join(STATES)}; got {self.state!r}")
+        if self.noise_um is not None and not (self.noise_um > 0 and math.isfinite(self.noise_um)):
+            raise ConfigError(f"NMPC noise_um is the sensor's noise RMS in µm, > 0; got "
+                              f"{self.noise_um}")
+        if self.state == "filtered" and self.noise_um is None:
+            raise ConfigError("NMPC state=filtered needs the sensor's noise level: this plant "
+                              "does not declare one, so give it, e.g. --set noise_um=0.0005")
+        if self.innovation_window < 1:
+            raise ConfigError(f"NMPC innovation_window is a number of samples ≥ 1, got "
+                              f"{self.innovation_window}")
         if not 0.0 <= self.disturbance_pole < 1.0:
             raise ConfigError(f"NMPC disturbance_pole must be in [0, 1), got "
                               f"{self.disturbance_pole}")
@@ -74,8 +103,10 @@ CHANNELS = (
     internal("cholesky_failures", "", "factorisations that failed (λ ← 4λ)"),
     internal("predicted", "um", "model's prediction ŷ(k) of the sample this command produces"),
     internal("predicted_end", "um", "prediction at the horizon's end ŷ(k+N2−1)"),
-    internal("disturbance", "um", "state = model: filtered output disturbance d = y − ŷ added "
-             "over the horizon (0 with the measured state)"),
+    internal("disturbance", "um", "output disturbance added over the horizon: state = model, "
+             "d = y − ŷ filtered; state = filtered, the model's one-step bias; else 0"),
+    internal("filter_gain", "", "state = filtered: the estimate's gain α on the innovation "
+             "(1 = the measurement itself)"),
 )
 
 
@@ -89,6 +120,8 @@ class NmpcController:
     name = "nmpc"
 
     def __init__(self, model, limits: Limits, config: NmpcConfig = NmpcConfig()):
+        if config.state == "auto":
+            config = replace(config, state="measured" if config.noise_um is None else "filtered")
         self.config = config
         self.limits = limits
         self.state = NarmaxState(model)
@@ -112,9 +145,14 @@ class NmpcController:
         self.U[:] = 0.0
         self.lam = self.config.lam0
         self.u = command
-        self._dist = np.array([1.0 if self.config.state == "model" else 0.0,
-                               self.config.disturbance_pole,
-                               self.state.normalise(measurement), 0.0])
+        c, s = self.config, self.state.s
+        noise = (c.noise_um or 0.0) / s.y_std
+        # S starts at 4σ², a gain of 0.75 clipped to GAIN_MAX: at first the estimate follows
+        # the sensor, until the innovations say how good the model is
+        self._dist = np.array([MODES[c.state], c.disturbance_pole,
+                               self.state.normalise(measurement), 0.0, noise * noise,
+                               4.0 * noise * noise, 1.0 / c.innovation_window, GAIN_MIN,
+                               GAIN_MAX, 1.0])
 
     def step(self, *, reference, measurement: float) -> float:
         st, o = self.state, self.out
@@ -129,7 +167,7 @@ class NmpcController:
                               cholesky_failures=o[3],
                               predicted=self.yhat[0] * s.y_std + s.y_mean,
                               predicted_end=self.yhat[-1] * s.y_std + s.y_mean,
-                              disturbance=self._dist[3] * s.y_std)
+                              disturbance=self._dist[3] * s.y_std, filter_gain=self._dist[9])
         for key, value in zip(self._horizon_keys, self.yhat):
             self.internals[key] = value * s.y_std + s.y_mean
         return u

@@ -368,6 +368,29 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
 
 
 @numba.njit(cache=True)
+def _filter(dist, yn):
+    """The filtered state's update with measurement ``yn``: an α–β filter on the model's
+    one-step prediction, its gains set from the innovations. Returns the estimate ŷ(k−1|k−1).
+
+    The model predicts p = ŷ(k−1|k−2) from the last estimate and the applied command; b = d,
+    the model's one-step bias, is held between samples (a local linear trend around the
+    prediction). With the innovation ν = y − (p + b):  b ← b + β ν,  ŷ = p + b + α ν. The
+    steady-state Kalman filter of that model with white sensor noise of variance σ² has
+    innovation variance S = σ²/(1 − α) (Kalman gain α = P⁻/(P⁻ + σ²)), so α = 1 − σ²/Ŝ with
+    Ŝ the innovations' running mean square; β follows from α by Kalata's relation for the
+    optimal α–β filter, β = 2(2 − α) − 4√(1 − α). Where the model is good (slow motion) the
+    gain falls and the noise is averaged out; where it errs (fast reversals) the gain rises
+    and the estimate follows the sensor."""
+    nu = yn - dist[2] - dist[3]
+    dist[5] += dist[6] * (nu * nu - dist[5])
+    a = 1.0 - dist[4] / dist[5] if dist[5] > 0.0 else dist[8]
+    a = min(dist[8], max(dist[7], a))
+    dist[9] = a
+    dist[3] += (2.0 * (2.0 - a) - 4.0 * np.sqrt(1.0 - a)) * nu
+    return dist[2] + dist[3] + a * nu
+
+
+@numba.njit(cache=True)
 def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, reference, R, U, yhat,
                  out, measurement, u_prev, dist):
     """One NMPC period in one call: take in y(k−1) (creep inversion, as
@@ -375,19 +398,24 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     range and slew limit, shift the plan and the command history. Returns u(k).
     ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step].
 
-    ``dist`` = [mode, α, ŷ(k−1), d]. Mode 0: the predictor starts from the measured state
-    (eq. 12 as printed). Mode 1: from the model's own state, run on the applied commands, with
-    the output disturbance d = y − ŷ (first-order filtered, pole α) added over the horizon —
-    the independent-model form, in which unmodelled fast dynamics (a payload's resonance)
-    reach the plan only through d instead of through every lag of the regressor."""
+    ``dist`` = [mode, α, ŷ(k−1), d, noise variance, S, 1/window, gain min, gain max, gain],
+    normalised. Mode 0: the predictor starts from the measured state (eq. 12 as printed).
+    Mode 1: from the model's own state, run on the applied commands, with the output
+    disturbance d = y − ŷ (first-order filtered, pole α) added over the horizon — the
+    independent-model form, in which unmodelled fast dynamics (a payload's resonance) reach
+    the plan only through d instead of through every lag of the regressor. Mode 2: from a
+    filtered state (`_filter`), so that the sensor noise is not fed back through the lags."""
     y_mean, y_std, den, lo, hi, slew = sf[0], sf[1], sf[2], sf[3], sf[4], sf[5]
     na, nc = hist.size, z.size
     yn = (measurement - y_mean) / y_std
     d = 0.0
-    if dist[0] > 0.0:
+    if dist[0] == 1.0:
         d = dist[1] * dist[3] + (1.0 - dist[1]) * (yn - dist[2])
         dist[3] = d
         yn = dist[2]
+    elif dist[0] == 2.0:
+        yn = _filter(dist, yn)
+        d = dist[3]
     acc = yn
     for q in range(nc):
         acc -= creep[q] * ca[q] * z[q]
