@@ -6,11 +6,13 @@ same step (the Hessian by autograd); the PID step ≤ 2 µs; offline replay with
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
 
 from bench_identification import _records
+from workbench.control import sensor_noise_um
 from workbench.control.base import Limits
 from workbench.control.nmpc import NmpcConfig, NmpcController
 from workbench.control.pid import PidConfig, PidController
@@ -91,7 +93,9 @@ def nmpc_step(hidden: int = 5) -> list[dict]:
     model = _model(hidden)
     plant = make_plant("p753")
     limits = Limits.of(plant.info)
-    ctl = NmpcController(model, limits, NmpcConfig(rho=50.0))
+    # the filtered state, as a trial on p753 runs it
+    config = NmpcConfig(rho=50.0, noise_um=sensor_noise_um(plant.info))
+    ctl = NmpcController(model, limits, config)
     rest = plant.reset(3)
     ctl.reset(measurement=rest.displacement_um, command=rest.command_v)
     t = np.arange(1, 5001) / 1e4
@@ -145,6 +149,7 @@ def _bare_rate(model, config: NmpcConfig) -> float:
     from workbench.plants import make_plant
 
     plant = make_plant("p753")
+    config = replace(config, noise_um=sensor_noise_um(plant.info))  # as the replay runs it
     ctl = NmpcController(model, Limits.of(plant.info), config)
     rest = plant.reset(1)
     ctl.reset(measurement=rest.displacement_um, command=rest.command_v)

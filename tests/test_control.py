@@ -88,10 +88,10 @@ def test_algorithm2_lowers_the_criterion_within_its_iteration_cap(state):
 def _filtered(truth, predicts, sigma, seed=0):
     """Run the filtered state's estimator on ``truth`` seen through white noise ``sigma``; the
     model predicts the next sample as ``predicts(estimate)``. Returns estimates and gains."""
-    from workbench.control.nmpc import GAIN_MAX, GAIN_MIN
+    from workbench.control.nmpc import GAIN_MAX, GAIN_MIN, HANDOVER
     noise = np.random.default_rng(seed).normal(0.0, sigma, truth.size)
     dist = np.array([2.0, 0.0, truth[0], 0.0, sigma ** 2, 4 * sigma ** 2, 1 / 300, GAIN_MIN,
-                     GAIN_MAX, 1.0])
+                     GAIN_MAX, 1.0, *HANDOVER])
     est, gain = np.empty(truth.size), np.empty(truth.size)
     for k in range(truth.size):
         est[k] = K._filter(dist, truth[k] + noise[k])
@@ -116,6 +116,12 @@ def test_the_filtered_state_averages_noise_and_follows_what_the_model_misses():
     est, gain = _filtered(jump, lambda e: e, sigma)
     assert gain[n // 2 - 1] < 0.15 and gain[n // 2:n // 2 + 100].max() == pytest.approx(0.5)
     assert abs(np.mean((est - jump)[-500:])) < 0.2 * sigma and gain[-1] < 0.1
+    # a model wrong by ten times the noise every sample: nothing to average, the measurement
+    walk = np.cumsum(np.random.default_rng(1).normal(0.0, 10 * sigma, n))
+    est, gain = _filtered(walk, lambda e: e, sigma)
+    noise = np.random.default_rng(0).normal(0.0, sigma, n)  # the draws `_filtered` adds
+    assert gain[-1000:].min() == 1.0
+    np.testing.assert_allclose(est[-1000:], (walk + noise)[-1000:], atol=1e-9)
 
 
 def test_pid_anti_windup_recovers_from_saturation():

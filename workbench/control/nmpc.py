@@ -1,7 +1,7 @@
 """NMPC solved by Levenberg–Marquardt (`001_…` §III, eq. 11–13, Algorithm 2).
 
 Each period: take in the measurement, predict N2 samples through the NARMAX model from the
-measured state (eq. 12), minimise J(U) = Σ_{N1..N2} e² + ρ Σ Δu² (eq. 11) over
+state (eq. 12; which state, below), minimise J(U) = Σ_{N1..N2} e² + ρ Σ Δu² (eq. 11) over
 U = [Δu(k) … Δu(k+Nu−1)] with Algorithm 2 (true Hessian, Cholesky check with λ ← 4λ, gain
 ratio updates, at most ``max_iter`` iterations), apply u(k) = u(k−1) + Δu(k). The solution is
 shifted one period to warm-start the next step, and λ carries over.
@@ -23,9 +23,10 @@ prediction, with a bias term, whose gain is set from the innovations and the sen
 ``noise_um`` (`nmpc_kernels._filter` has the equations). It needs the noise level, which the
 simulators declare; ``state = "auto"``, the default, is ``filtered`` when the noise is known
 (the plant declares it, or ``noise_um`` is given) and ``measured`` otherwise. On `p753` it
-tracks 1, 10 and 50 Hz sines to 0.55, 0.63 and 1.29 nm against 0.69, 0.79 and 1.84 nm measured.
-With ``state = "model"`` the predictor runs from the
-model's own state, driven by the commands actually applied, and the filtered output
+tracks 1, 10 and 50 Hz sines to 0.54, 0.62 and 1.35 nm, against 0.69, 0.79 and 1.84 nm from the
+measured state, and hands over to the measurement where the model errs by far more than the
+noise (100 and 200 Hz: 2.7 and 10.4 nm, as measured). With ``state = "model"`` the predictor runs from the model's own state,
+driven by the commands actually applied, and the filtered output
 disturbance d(k) = α d(k−1) + (1 − α)(y(k−1) − ŷ(k−1)) shifts the whole horizon — the
 independent-model (IMC) form of offset-free MPC. Unmodelled fast dynamics then reach the plan
 only through d, low-passed, instead of through every lag of the regressor: on `p753` with the
@@ -54,9 +55,15 @@ from workbench.errors import ConfigError
 STATES = ("auto", "measured", "filtered", "model")
 MODES = {"measured": 0.0, "model": 1.0, "filtered": 2.0}
 # The filtered state's gain α stays within these: below 0.05 the estimate would trust the model
-# over hundreds of samples, above 0.5 Kalata's bias gain (β = 0.17 at α = 0.5) fights the loop
-# (on `p753` at 50 Hz: 1.29 nm with 0.5, 1.81 nm with 0.6, 45 nm with a fixed α = 1, β = 0.2).
+# over hundreds of samples; above, Kalata's bias gain grows fast (β = 0.17 at α = 0.5, 0.31 at
+# 0.7) and starts to fight the loop. On `p753` at 50 Hz a cap of 0.4 / 0.5 / 0.6 / 0.7 gives
+# 1.99 / 1.35 / 1.20 / 1.78 nm (and fixed gains α = 1, β = 0.2 diverge): 0.5 keeps a margin.
 GAIN_MIN, GAIN_MAX = 0.05, 0.5
+# Where the innovations exceed 1/(1 − 0.85) ≈ 7× the noise variance the model's own error
+# dominates, and the estimate hands over to the measurement, fully at 20× (α = 0.95): on `p753`
+# at 100 and 200 Hz the capped filter costs 7 % and 23 % against the measured state; handed
+# over, nothing.
+HANDOVER = (0.85, 0.95)
 
 
 @dataclass(frozen=True)
@@ -152,7 +159,7 @@ class NmpcController:
         self._dist = np.array([MODES[c.state], c.disturbance_pole,
                                self.state.normalise(measurement), 0.0, noise * noise,
                                4.0 * noise * noise, 1.0 / c.innovation_window, GAIN_MIN,
-                               GAIN_MAX, 1.0])
+                               GAIN_MAX, 1.0, *HANDOVER])
 
     def step(self, *, reference, measurement: float) -> float:
         st, o = self.state, self.out

@@ -3,8 +3,9 @@ horizon with its exact first and second derivatives in the decision variables, a
 Algorithm 2.
 
 Decision variables U = [Δu(k) … Δu(k+Nu−1)] (eq. 11); after the control horizon the command
-is held. The predictor (eq. 12) starts from the measured state — creep-free output lags
-``hist`` and creep states ``z``, both normalised — and runs the model's own recursion
+is held. The predictor (eq. 12) starts from a state — creep-free output lags ``hist`` and
+creep states ``z``, both normalised, kept from the measurements, their filtered estimate or the
+model's own run (`control_step`) — and runs the model's own recursion
 (`workbench.models.narmax_kernels.step`, the same function; the tests compare the two) over
 N2 samples. Forward-mode differentiation through that recursion gives dŷ/dU and d²ŷ/dU²,
 hence the true Hessian of eq. 13: H = 2 Σ (∇ŷ ∇ŷᵀ − e ∇²ŷ) + 2ρ I, which need not be
@@ -372,22 +373,28 @@ def _filter(dist, yn):
     """The filtered state's update with measurement ``yn``: an α–β filter on the model's
     one-step prediction, its gains set from the innovations. Returns the estimate ŷ(k−1|k−1).
 
-    The model predicts p = ŷ(k−1|k−2) from the last estimate and the applied command; b = d,
-    the model's one-step bias, is held between samples (a local linear trend around the
-    prediction). With the innovation ν = y − (p + b):  b ← b + β ν,  ŷ = p + b + α ν. The
-    steady-state Kalman filter of that model with white sensor noise of variance σ² has
-    innovation variance S = σ²/(1 − α) (Kalman gain α = P⁻/(P⁻ + σ²)), so α = 1 − σ²/Ŝ with
-    Ŝ the innovations' running mean square; β follows from α by Kalata's relation for the
-    optimal α–β filter, β = 2(2 − α) − 4√(1 − α). Where the model is good (slow motion) the
-    gain falls and the noise is averaged out; where it errs (fast reversals) the gain rises
-    and the estimate follows the sensor."""
+    The model predicts p = ŷ(k−1|k−2) from the last estimate and the applied command; b, the
+    model's one-step bias, is held between samples (a local linear trend around the model's
+    prediction), so the prior is p + b. With the innovation ν = y − (p + b):
+    ŷ = p + b + α ν and b ← b + β ν. The steady-state Kalman filter of that model with white
+    sensor noise of variance σ² has the innovation variance S = σ²/(1 − α) (its gain is
+    α = P⁻/(P⁻ + σ²)), so α = 1 − σ²/Ŝ with Ŝ the innovations' running mean square; β follows
+    from α by Kalata's relation for the optimal α–β filter, β = 2(2 − α) − 4√(1 − α). Where the
+    model predicts well the gain falls and the noise is averaged out; where it errs the gain
+    rises. Where it errs by far more than the noise (α above ``dist[10]``) there is nothing
+    to average, and the estimate hands over to the measurement: α → 1 and b → 0 by
+    ``dist[11]``."""
     nu = yn - dist[2] - dist[3]
     dist[5] += dist[6] * (nu * nu - dist[5])
-    a = 1.0 - dist[4] / dist[5] if dist[5] > 0.0 else dist[8]
-    a = min(dist[8], max(dist[7], a))
+    raw = 1.0 - dist[4] / dist[5] if dist[5] > 0.0 else 1.0
+    a = min(dist[8], max(dist[7], raw))
+    beta = 2.0 * (2.0 - a) - 4.0 * np.sqrt(1.0 - a)
+    w = min(1.0, max(0.0, (raw - dist[10]) / (dist[11] - dist[10])))
+    a += w * (1.0 - a)
     dist[9] = a
-    dist[3] += (2.0 * (2.0 - a) - 4.0 * np.sqrt(1.0 - a)) * nu
-    return dist[2] + dist[3] + a * nu
+    estimate = dist[2] + dist[3] + a * nu
+    dist[3] = (1.0 - w) * dist[3] + (1.0 - w) * beta * nu
+    return estimate
 
 
 @numba.njit(cache=True)
@@ -398,8 +405,8 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     range and slew limit, shift the plan and the command history. Returns u(k).
     ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step].
 
-    ``dist`` = [mode, α, ŷ(k−1), d, noise variance, S, 1/window, gain min, gain max, gain],
-    normalised. Mode 0: the predictor starts from the measured state (eq. 12 as printed).
+    ``dist`` = [mode, α, ŷ(k−1), d, noise variance, S, 1/window, gain min, gain max, gain,
+    hand-over start, hand-over end], normalised. Mode 0: the predictor starts from the measured state (eq. 12 as printed).
     Mode 1: from the model's own state, run on the applied commands, with the output
     disturbance d = y − ŷ (first-order filtered, pole α) added over the horizon — the
     independent-model form, in which unmodelled fast dynamics (a payload's resonance) reach
