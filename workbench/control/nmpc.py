@@ -23,16 +23,18 @@ prediction, with a bias term, whose gain is set from the innovations and the sen
 ``noise_um`` (`nmpc_kernels._filter` has the equations). It needs the noise level, which the
 simulators declare; ``state = "auto"``, the default, is ``filtered`` when the noise is known
 (the plant declares it, or ``noise_um`` is given) and ``measured`` otherwise. On `p753` it
-tracks 1, 10 and 50 Hz sines to 0.54, 0.62 and 1.35 nm, against 0.69, 0.79 and 1.84 nm from the
-measured state, and hands over to the measurement where the model errs by far more than the
-noise (100 and 200 Hz: 2.7 and 10.4 nm, as measured). With ``state = "model"`` the predictor runs from the model's own state,
-driven by the commands actually applied, and the filtered output
-disturbance d(k) = α d(k−1) + (1 − α)(y(k−1) − ŷ(k−1)) shifts the whole horizon — the
-independent-model (IMC) form of offset-free MPC. Unmodelled fast dynamics then reach the plan
-only through d, low-passed, instead of through every lag of the regressor: on `p753` with the
-unloaded model, ``state=model, disturbance_pole=0.9, rho=5`` tracks a 10 Hz sine to 9.2 nm
-with no payload and with 760 g alike (Table V's robustness, and about Table IV's 8.7 nm),
-where the measured state reaches 0.8 nm unloaded but 2.4 µm with 260 g.
+tracks 1, 10 and 50 Hz sines to 0.54, 0.62 and 1.35 nm, against 0.69, 0.79 and 1.84 nm from
+the measured state, and hands over to the measurement where the model errs by far more than
+the noise (100 and 200 Hz: 2.7 and 10.4 nm, as measured).
+
+With ``state = "model"`` the predictor runs from the model's own state, driven by the commands
+actually applied, and the filtered output disturbance d(k) = α d(k−1) + (1 − α)(y(k−1) − ŷ(k−1))
+shifts the whole horizon — the independent-model (IMC) form of offset-free MPC. Unmodelled fast
+dynamics then reach the plan only through d, low-passed, instead of through every lag of the
+regressor: on `p753` with the unloaded model, ``state=model, disturbance_pole=0.9, rho=5``
+tracks a 10 Hz sine to 9.2 nm with no payload and with 760 g alike (Table V's robustness, and
+about Table IV's 8.7 nm), where the measured state reaches 0.8 nm unloaded but 2.4 µm with
+260 g.
 
 Algorithm 2's stopping threshold ε is taken relative to J, since J's scale follows ρ and the
 units: |ΔJ| < 10⁻⁴·J. Iterations past that change nothing measurable (on `p753`: the same RMS
@@ -61,8 +63,8 @@ MODES = {"measured": 0.0, "model": 1.0, "filtered": 2.0}
 GAIN_MIN, GAIN_MAX = 0.05, 0.5
 # Where the innovations exceed 1/(1 − 0.85) ≈ 7× the noise variance the model's own error
 # dominates, and the estimate hands over to the measurement, fully at 20× (α = 0.95): on `p753`
-# at 100 and 200 Hz the capped filter costs 7 % and 23 % against the measured state; handed
-# over, nothing.
+# at 100 and 200 Hz the capped filter cost 7 % and 23 % against the measured state; handed
+# over, under 2 %.
 HANDOVER = (0.85, 0.95)
 
 

@@ -393,7 +393,7 @@ def _filter(dist, yn):
     a += w * (1.0 - a)
     dist[9] = a
     estimate = dist[2] + dist[3] + a * nu
-    dist[3] = (1.0 - w) * dist[3] + (1.0 - w) * beta * nu
+    dist[3] = (1.0 - w) * (dist[3] + beta * nu)
     return estimate
 
 
@@ -406,11 +406,11 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step].
 
     ``dist`` = [mode, α, ŷ(k−1), d, noise variance, S, 1/window, gain min, gain max, gain,
-    hand-over start, hand-over end], normalised. Mode 0: the predictor starts from the measured state (eq. 12 as printed).
-    Mode 1: from the model's own state, run on the applied commands, with the output
-    disturbance d = y − ŷ (first-order filtered, pole α) added over the horizon — the
-    independent-model form, in which unmodelled fast dynamics (a payload's resonance) reach
-    the plan only through d instead of through every lag of the regressor. Mode 2: from a
+    hand-over start, hand-over end], normalised. Mode 0: the predictor starts from the measured
+    state (eq. 12 as printed). Mode 1: from the model's own state, run on the applied commands,
+    with the output disturbance d = y − ŷ (first-order filtered, pole α) added over the horizon
+    — the independent-model form, in which unmodelled fast dynamics (a payload's resonance)
+    reach the plan only through d instead of through every lag of the regressor. Mode 2: from a
     filtered state (`_filter`), so that the sensor noise is not fed back through the lags."""
     y_mean, y_std, den, lo, hi, slew = sf[0], sf[1], sf[2], sf[3], sf[4], sf[5]
     na, nc = hist.size, z.size
