@@ -88,13 +88,12 @@ def test_algorithm2_lowers_the_criterion_within_its_iteration_cap(state):
 def _filtered(truth, predicts, sigma, seed=0):
     """Run the filtered state's estimator on ``truth`` seen through white noise ``sigma``; the
     model predicts the next sample as ``predicts(estimate)``. Returns estimates and gains."""
-    from workbench.control.nmpc import GAIN_MAX, GAIN_MIN, HANDOVER
+    from workbench.control.nmpc_filter import state_vector, update
     noise = np.random.default_rng(seed).normal(0.0, sigma, truth.size)
-    dist = np.array([2.0, 0.0, truth[0], 0.0, sigma ** 2, 4 * sigma ** 2, 1 / 300, GAIN_MIN,
-                     GAIN_MAX, 1.0, *HANDOVER])
+    dist = state_vector(2.0, truth[0], noise=sigma)
     est, gain = np.empty(truth.size), np.empty(truth.size)
     for k in range(truth.size):
-        est[k] = K._filter(dist, truth[k] + noise[k])
+        est[k] = update(dist, truth[k] + noise[k])
         gain[k] = dist[9]
         dist[2] = predicts(est[k])
     return est, gain

@@ -20,7 +20,7 @@ the reference is, copies it onto the stage: on `p753` (0.5 nm RMS noise) the mea
 10 Hz is 0.79 nm, of which 0.70 nm is broadband, against 0.52 nm of noise. ``state = "filtered"``
 starts the predictor from an estimate instead: an α–β filter around the model's own one-step
 prediction, with a bias term, whose gain is set from the innovations and the sensor's noise
-``noise_um`` (`nmpc_kernels._filter` has the equations). It needs the noise level, which the
+``noise_um`` (`nmpc_filter` has the equations). It needs the noise level, which the
 simulators declare; ``state = "auto"``, the default, is ``filtered`` when the noise is known
 (the plant declares it, or ``noise_um`` is given) and ``measured`` otherwise. On `p753` it
 tracks 1, 10 and 50 Hz sines to 0.54, 0.62 and 1.35 nm, against 0.69, 0.79 and 1.84 nm from
@@ -49,6 +49,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from workbench.control.base import Limits, internal
+from workbench.control.nmpc_filter import state_vector
 from workbench.control.nmpc_kernels import control_step, pack
 from workbench.control.predictor import NarmaxState
 from workbench.errors import ConfigError
@@ -56,16 +57,6 @@ from workbench.errors import ConfigError
 
 STATES = ("auto", "measured", "filtered", "model")
 MODES = {"measured": 0.0, "model": 1.0, "filtered": 2.0}
-# The filtered state's gain α stays within these: below 0.05 the estimate would trust the model
-# over hundreds of samples; above, Kalata's bias gain grows fast (β = 0.17 at α = 0.5, 0.31 at
-# 0.7) and starts to fight the loop. On `p753` at 50 Hz a cap of 0.4 / 0.5 / 0.6 / 0.7 gives
-# 1.99 / 1.35 / 1.20 / 1.78 nm (and fixed gains α = 1, β = 0.2 diverge): 0.5 keeps a margin.
-GAIN_MIN, GAIN_MAX = 0.05, 0.5
-# Where the innovations exceed 1/(1 − 0.85) ≈ 7× the noise variance the model's own error
-# dominates, and the estimate hands over to the measurement, fully at 20× (α = 0.95): on `p753`
-# at 100 and 200 Hz the capped filter cost 7 % and 23 % against the measured state; handed
-# over, under 2 %.
-HANDOVER = (0.85, 0.95)
 
 
 @dataclass(frozen=True)
@@ -154,14 +145,11 @@ class NmpcController:
         self.U[:] = 0.0
         self.lam = self.config.lam0
         self.u = command
-        c, s = self.config, self.state.s
-        noise = (c.noise_um or 0.0) / s.y_std
-        # S starts at 4σ², a gain of 0.75 clipped to GAIN_MAX: at first the estimate follows
-        # the sensor, until the innovations say how good the model is
-        self._dist = np.array([MODES[c.state], c.disturbance_pole,
-                               self.state.normalise(measurement), 0.0, noise * noise,
-                               4.0 * noise * noise, 1.0 / c.innovation_window, GAIN_MIN,
-                               GAIN_MAX, 1.0, *HANDOVER])
+        c = self.config
+        self._dist = state_vector(MODES[c.state], self.state.normalise(measurement),
+                                  pole=c.disturbance_pole,
+                                  noise=(c.noise_um or 0.0) / self.state.s.y_std,
+                                  window=c.innovation_window)
 
     def step(self, *, reference, measurement: float) -> float:
         st, o = self.state, self.out

@@ -21,6 +21,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from workbench.control.nmpc_filter import update
+
 PAPER, INCREMENT, HYSTERETIC = 0, 1, 2
 
 
@@ -369,35 +371,6 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
 
 
 @numba.njit(cache=True)
-def _filter(dist, yn):
-    """The filtered state's update with measurement ``yn``: an α–β filter on the model's
-    one-step prediction, its gains set from the innovations. Returns the estimate ŷ(k−1|k−1).
-
-    The model predicts p = ŷ(k−1|k−2) from the last estimate and the applied command; b, the
-    model's one-step bias, is held between samples (a local linear trend around the model's
-    prediction), so the prior is p + b. With the innovation ν = y − (p + b):
-    ŷ = p + b + α ν and b ← b + β ν. The steady-state Kalman filter of that model with white
-    sensor noise of variance σ² has the innovation variance S = σ²/(1 − α) (its gain is
-    α = P⁻/(P⁻ + σ²)), so α = 1 − σ²/Ŝ with Ŝ the innovations' running mean square; β follows
-    from α by Kalata's relation for the optimal α–β filter, β = 2(2 − α) − 4√(1 − α). Where the
-    model predicts well the gain falls and the noise is averaged out; where it errs the gain
-    rises. Where it errs by far more than the noise (α above ``dist[10]``) there is nothing
-    to average, and the estimate hands over to the measurement: α → 1 and b → 0 by
-    ``dist[11]``."""
-    nu = yn - dist[2] - dist[3]
-    dist[5] += dist[6] * (nu * nu - dist[5])
-    raw = 1.0 - dist[4] / dist[5] if dist[5] > 0.0 else 1.0
-    a = min(dist[8], max(dist[7], raw))
-    beta = 2.0 * (2.0 - a) - 4.0 * np.sqrt(1.0 - a)
-    w = min(1.0, max(0.0, (raw - dist[10]) / (dist[11] - dist[10])))
-    a += w * (1.0 - a)
-    dist[9] = a
-    estimate = dist[2] + dist[3] + a * nu
-    dist[3] = (1.0 - w) * (dist[3] + beta * nu)
-    return estimate
-
-
-@numba.njit(cache=True)
 def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, reference, R, U, yhat,
                  out, measurement, u_prev, dist):
     """One NMPC period in one call: take in y(k−1) (creep inversion, as
@@ -405,13 +378,13 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     range and slew limit, shift the plan and the command history. Returns u(k).
     ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step].
 
-    ``dist`` = [mode, α, ŷ(k−1), d, noise variance, S, 1/window, gain min, gain max, gain,
-    hand-over start, hand-over end], normalised. Mode 0: the predictor starts from the measured
-    state (eq. 12 as printed). Mode 1: from the model's own state, run on the applied commands,
-    with the output disturbance d = y − ŷ (first-order filtered, pole α) added over the horizon
-    — the independent-model form, in which unmodelled fast dynamics (a payload's resonance)
-    reach the plan only through d instead of through every lag of the regressor. Mode 2: from a
-    filtered state (`_filter`), so that the sensor noise is not fed back through the lags."""
+    ``dist`` is the state vector `nmpc_filter.state_vector` builds. Mode 0: the predictor starts
+    from the measured state (eq. 12 as printed). Mode 1: from the model's own state, run on the
+    applied commands, with the output disturbance d = y − ŷ (first-order filtered, pole α) added
+    over the horizon — the independent-model form, in which unmodelled fast dynamics (a
+    payload's resonance) reach the plan only through d instead of through every lag of the
+    regressor. Mode 2: from a filtered state (`nmpc_filter.update`), so that the sensor noise is
+    not fed back through the lags."""
     y_mean, y_std, den, lo, hi, slew = sf[0], sf[1], sf[2], sf[3], sf[4], sf[5]
     na, nc = hist.size, z.size
     yn = (measurement - y_mean) / y_std
@@ -421,7 +394,7 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
         dist[3] = d
         yn = dist[2]
     elif dist[0] == 2.0:
-        yn = _filter(dist, yn)
+        yn = update(dist, yn)
         d = dist[3]
     acc = yn
     for q in range(nc):

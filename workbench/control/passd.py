@@ -16,13 +16,13 @@ The end-effector is the tracked output; the stack (PEA) only drags it. Two phase
    tight one: at speed v every control period steps the command by v·Ts, and through the
    amplifier's bandwidth ω_a that jerks the stack at ≈ v·Ts·ω_a²; on `passd` (1 kHz, 1.3 kHz
    amplifier) static friction holds the 20 g end-effector up to ≈ 2.5 m/s², i.e. v ≲ 37 µm/s.
-   The stack tracks it with DL-MPC (eq. 4–6) on a NARMAX model of the stack (``pea_model``) or, without
-   one, a PI from the stack's static gain measured on a twin.
+   The stack tracks it with DL-MPC (eq. 4–6) on a NARMAX model of the stack (``pea_model``)
+   or, without one, a PI from the stack's static gain measured on a twin.
 
 A target that leaves the stack's stroke during the sub-step phase sends the controller back to
 the one-step phase, or, when less than half a stroke remains, slips the stack back to the far
-end of its stroke (the fast edge alone) and resumes sub-stepping. Internals logged: the phase (1, 2), Δ_step, the stack target, the relative
-motion y_ef − y.
+end of its stroke (the fast edge alone) and resumes sub-stepping. Internals logged: the phase
+(1, 2), Δ_step, the stack target, the relative motion y_ef − y.
 """
 
 from __future__ import annotations
