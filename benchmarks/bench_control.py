@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from bench_identification import _records
-from workbench.control import sensor_noise_um
+from workbench.composition.controllers import sensor_noise_um
 from workbench.control.base import Limits
 from workbench.control.nmpc import NmpcConfig, NmpcController
 from workbench.control.pid import PidConfig, PidController
@@ -88,7 +88,7 @@ def _torch_step(model, st, R, U0, rho, max_iter):
 def nmpc_step(hidden: int = 5) -> list[dict]:
     """With the paper's q = 5 hidden neurons (`001_…` §II); the workbench's default model has
     10, which costs about 1.6× per step."""
-    from workbench.plants import make_plant
+    from workbench.composition import make_plant
 
     model = _model(hidden)
     plant = make_plant("p753")
@@ -134,19 +134,21 @@ def nmpc_step(hidden: int = 5) -> list[dict]:
 def _replay_rate(source, model, options: dict, tmp) -> float:
     from pathlib import Path
 
+    from workbench.models import artifacts
     from workbench.replay import run_replay
 
+    folder = artifacts.save(model, Path(tmp) / "model", dataset={"id": "bench", "ranges": {}},
+                            report={}, force=True)
     rates = []
     for i in range(3):
         summary = run_replay(source, controller="nmpc", out=Path(tmp) / f"r{i}.mcap",
-                             model=model, model_path=Path("bench"), options=dict(options),
-                             force=True)
+                             model=folder, options=dict(options), force=True)
         rates.append(summary.samples / summary.elapsed_s)
     return float(np.median(rates))
 
 
 def _bare_rate(model, config: NmpcConfig) -> float:
-    from workbench.plants import make_plant
+    from workbench.composition import make_plant
 
     plant = make_plant("p753")
     config = replace(config, noise_um=sensor_noise_um(plant.info))  # as the replay runs it
@@ -169,22 +171,22 @@ def replay_throughput() -> list[dict]:
     import tempfile
     from pathlib import Path
 
+    from workbench.composition.plants import PlantSpec
+    from workbench.composition.request import TrialRequest
     from workbench.references import ReferenceSpec
-    from workbench.trials import TrialConfig, run_trial
+    from workbench.trials import run_trial
 
     spec = ReferenceSpec.parse("sine", {"frequency_hz": 10.0, "amplitude_v": 4.0,
                                         "offset_v": 4.0})  # the excitation fields, in µm
     results = []
     with tempfile.TemporaryDirectory(dir=Path.cwd()) as tmp:
         source = Path(tmp) / "pid.mcap"
-        run_trial(TrialConfig(plant="p753", out=source, duration_s=1.0, reference=spec,
-                              controller="pid", rate_hz=1e4, seed=1),
-                  lambda plant, ref: PidController(PidConfig(kp=1.0, ki=1e4),
-                                                   Limits.of(plant.info), 1e4))
+        run_trial(TrialRequest(plant=PlantSpec("p753", {}, 1e4), controller="pid", out=source,
+                               reference=spec, duration_s=1.0, seed=1,
+                               options={"kp": 1.0, "ki": 1e4}))
         for what, hidden, rho in (("paper: q = 5, rho = 50", 5, 50.0),
                                   ("default: 10 neurons", 10, None)):
             model = _model(hidden)
-            model.artifact = {"dataset": {"id": "bench", "ranges": {}}}
             options = {} if rho is None else {"rho": rho}
             replay = _replay_rate(source, model, options, tmp)
             bare = _bare_rate(model, NmpcConfig(**options))

@@ -11,8 +11,9 @@ import torch
 
 from workbench.excitation import Range, make_excitation, prepare
 from workbench.models.gru import GruConfig
-from workbench.models.narmax import NarmaxConfig, TorchNarmax
-from workbench.plants import make_plant
+from workbench.models.narmax import NarmaxConfig
+from workbench.training.torch_models import TorchNarmax
+from workbench.composition import make_plant
 from workbench.training.gru_fit import GruFitConfig, fit_gru
 from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 from workbench.training.records import Records

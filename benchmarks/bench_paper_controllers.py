@@ -21,9 +21,10 @@ from workbench.control.base import Limits
 from workbench.control.iftsmc import IftsmcConfig, IftsmcController
 from workbench.control.multistep import MultistepConfig, MultistepNmpc
 from workbench.excitation import Range, make_excitation, prepare
-from workbench.models.gru import GruConfig, GruModel, GruScales, TorchGru
+from workbench.models.gru import GruConfig, GruModel, GruScales
+from workbench.training.torch_models import TorchGru, gru_from_torch, gru_to_torch
 from workbench.models.lagged import multistep_config
-from workbench.plants import make_plant
+from workbench.composition import make_plant
 from workbench.training.adam import AdamConfig
 from workbench.training.lagged_fit import LaggedFitConfig, fit_lagged
 from workbench.training.records import Records
@@ -109,7 +110,7 @@ def _gru_model(hidden: int = 32) -> GruModel:
     torch.manual_seed(0)
     net = TorchGru(hidden)
     scales = GruScales(x_mean=19.0, x_std=10.0, dx_std=0.01, y_mean=70.0, y_std=40.0)
-    model = GruModel.from_torch(GruConfig(hidden=hidden, inverse=True), scales, 10_000.0,
+    model = gru_from_torch(GruConfig(hidden=hidden, inverse=True), scales, 10_000.0,
                                 net.double())
     model.second_order = {"m_over_d": 0.0, "b_over_d": 0.08, "k_over_d": 3.9}
     return model
@@ -125,7 +126,7 @@ def iftsmc_step() -> list[dict]:
     us = _loop(plant, ctl, ref)
     p50, p99 = float(np.percentile(us, 50)), float(np.percentile(us, 99))
     torch.set_num_threads(1)
-    net = model.to_torch()
+    net = gru_to_torch(model)
     h = torch.zeros(1, 1, 32, dtype=torch.float64)
     x = torch.zeros(1, 10, 3, dtype=torch.float64)
     with torch.no_grad():

@@ -9,7 +9,7 @@ import time
 
 import serial
 
-from workbench.plants import make_plant
+from workbench.composition import make_plant
 from workbench.rigs.emulator import Device, PtyServer
 from workbench.rigs.gcs import GcsClient
 

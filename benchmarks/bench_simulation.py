@@ -16,7 +16,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).parent))
 from baselines import ReferencePEA, ode_rhs  # noqa: E402
 
-from workbench.plants import make_plant  # noqa: E402
+from workbench.composition import make_plant  # noqa: E402
 from workbench.plants.presets import P753  # noqa: E402
 
 GRID = {"sim_rate_hz": 20_000.0}

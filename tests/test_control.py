@@ -7,17 +7,19 @@ import numpy as np
 import pytest
 from conftest import run_cli
 
+from workbench.composition import make_plant
 from workbench.control import nmpc_kernels as K
 from workbench.control.base import Limits
 from workbench.control.pid import PidConfig, PidController
-from workbench.control.predictor import NarmaxState
-from workbench.control.tuning import autotune_pid
 from workbench.logs import read_log
+from workbench.loop import closed_loop
 from workbench.models import narmax_kernels as NK
+from workbench.models import narmax_runtime as R
 from workbench.models.features import Scales
 from workbench.models.narmax import NarmaxConfig, NarmaxModel, initial_theta
-from workbench.plants import make_plant
-from workbench.trials import closed_loop, settling
+from workbench.models.narmax_runtime import NarmaxState
+from workbench.trials import settling
+from workbench.tuning.pid import autotune_pid
 
 
 @pytest.fixture(params=["hysteretic", "paper"])
@@ -42,8 +44,8 @@ def state(request):
 def _predict(st, U, want):
     n2, nu = 7, U.size
     y, dY, d2 = np.zeros(n2), np.zeros((n2, nu)), np.zeros((n2, nu, nu))
-    K.predict(*st.args(), st.hist, st.z, st.upast, U, n2, want, y, dY, d2,
-              K.workspace(st.na, st.ca.size, st.D, nu, n2, st.upast.size))
+    R.predict(*st.args(), st.hist, st.z, st.upast, U, n2, want, y, dY, d2,
+              R.workspace(st.na, st.ca.size, st.D, nu, n2, st.upast.size))
     return y, dY, d2
 
 
@@ -54,10 +56,15 @@ def test_nmpc_predictor_is_the_model_and_its_derivatives_are_exact(state):
     H, D, na, A, skip, eq, static, osc, ca = m.kernel_args()
     u = np.concatenate([st.upast[::-1], st.upast[0] + np.cumsum(np.r_[U, np.zeros(2)])])
     X = m.lags.exogenous(u, m.scales)[st.upast.size:]
-    hist, z = st.hist.copy(), st.z.copy()
-    scratch = (np.empty(D), np.empty(D), np.empty(H), np.empty(H))
-    ref = [NK.step(m.theta, H, D, na, A, skip, eq, static, osc, ca, X[j], hist, z, *scratch)
-           for j in range(7)]
+    # the same free run by the fitting kernel, from the same state: na initial samples whose
+    # creep-free values are the lags (newest last) and whose creep states are the current ones
+    Z0 = np.tile(st.z, (na + 7, 1))
+    Y0 = np.zeros(na + 7)
+    Y0[:na] = st.hist[::-1] + Z0[:na] @ m.creep_gains
+    Xs = np.vstack([np.zeros((na, X.shape[1])), X[:7]])
+    ref = np.empty(7)
+    NK.simulate(m.theta, H, D, na, A, skip, eq, static, osc, ca, Xs, Y0, Z0,
+                np.zeros(1, np.int64), na + 7, False, ref, np.empty((1, 1)))
     np.testing.assert_allclose(y, ref, rtol=0, atol=1e-12)  # eq. 12 is the model's recursion
     eps = 1e-6
     E = np.eye(U.size) * eps
@@ -88,14 +95,15 @@ def test_algorithm2_lowers_the_criterion_within_its_iteration_cap(state):
 def _filtered(truth, predicts, sigma, seed=0):
     """Run the filtered state's estimator on ``truth`` seen through white noise ``sigma``; the
     model predicts the next sample as ``predicts(estimate)``. Returns estimates and gains."""
+    from workbench.control import nmpc_filter as F
     from workbench.control.nmpc_filter import state_vector, update
     noise = np.random.default_rng(seed).normal(0.0, sigma, truth.size)
     dist = state_vector(2.0, truth[0], noise=sigma)
     est, gain = np.empty(truth.size), np.empty(truth.size)
     for k in range(truth.size):
         est[k] = update(dist, truth[k] + noise[k])
-        gain[k] = dist[9]
-        dist[2] = predicts(est[k])
+        gain[k] = dist[F.ALPHA]
+        dist[F.PREDICTED] = predicts(est[k])
     return est, gain
 
 

@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from baselines import ReferencePEA, ode_rhs  # noqa: E402
 
-from workbench.plants import make_plant  # noqa: E402
+from workbench.composition import make_plant  # noqa: E402
 from workbench.plants.presets import P753  # noqa: E402
 
 QUIET = {"noise_nm_rms": 0.0, "lsb_nm": 0.0}

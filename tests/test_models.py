@@ -11,8 +11,9 @@ from workbench.models import artifacts
 from workbench.models import narmax_kernels as NK
 from workbench.models.arx import ArxConfig, ArxModel
 from workbench.models.features import Scales
-from workbench.models.gru import GruConfig, GruModel, GruScales, TorchGru, features
-from workbench.models.narmax import NarmaxConfig, NarmaxModel, TorchNarmax, initial_theta
+from workbench.models.gru import GruConfig, GruModel, GruScales, features
+from workbench.models.narmax import NarmaxConfig, NarmaxModel, initial_theta
+from workbench.training.torch_models import TorchGru, TorchNarmax, gru_from_torch
 from workbench.training.adam import AdamConfig, train_adam
 from workbench.training.lm import levenberg_marquardt
 
@@ -81,7 +82,7 @@ def test_gru_fast_path_reproduces_torch():
     net = TorchGru(8).double()
     u, y = _signals(500)
     scales = GruScales.fit(u, y)
-    model = GruModel.from_torch(GruConfig(hidden=8), scales, 1e4, net)
+    model = gru_from_torch(GruConfig(hidden=8), scales, 1e4, net)
     with torch.no_grad():
         ref = net(torch.as_tensor(features(u, scales))[None])[0].numpy()
     ref = ref * scales.y_std + scales.y_mean
@@ -139,10 +140,70 @@ def test_artifact_round_trip_and_a_crafted_pickle_is_refused(tmp_path):
         def __reduce__(self):
             return (print, ("pwned",))
 
-    with open(tmp_path / "m" / "weights.pt", "wb") as f:
+    with open(tmp_path / "m" / "weights.npz", "wb") as f:  # a pickle where the weights were
         pickle.dump({"theta": Exploit()}, f, protocol=2)
-    with pytest.raises(LogFormatError, match="refused"):
+    with pytest.raises(LogFormatError, match="SHA-256 differs"):
         artifacts.load(tmp_path / "m")
-    torch.save({"theta": torch.zeros(3), "extra": [1, 2]}, tmp_path / "a" / "weights.pt")
-    with pytest.raises(LogFormatError):
+    torch.save({"theta": torch.zeros(3)}, tmp_path / "a" / "weights.pt")  # a stray weight file
+    with pytest.raises(LogFormatError, match="does not list"):
         artifacts.load(tmp_path / "a")
+
+
+def _recrafted(folder, **arrays):
+    """``folder``'s model with ``arrays`` swapped in and model.json re-hashed to match, as a
+    careful attacker (or a broken exporter) would leave it."""
+    import json
+
+    from workbench.models.integrity import listing
+
+    doc = json.loads((folder / "model.json").read_text())
+    with np.load(folder / "weights.npz") as npz:
+        weights = {k: npz[k] for k in npz.files}
+    weights.update(arrays)
+    np.savez(folder / "weights.npz", **weights)
+    doc["files"] = listing(folder, ["weights.npz", "report.json"])
+    doc["arrays"] = {k: {"shape": list(v.shape), "dtype": "float64"} for k, v in weights.items()}
+    (folder / "model.json").write_text(json.dumps(doc))
+    return doc
+
+
+def test_a_crafted_model_folder_is_refused_before_any_kernel_runs(tmp_path):
+    """A one-element theta (a kernel would read out of bounds), a flipped exponent bit, a
+    changed model.json: each refused with what differs; a whole folder still loads."""
+    import json
+    import shutil
+
+    model, u, y = _narmax()
+    good = artifacts.save(model, tmp_path / "good", dataset={"id": "x@v1"}, report={})
+    for name, change, message in [
+            ("short", lambda f: _recrafted(f, theta=np.zeros(1)), "its config needs"),
+            ("nan", lambda f: _recrafted(f, theta=np.full(model.theta.size, np.nan)),
+             "non-finite"),
+            ("flip", lambda f: (f / "weights.npz").write_bytes(
+                _flip((f / "weights.npz").read_bytes())), "SHA-256 differs"),
+            ("extra", lambda f: _edit(f, lambda d: d.update(surprise=1) or
+                                      d["config"].update(bogus=1)), "not a valid narmax"),
+            ("missing", lambda f: _edit(f, lambda d: d.pop("scales")), "missing key"),
+            ("gone", lambda f: (f / "report.json").unlink(), "missing")]:
+        folder = tmp_path / name
+        shutil.copytree(good, folder)
+        change(folder)
+        with pytest.raises(LogFormatError, match=message):
+            artifacts.load(folder)
+    assert np.array_equal(artifacts.load(good).theta, model.theta)
+    assert json.loads((good / "model.json").read_text())["format"] == artifacts.FORMAT
+
+
+def _flip(data: bytes) -> bytes:
+    """Flip one bit in the last float of an uncompressed .npz (an exponent bit, likely)."""
+    b = bytearray(data)
+    b[len(b) // 2] ^= 0x40
+    return bytes(b)
+
+
+def _edit(folder, change):
+    import json
+
+    doc = json.loads((folder / "model.json").read_text())
+    change(doc)
+    (folder / "model.json").write_text(json.dumps(doc))

@@ -7,7 +7,8 @@ import pytest
 from conftest import doc_blocks
 
 from workbench.errors import ConfigError, ProtocolError, UnknownPlantError
-from workbench.plants import PRESETS, check_conformance, make_plant
+from workbench.composition import make_plant
+from workbench.plants import PRESETS, check_conformance
 
 
 @pytest.fixture

@@ -5,7 +5,8 @@ import pytest
 
 from workbench.excitation import Range, make_excitation, prepare
 from workbench.metrics import hysteresis_loop as loop_width
-from workbench.plants import PRESETS, make_plant
+from workbench.composition import make_plant
+from workbench.plants import PRESETS
 
 TARGETS = {  # preset: (travel of a 1 Hz full-range sine [um], loop width [fraction])
     "p753": (15.0, 0.12), "pk4fyc2": (38.5, 0.14), "selfsensing250": (12.0, 0.12),

@@ -15,7 +15,7 @@ from conftest import ROOT, run_cli
 
 from workbench.errors import DeviceLost, GarbledAnswer, GcsError, LinkTimeout
 from workbench.logs import read_log
-from workbench.plants import make_plant
+from workbench.composition import make_plant
 from workbench.rigs.emulator import Device, PtyServer
 from workbench.rigs.gcs import GcsClient
 from workbench.rigs.plant import default_rate

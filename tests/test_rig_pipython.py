@@ -8,7 +8,7 @@ import pytest
 
 pipython = pytest.importorskip("pipython")
 
-from workbench.plants import make_plant  # noqa: E402
+from workbench.composition import make_plant  # noqa: E402
 from workbench.rigs.emulator import Device, PtyServer  # noqa: E402
 
 

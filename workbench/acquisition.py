@@ -24,15 +24,15 @@ import numpy as np
 
 from workbench.errors import ConfigError
 from workbench.excitation import Excitation, Range, prepare, samples_for
+from workbench.composition.plants import PlantSpec, build_plant
 from workbench.logs import SessionWriter, prepare_output
+from workbench.loop import block_samples, phase_spans, raised_cosine
 from workbench.pacing import LoopTimer
-from workbench.plants import Block, make_plant
+from workbench.plants import Block
 from workbench.plants.protocol import block_from_samples
 from workbench.provenance import stamp
 from workbench.signals import COMMAND, DISPLACEMENT, SAMPLE_TOPIC
 
-BLOCK_S = 0.1  # simulated time per block (and per log message)
-REALTIME_BLOCK_S = 0.01  # finer blocks when paced against the wall clock
 RAMP_S = 0.1  # settling ramp: smooth for the stage (ms dynamics), short for a model to follow
 
 
@@ -96,8 +96,8 @@ def acquire(config: AcquisitionConfig, *,
     (progress bars, live views)."""
     if not (math.isfinite(config.settle_s) and config.settle_s >= 0):
         raise ConfigError(f"--settle must be ≥ 0 s, got {config.settle_s}")
-    plant = make_plant(config.plant, args=config.plant_args,
-                       rate_hz=None if config.device_paced else config.rate_hz)
+    plant = build_plant(PlantSpec(config.plant, dict(config.plant_args),
+                                  None if config.device_paced else config.rate_hz))
     try:
         if config.device_paced:
             return _device_paced(config, plant, on_block)
@@ -149,7 +149,7 @@ def _device_paced(config: AcquisitionConfig, plant, on_block) -> AcquisitionSumm
     with SessionWriter(config.out, session=session, force=config.force,
                        streams={SAMPLE_TOPIC: info.all_channels()}) as log:
         log.write(SAMPLE_TOPIC, block_from_samples([rest], info))
-        step = max(1, round(BLOCK_S * info.rate_hz))
+        step = block_samples(info.rate_hz, paced=False)
         n = block["t_ns"].size
         for i in range(0, n, step):
             part = {k: v[i:i + step] for k, v in block.items()}
@@ -174,7 +174,7 @@ def _run(config, plant, excitation, total, log, on_block) -> AcquisitionSummary:
     """Log the rest state, the settling ramp and hold, then the excitation."""
     info = plant.info
     paced = config.realtime or not info.simulated  # a rig runs in real time anyway
-    block_n = max(1, round((REALTIME_BLOCK_S if paced else BLOCK_S) * info.rate_hz))
+    block_n = block_samples(info.rate_hz, paced=paced)
     source = excitation.source(rate_hz=info.rate_hz, duration_s=config.duration_s,
                                seed=config.seed)
     stats = _Stats(Range(info.command_min_v, info.command_max_v))
@@ -220,19 +220,9 @@ def _settle(info, first_v: float, settle_s: float, block_n: int) -> list[np.ndar
     """Commands that bring the plant from rest to the first excitation value (raised-cosine
     ramp over up to RAMP_S) and hold it, so creep and transients settle before the excitation."""
     total = round(settle_s * info.rate_hz)
-    ramp_n = min(round(RAMP_S * info.rate_hz), total // 2)
-    ramp = info.rest_v + (first_v - info.rest_v) * (1 - np.cos(np.pi * np.arange(1, ramp_n + 1)
-                                                              / max(ramp_n, 1))) / 2
-    commands = np.concatenate([ramp, np.full(total - ramp_n, first_v)])
+    commands = raised_cosine(info.rest_v, first_v, total, min(round(RAMP_S * info.rate_hz),
+                                                              total // 2))
     return [commands[i:i + block_n] for i in range(0, total, block_n)]
-
-
-def _phases(info, settle_s: float, total: int) -> dict[str, list[int]]:
-    """First and last t_ns of each phase of the log."""
-    n_settle = round(settle_s * info.rate_hz)
-    p = info.period_ns
-    return {"rest": [0, 0], "settle": [p, n_settle * p] if n_settle else [],
-            "excitation": [(n_settle + 1) * p, (n_settle + total) * p]}
 
 
 def _resolved(config: AcquisitionConfig, excitation: Excitation) -> dict:
@@ -256,7 +246,8 @@ def _session(config: AcquisitionConfig, info, excitation: Excitation, total: int
         "samples_planned": total,
         "realtime": config.realtime,
         "settle_s": config.settle_s,
-        "phases_ns": _phases(info, config.settle_s, total),
+        "phases_ns": phase_spans(info.period_ns, round(config.settle_s * info.rate_hz), total,
+                                 "excitation"),
         "units": {c.name: c.unit for c in info.all_channels()},
         **stamp(),
     }

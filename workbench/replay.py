@@ -1,27 +1,32 @@
 """Offline replay: a logged trial's reference (and, for simulators, its seed) through another
 controller, against a simulator or against an identified model as digital twin.
 
-The replay is a trial like any other — same loop, same log format, same metrics — whose
-session also says which log it replays. Against ``model:models/NAME`` the twin starts from the
-logged trial's rest sample and is limited to the logged plant's command range.
+The replay is a trial like any other — same composition root, loop, log format and metrics —
+whose session also says which log it replays. Against ``model:models/NAME`` the twin starts
+from the logged trial's rest sample and is limited to the logged plant's command range.
+
+A log is data, never a loader instruction: the plant a log names is rebuilt only when it is a
+simulator preset or a model twin. A log recorded on a plugin (``py:``, which would import code)
+or on a real device (``gcs:``, which would drive a port) needs the plant given explicitly.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from workbench.composition.plants import PlantSpec
+from workbench.composition.request import Replayed, TrialRequest
 from workbench.errors import ConfigError, LogFormatError
 from workbench.logs import read_log
-from workbench.trials import TrialConfig, TrialSummary, run_trial
-from workbench.twin import PREFIX, ModelPlant
+from workbench.trials import TrialSummary, run_trial
 
 
 def logged_reference(log) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
-    """(settling, tracking) references of a trial log and its rest (command, displacement)."""
+    """(settling, tracking) references [um] of a trial log and its rest (command [V],
+    displacement [um])."""
     session = log.session
     if session.get("kind") != "trial":
         raise LogFormatError(f"{log.path} is a {session.get('kind', 'unknown')} log; replay "
@@ -43,57 +48,41 @@ def logged_reference(log) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
     return ref[s_sel], track, rest
 
 
-def run_replay(log_path: Path, *, controller: str, out: Path, plant: str | None = None,
-               plant_args: dict | None = None, model=None, model_path: Path | None = None,
-               options: dict | None = None, force: bool = False,
-               resolve: Callable[[Path], Path] = lambda p: p,
-               on_progress: Callable | None = None) -> TrialSummary:
-    from workbench.control import make_controller
-    from workbench.models.artifacts import load
-    from workbench.plants import make_plant
-
+def replay_request(log_path: Path, *, controller: str, out: Path, plant: str | None = None,
+                   plant_args: dict | None = None, model: Path | None = None,
+                   options: dict | None = None, force: bool = False) -> TrialRequest:
+    """The `TrialRequest` that replays ``log_path`` through ``controller``: the logged plant
+    (with its arguments and seed) unless ``plant`` names another."""
     log = read_log(log_path)
     settle, track, rest = logged_reference(log)
     session = log.session
+    logged = session["plant"]
     rate = float(session["rate_hz"])
-    spec = plant or session["plant"]["spec"]
-    if spec.startswith(PREFIX):
-        twin_model = load(resolve(Path(spec[len(PREFIX):])))
-        lo, hi = session["plant"]["command_range_v"]
+    spec = PlantSpec(plant or logged["spec"], {}, rate)
+    if plant is None and (spec.runs_code or spec.live):
+        raise ConfigError(f"{log_path} was recorded on {logged['spec']!r}; a log never decides to "
+                          f"{'import code' if spec.runs_code else 'drive a device'}: pass --plant "
+                          "(that plugin or port, if you trust it; or a preset or model:models/NAME)")
+    args = plant_args if plant_args is not None else (
+        logged.get("args", {}) if plant is None else {})
+    spec = PlantSpec(spec.spec, dict(args), rate)
+    replayed = Replayed(settle=settle, track=track, rest=rest,
+                        command_range=tuple(logged["command_range_v"]),
+                        reference=session.get("reference"),
+                        of={"path": str(log_path), "plant": logged["spec"],
+                            "controller": session.get("controller", {}).get("controller")})
+    return TrialRequest(plant=spec, controller=controller, out=out, model=model,
+                        options=dict(options or {}), seed=session.get("seed"), force=force,
+                        duration_s=track.size / rate, settle_s=settle.size / rate,
+                        replayed=replayed)
 
-        def factory():
-            return ModelPlant(twin_model, name=spec, rest=rest, command_range=(lo, hi))
-    else:
-        args = plant_args if plant_args is not None else (
-            session["plant"].get("args", {}) if plant is None else {})
 
-        def factory():
-            return make_plant(spec, args=args, rate_hz=rate)
-    probe = factory()
-    if not math.isclose(probe.info.rate_hz, rate, rel_tol=1e-9):
-        raise ConfigError(f"{spec} runs at {probe.info.rate_hz:g} Hz but {log_path} was logged "
-                          f"at {rate:g} Hz; a replay keeps the logged rate")
-    seed = session.get("seed")
-    config = TrialConfig(plant=spec, out=out, duration_s=track.size / rate,
-                         reference=session.get("reference"), controller=controller,
-                         rate_hz=rate, plant_args=plant_args or {}, seed=seed,
-                         settle_s=settle.size / rate, force=force)
-    setup: dict = {}
-
-    def build(plant_obj, ref):
-        ctl, record = make_controller(controller, plant=plant_obj, reference=ref,
-                                      settle_n=settle.size, model=model, options=options,
-                                      twin=factory, tune_seed=None if seed is None else seed + 1)
-        setup.update(record)
-        return ctl
-
-    extra = {"replay_of": {"path": str(log_path), "controller":
-                           session.get("controller", {}).get("controller"),
-                           "plant": session["plant"]["spec"]},
-             "model": None if model is None else {"path": str(model_path),
-                                                  "family": model.family,
-                                                  "dataset": model.artifact["dataset"]["id"]}}
-    summary = run_trial(config, build, plant_factory=factory, replayed=(settle, track),
-                        on_progress=on_progress, session_extra={**extra, "setup": setup})
-    summary.controller = {**summary.controller, "tuning": setup.get("tuning")}
-    return summary
+def run_replay(log_path: Path, *, controller: str, out: Path, plant: str | None = None,
+               plant_args: dict | None = None, model: Path | None = None,
+               options: dict | None = None, force: bool = False,
+               resolve: Callable[[str], Path] = Path,
+               on_progress: Callable | None = None) -> TrialSummary:
+    """The ``workbench replay`` stage (see `replay_request`)."""
+    request = replay_request(log_path, controller=controller, out=out, plant=plant,
+                             plant_args=plant_args, model=model, options=options, force=force)
+    return run_trial(request, resolve=resolve, on_progress=on_progress)

@@ -15,14 +15,15 @@ from workbench import __version__
 from workbench.cli import (acquire, compare, datasets, evaluate, imports, logs, metrics, plants,
                            replay, rig, run, train, trial, view)
 from workbench.cli.common import workspace_parent
+from workbench.cli.verbs import VerbParser
 from workbench.errors import WorkbenchError
 
 VERBS = (acquire, imports, datasets, train, evaluate, trial, replay, compare, metrics, view, logs,
          plants, rig, run)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_parser() -> VerbParser:
+    parser = VerbParser(
         prog="workbench",
         description="Identify and control piezoelectric actuators: excite a rig or simulator, "
                     "log to MCAP, version datasets, train models, run controllers.",
@@ -46,7 +47,9 @@ def _warn(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.parser, args.execute = parser, main  # `run` drives the other verbs through these
     signal.signal(signal.SIGTERM, _terminate)
     warnings.showwarning = _warn
     try:

@@ -75,6 +75,7 @@ def add(sub, parents) -> None:
     g.add_argument("--hold", type=positive_float, metavar="S")
     g.add_argument("--max-hold", type=positive_float, metavar="S")
     g.add_argument("--components", type=int, metavar="N")
+    p.declare(writes=("out",))
     p.set_defaults(run=run)
 
 

@@ -13,7 +13,9 @@ from tqdm import tqdm
 
 def workspace_parent() -> argparse.ArgumentParser:
     """``--workspace DIR`` for every verb: where runs/, datasets/ and models/ live."""
-    parent = argparse.ArgumentParser(add_help=False)
+    from workbench.cli.verbs import VerbParser
+
+    parent = VerbParser(add_help=False)
     parent.add_argument("--workspace", metavar="DIR",
                         help="workspace holding runs/, datasets/, models/ (default: "
                              "$WORKBENCH_HOME, else the current directory); relative paths "
@@ -68,6 +70,15 @@ def add_plant_options(parser: argparse.ArgumentParser) -> None:
                              "repeatable")
     parser.add_argument("--rate", type=positive_float, metavar="HZ",
                         help="control rate; the plant's default when omitted")
+
+
+def plant_spec(args):
+    """The `PlantSpec` of ``--plant``, ``--plant-arg`` and ``--rate``."""
+    from workbench.composition.plants import PlantSpec
+    from workbench.config import parse_assignments
+
+    return PlantSpec(args.plant, parse_assignments(args.plant_arg, option="--plant-arg"),
+                     args.rate)
 
 
 def progress(total: int, desc: str, unit: str = "sample") -> tqdm:

@@ -11,9 +11,11 @@ from __future__ import annotations
 import secrets
 from pathlib import Path
 
-from workbench.cli.common import add_plant_options, positive_float, print_json, seed, workspace
+from workbench.cli.common import (add_plant_options, plant_spec, positive_float, print_json, seed,
+                                  workspace)
 from workbench.cli.trial import model_paths
 from workbench.config import parse_assignments
+from workbench.control.base import MODEL_OPTIONS
 from workbench.errors import ConfigError
 
 
@@ -41,28 +43,19 @@ def add(sub, parents) -> None:
                         "final_error (default: %(default)s; the first gives the ratios)")
     p.add_argument("--force", action="store_true", help="replace existing trial logs")
     p.add_argument("--json", action="store_true")
+    p.declare(reads=("model",), writes=("out-dir", "markdown"), 
+              set_models=("model", *MODEL_OPTIONS))
     p.set_defaults(run=run)
 
 
-def parse_references(items: list[str]) -> list[tuple[str, float]]:
-    rows = []
-    for item in items:
-        kind, sep, freqs = item.partition(":")
-        if not sep or not freqs:
-            raise ConfigError(f"--references {item!r}: expected KIND:F1,F2,… e.g. sine:1,10,50")
-        try:
-            rows += [(kind, float(f)) for f in freqs.split(",")]
-        except ValueError as exc:
-            raise ConfigError(f"--references {item!r}: frequencies must be numbers") from exc
-    return rows
-
-
 def run(args) -> int:
-    from workbench.references import ReferenceSpec
-    from workbench.trials import run_controlled_trial
+    from workbench.compare import METRICS, CompareRequest, markdown, parse_references, \
+        run_compare
 
     ws = workspace(args)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not controllers:
+        raise ConfigError(f"--controllers {args.controllers!r} names no controller")
     options: dict[str, dict] = {c: {} for c in controllers}
     for key, value in parse_assignments(args.set, option="--set").items():
         ctl, dot, name = key.partition(".")
@@ -71,67 +64,31 @@ def run(args) -> int:
                               f"e.g. {controllers[0]}.{key}")
         options[ctl][name] = value
     models = {c: options[c].pop("model", args.model) for c in controllers}  # CTL.model=…
-    options = {c: model_paths(o, ws) for c, o in options.items()}
-    rows = parse_references(args.references)
     metrics = [m.strip() for m in args.metrics.split(",") if m.strip()]
     unknown = [m for m in metrics if m not in METRICS]
     if unknown or not metrics:
         raise ConfigError(f"--metrics {args.metrics!r}: choose from {', '.join(METRICS)}")
-    trial_seed = args.seed if args.seed is not None else secrets.randbelow(2**31)
-    out_dir = ws.output(args.out_dir)
-    results = []
-    for kind, f in rows:
-        spec = ReferenceSpec.parse(kind, {"frequency_hz": f, "amplitude_v": args.amplitude,
-                                          "offset_v": args.offset})
-        row = {"reference": kind, "frequency_hz": f, "controllers": {}}
-        for ctl in controllers:
-            out = out_dir / f"{ctl}_{kind}{f:g}.mcap"
-            s = run_controlled_trial(
-                plant=args.plant, plant_args=parse_assignments(args.plant_arg,
-                                                              option="--plant-arg"),
-                rate_hz=args.rate, controller=ctl,
-                model=ws.input(models[ctl]) if models[ctl] else None, options=options[ctl],
-                reference=spec, duration_s=args.duration, settle_s=args.settle,
-                seed=trial_seed, out=out, force=args.force)
-            row["controllers"][ctl] = {**{k: s.metrics[k] for k in METRICS},
-                                       "status": s.status, "log": str(out)}
-            print(f"  {kind} {f:g} Hz  {ctl:<8} RMS {s.metrics['rmse']:.4g} um  "
-                  f"[{s.status}]", flush=True)
-        results.append(row)
+    request = CompareRequest(
+        plant=plant_spec(args), controllers=tuple(controllers),
+        rows=tuple(parse_references(args.references)), out_dir=ws.output(args.out_dir),
+        models={c: ws.input(m) if m else None for c, m in models.items()},
+        options={c: model_paths(o, ws) for c, o in options.items()},
+        amplitude_um=args.amplitude, offset_um=args.offset, duration_s=args.duration,
+        settle_s=args.settle, force=args.force,
+        seed=args.seed if args.seed is not None else secrets.randbelow(2**31))
+
+    def printed(kind, f, ctl, s):
+        print(f"  {kind} {f:g} Hz  {ctl:<8} RMS {s.metrics['rmse']:.4g} um  [{s.status}]",
+              flush=True)
+
+    results = run_compare(request, resolve=ws.input, on_cell=printed)
     table = markdown(results, controllers, metrics)
     if args.markdown:
         path = ws.output(args.markdown)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(table)
     if args.json:
-        print_json({"plant": args.plant, "seed": trial_seed, "rows": results})
+        print_json({"plant": args.plant, "seed": request.seed, "rows": results})
     else:
         print(table)
     return 0
-
-
-METRICS = {"mae": "MAE", "rmse": "RMS", "max": "MAX", "iae": "IAE", "mean_iae": "mean IAE",
-           "rrmse": "RRMSE %", "final_error": "final"}
-
-
-def markdown(results: list[dict], controllers: list[str],
-             metrics: list[str] = ("rmse", "max")) -> str:
-    """The table: one row per reference, each controller's ``metrics`` (the first one gives
-    the ratios of the baseline, the first controller, to each other)."""
-    base, first = controllers[0], metrics[0]
-    names = " / ".join(METRICS[m] for m in metrics)
-    head = "| reference | " + " | ".join(f"{c} {names} (um)" for c in controllers)
-    head += "".join(f" | {base}/{c}" for c in controllers[1:]) + " |\n"
-    head += "|---" * (1 + len(controllers) + len(controllers) - 1) + "|\n"
-    lines = []
-    for row in results:
-        cells = [f"{row['reference']} {row['frequency_hz']:g} Hz"]
-        for c in controllers:
-            r = row["controllers"][c]
-            mark = "" if r["status"] == "completed" else f" ({r['status']})"
-            cells.append(" / ".join(f"{r[m]:.4g}" for m in metrics) + mark)
-        for c in controllers[1:]:
-            b, r = row["controllers"][base][first], row["controllers"][c][first]
-            cells.append(f"{b / r:.1f}×" if r > 0 else "—")
-        lines.append("| " + " | ".join(cells) + " |")
-    return head + "\n".join(lines) + "\n"

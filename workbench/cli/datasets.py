@@ -38,6 +38,7 @@ def add(sub, parents) -> None:
     create.add_argument("--allow-truncated", action="store_true",
                         help="use what a log cut short by a crash recovered")
     create.add_argument("--json", action="store_true")
+    create.declare(reads=("from",), dataset_out=True)
     create.set_defaults(run=run_create)
     build = verbs.add_parser("build", parents=parents, help="build from datasets/NAME.toml")
     build.add_argument("spec", type=Path, metavar="NAME.toml")

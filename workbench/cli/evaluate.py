@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.cli.common import print_json, workspace
+from workbench.pipeline.recipe import ARGS
 
 
 def add(sub, parents) -> None:
@@ -18,6 +19,7 @@ def add(sub, parents) -> None:
     src.add_argument("--dataset", metavar="NAME[@vN]")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--json", action="store_true")
+    p.declare(reads=(ARGS, "log"), datasets=("dataset",))
     p.set_defaults(run=run)
 
 

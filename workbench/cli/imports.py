@@ -8,6 +8,7 @@ from pathlib import Path
 
 from workbench.cli.common import positive_float, print_json, workspace
 from workbench.config import parse_assignments
+from workbench.pipeline.recipe import ARGS
 
 EPILOG = """examples:
   workbench import data.csv --out runs/ext.mcap --time t_s --command force_n \\
@@ -42,6 +43,7 @@ def add(sub, parents) -> None:
                    help="unit of a column (repeatable)")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.declare(reads=(ARGS,), writes=("out",))
     p.set_defaults(run=run)
 
 

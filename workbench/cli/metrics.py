@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.cli.common import print_json, workspace
+from workbench.pipeline.recipe import ARGS
 
 
 def add(sub, parents) -> None:
@@ -16,6 +17,7 @@ def add(sub, parents) -> None:
                        parents=parents)
     p.add_argument("logs", nargs="+", type=Path, metavar="LOG.mcap")
     p.add_argument("--json", action="store_true")
+    p.declare(reads=(ARGS,))
     p.set_defaults(run=run)
 
 

@@ -21,10 +21,10 @@ def add(sub, parents) -> None:
 
 
 def run_list(args) -> int:
-    from workbench.plants import PRESETS, make_plant
+    from workbench.plants import PRESETS, preset_plant
 
     for name, preset in PRESETS.items():
-        info = make_plant(name).info
+        info = preset_plant(name).info
         print(f"{name:<15} {preset.summary}")
         print(f"{'':<15} {info.command_min_v:g}…{info.command_max_v:g} V, "
               f"{info.rate_hz:g} Hz default control rate")
@@ -33,12 +33,12 @@ def run_list(args) -> int:
 
 
 def run_show(args) -> int:
-    from workbench.plants import PRESETS, make_plant
+    from workbench.plants import PRESETS, preset_plant
 
     preset = PRESETS.get(args.name)
     if preset is None:
         raise UnknownPlantError(f"unknown preset {args.name!r}; presets: {', '.join(PRESETS)}")
-    info = make_plant(args.name).info
+    info = preset_plant(args.name).info
     data = {"name": preset.name, "summary": preset.summary, "parameters": to_dict(preset.params),
             "derived": info.parameters.get("derived"), "sources": preset.sources}
     if args.json:

@@ -10,8 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.cli.common import Progress, print_json, workspace
-from workbench.cli.trial import add_controller_options, report
+from workbench.cli.trial import add_controller_options, controller_options, report
 from workbench.config import parse_assignments
+from workbench.control.base import MODEL_OPTIONS
+from workbench.pipeline.recipe import ARGS
 
 
 def add(sub, parents) -> None:
@@ -25,25 +27,23 @@ def add(sub, parents) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
     p.add_argument("--force", action="store_true")
     p.add_argument("--json", action="store_true")
+    p.declare(reads=(ARGS, "model", "plant"), writes=("out",), set_models=MODEL_OPTIONS)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    from workbench.models.artifacts import load
     from workbench.replay import run_replay
 
     ws = workspace(args)
-    model_path = ws.input(args.model) if args.model else None
     bar = Progress(f"replay {args.controller}")
-
     try:
         summary = run_replay(
             ws.input(args.log), controller=args.controller, out=ws.output(args.out),
             plant=args.plant,
             plant_args=parse_assignments(args.plant_arg, option="--plant-arg") or None,
-            model=load(model_path) if model_path else None, model_path=model_path,
-            options=parse_assignments(args.set, option="--set"), force=args.force,
-            resolve=ws.input, on_progress=bar)
+            model=ws.input(args.model) if args.model else None,
+            options=controller_options(args, ws), force=args.force, resolve=ws.input,
+            on_progress=bar)
     finally:
         bar.close()
     if args.json:

@@ -27,6 +27,7 @@ def add(sub, parents) -> None:
     e.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE")
     e.add_argument("--link", type=Path, help="make PATH a symlink to the pty")
     e.add_argument("--baud", type=int, default=115200, help="serial timing to emulate")
+    e.declare(writes=("link",))
     e.set_defaults(run=emulate)
 
 
@@ -66,11 +67,12 @@ def check(args) -> int:
 
 
 def emulate(args) -> int:
+    from workbench.composition.plants import PlantSpec, build_plant
     from workbench.config import parse_assignments
-    from workbench.plants import make_plant
     from workbench.rigs.emulator import Device, PtyServer
 
-    plant = make_plant(args.plant, args=parse_assignments(args.plant_arg, option="--plant-arg"))
+    plant = build_plant(PlantSpec(args.plant,
+                                  parse_assignments(args.plant_arg, option="--plant-arg")))
     server = PtyServer(Device(plant, name=args.plant), baud=args.baud, link=args.link)
     where = f"{args.link} -> {server.tty}" if args.link else server.tty
     print(f"emulating a GCS 2.0 controller with {args.plant} at {args.baud} baud on {where}\n"

@@ -14,10 +14,6 @@ from pathlib import Path
 
 from workbench.cli.common import workspace
 
-EXCLUDED = {"run"}  # a recipe may not recurse
-RUNNER_OWNED = {"help", "workspace", "force"}
-
-
 def add(sub, parents) -> None:
     p = sub.add_parser("run", help="run a pipeline recipe (pipelines/*.toml) with cached stages",
                        description=__doc__, parents=parents,
@@ -42,52 +38,13 @@ def add(sub, parents) -> None:
     p.set_defaults(run=run)
 
 
-def verbs(parser: argparse.ArgumentParser) -> dict:
-    """Every command a recipe may name, with the options its parser accepts."""
-    from workbench.pipeline import Verb
-
-    found = {}
-
-    def walk(p: argparse.ArgumentParser, prefix: str) -> None:
-        subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
-        if subs:
-            for name, child in subs[0].choices.items():
-                walk(child, f"{prefix} {name}".strip())
-            return
-        if prefix in EXCLUDED:
-            return
-        options, flags, repeatable = set(), set(), set()
-        for action in p._actions:
-            for opt in action.option_strings:
-                if not opt.startswith("--") or opt[2:] in RUNNER_OWNED:
-                    continue
-                options.add(opt[2:])
-                if action.nargs == 0:
-                    flags.add(opt[2:])
-                if isinstance(action, argparse._AppendAction):
-                    repeatable.add(opt[2:])
-        found[prefix] = Verb(prefix, frozenset(options), frozenset(flags), frozenset(repeatable))
-
-    walk(parser, "")
-    return found
-
-
-def _accepts(parser: argparse.ArgumentParser):
-    def leaf(verb: str) -> argparse.ArgumentParser:
-        p = parser
-        for word in verb.split():
-            p = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
-        return p
-
-    return lambda verb, option: any(f"--{option}" in a.option_strings for a in leaf(verb)._actions)
-
-
 def run(args) -> int:
-    from workbench.cli import build_parser, main
+    from workbench.cli.verbs import verbs
     from workbench.errors import ConfigError
-    from workbench.pipeline import Runner, load
+    from workbench.pipeline.recipe import load
+    from workbench.pipeline.runner import Runner
 
-    parser = build_parser()
+    parser = args.parser
     overrides = {}
     for item in args.set:
         key, sep, value = item.partition("=")
@@ -95,8 +52,9 @@ def run(args) -> int:
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. --set duration=5")
         overrides[key.strip()] = value
     ws = workspace(args)
-    recipe = load(args.recipe, verbs(parser), overrides, builtins={"workspace": str(ws.root)})
-    runner = Runner(recipe, ws, execute=main, accepts=_accepts(parser))
+    table = verbs(parser)
+    recipe = load(args.recipe, table, overrides, builtins={"workspace": str(ws.root)})
+    runner = Runner(recipe, ws, execute=args.execute, verbs=table)
     if args.dry_run:
         stages = runner.select(start=args.start, only=args.only)
         runner.check(stages)

@@ -69,6 +69,7 @@ def add(sub, parents) -> None:
     t.add_argument("--burn-in", type=int, help="GRU burn-in samples per window")
     t.add_argument("--batch", type=int)
     add_viewer_option(p)
+    p.declare(datasets=("dataset", "hysteresis-dataset"), writes=("out",))
     p.set_defaults(run=run)
 
 

@@ -14,8 +14,9 @@ from pathlib import Path
 
 from workbench.cli.acquire import excitation_from
 from workbench.cli.common import (LiveView, Progress, add_plant_options, add_viewer_option,
-                                  band, positive_float, print_json, seed, workspace)
+                                  band, plant_spec, positive_float, print_json, seed, workspace)
 from workbench.config import parse_assignments
+from workbench.control.base import MODEL_OPTIONS
 
 EPILOG = """references (levels in the displacement unit, um):
   sine --frequency --amplitude --offset     triangle --frequency     step --target (or
@@ -68,13 +69,12 @@ def add(sub, parents) -> None:
                         "reference's span + 1 um)")
     p.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
     add_viewer_option(p)
+    p.declare(reads=("model", "reference"), writes=("out",), set_models=MODEL_OPTIONS)
     p.set_defaults(run=run)
 
 
 def model_paths(options: dict, ws) -> dict:
     """``options`` with the model folders a controller names resolved in the workspace."""
-    from workbench.control.base import MODEL_OPTIONS
-
     return {k: str(ws.input(v)) if k in MODEL_OPTIONS and isinstance(v, str) and v else v
             for k, v in options.items()}
 
@@ -122,29 +122,28 @@ def reference_from(args):
 
 
 def run(args) -> int:
-    from workbench.control import TRACKS
-    from workbench.trials import run_controlled_trial
+    from workbench.composition.controllers import entry
+    from workbench.composition.request import TrialRequest
+    from workbench.trials import run_trial
 
     ws = workspace(args)
     trial_seed = args.seed if args.seed is not None else secrets.randbelow(2**31)
+    tracks = entry(args.controller).tracks
+    request = TrialRequest(
+        plant=plant_spec(args), controller=args.controller, out=ws.output(args.out),
+        reference=reference_from(args), duration_s=args.duration,
+        model=ws.input(args.model) if args.model else None,
+        options=controller_options(args, ws), settle_s=args.settle, seed=trial_seed,
+        realtime=args.realtime, force=args.force, divergence_um=args.divergence)
     bar = Progress(f"trial {args.controller}")
     live = LiveView(args, name=f"trial {args.controller} on {args.plant} → {args.out}",
                     session={"kind": "trial", "plant": {"spec": args.plant, "name": args.plant},
-                             "controller": {"controller": args.controller},
-                             "tracks": TRACKS.get(args.controller, "displacement"),
+                             "controller": {"controller": args.controller}, "tracks": tracks,
                              "reference": {"kind": args.reference}, "seed": trial_seed,
                              "rate_hz": args.rate})
-
     try:
-        summary = run_controlled_trial(
-            plant=args.plant, plant_args=parse_assignments(args.plant_arg, option="--plant-arg"),
-            rate_hz=args.rate, controller=args.controller,
-            model=ws.input(args.model) if args.model else None,
-            options=controller_options(args, ws), reference=reference_from(args),
-            duration_s=args.duration, settle_s=args.settle, seed=trial_seed,
-            out=ws.output(args.out), force=args.force, realtime=args.realtime,
-            divergence_um=args.divergence, on_progress=bar,
-            on_block=live if live.on else None)
+        summary = run_trial(request, resolve=ws.input, on_progress=bar,
+                            on_block=live if live.on else None)
     finally:
         bar.close()
         live.close()

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from workbench.cli.common import workspace
 from workbench.errors import ConfigError
+from workbench.pipeline.recipe import ARGS
 
 
 def add(sub, parents) -> None:
@@ -33,6 +34,7 @@ def add(sub, parents) -> None:
     p.add_argument("--log", type=Path, metavar="FILE.mcap",
                    help="for a model: the record to run it on (default: its dataset's "
                         "validation split)")
+    p.declare(reads=(ARGS, "log"), writes=("save",))
     p.set_defaults(run=run)
 
 

@@ -4,8 +4,10 @@
 sample of a trial); ``step(*, reference, measurement) -> command`` is called once per control
 period with the reference preview ``reference[0] = r(k), reference[1] = r(k+1) …`` (at least
 ``preview`` values; the sample y(k) that the command u(k) will produce should equal r(k)) and
-the latest measurement y(k−1). After each step ``internals`` holds the values worth logging
-(same keys every step, floats), described by ``channels``.
+the latest measurement y(k−1) of the channel the controller ``tracks``. After each step
+``internals`` holds the values worth logging (same keys every step, floats), described by
+``channels``. A controller that needs every channel of a sample, not only the tracked one,
+sets ``observes`` and gets ``observe(sample)`` before each step.
 """
 
 from __future__ import annotations
@@ -14,18 +16,22 @@ import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from workbench.signals import Channel, Role
+import numpy as np
+
+from workbench.signals import DISPLACEMENT, Channel, Role
 
 
 @dataclass(frozen=True)
 class Limits:
-    """What a command may be: the plant's range, and its slew limit per control period."""
+    """What a command may be: the plant's range [V], and its slew limit per control period
+    [V/period]."""
 
     lo: float
     hi: float
     slew_per_step: float = math.inf
 
     def clamp(self, command: float, previous: float) -> float:
+        """``command`` [V] limited in slew from ``previous`` [V], then to [lo, hi]."""
         if command - previous > self.slew_per_step:
             command = previous + self.slew_per_step
         elif previous - command > self.slew_per_step:
@@ -34,6 +40,7 @@ class Limits:
 
     @classmethod
     def of(cls, info) -> Limits:
+        """The limits of a plant from its `PlantInfo`."""
         slew = info.slew_v_per_s / info.rate_hz if math.isfinite(info.slew_v_per_s) else math.inf
         return cls(info.command_min_v, info.command_max_v, slew)
 
@@ -49,13 +56,53 @@ def internal(name: str, unit: str, description: str) -> Channel:
 
 @runtime_checkable
 class Controller(Protocol):
+    """What the closed loop (`workbench.loop.closed_loop`) drives.
+
+    Attributes
+    ----------
+    name : str
+        The controller's table name (``pid``, ``nmpc`` …).
+    preview : int
+        Reference samples it needs per step.
+    channels : tuple of Channel
+        Its internals as log channels (``ctl.`` names).
+    internals : dict of str to float
+        The internals after the last step, keyed by channel name without ``ctl.``.
+    tracks : str
+        The channel it makes follow the reference (``displacement``; ``end_effector`` for
+        stick–slip positioning).
+    divergence_slack_um : float
+        How far beyond the reference's span the tracked channel may stray before the loop
+        calls the run diverged [um].
+    observes : bool
+        Whether ``observe(sample)`` wants every sample before the step.
+    """
+
     name: str
-    preview: int  # reference samples it needs per step
+    preview: int
     channels: tuple[Channel, ...]
     internals: dict[str, float]
+    tracks: str
+    divergence_slack_um: float
+    observes: bool
 
     def reset(self, *, measurement: float, command: float) -> None: ...
 
-    def step(self, *, reference, measurement: float) -> float: ...
+    def step(self, *, reference: np.ndarray, measurement: float) -> float: ...
+
+    def observe(self, sample) -> None: ...
 
     def describe(self) -> dict: ...
+
+
+class ControllerBase:
+    """The defaults of the protocol's optional parts: tracks the displacement, 1 µm of
+    divergence slack, no per-sample observation."""
+
+    tracks: str = DISPLACEMENT.name
+    divergence_slack_um: float = 1.0
+    observes: bool = False
+    preview: int = 1
+
+    def observe(self, sample) -> None:
+        """Called with every sample before `step` when ``observes`` is set."""

@@ -21,9 +21,8 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
-from workbench.control.base import Limits, internal
-from workbench.control.nmpc_kernels import predict, workspace
-from workbench.control.predictor import NarmaxState
+from workbench.control.base import ControllerBase, Limits, internal
+from workbench.models.narmax_runtime import NarmaxState, creep_free, predict, workspace
 from workbench.errors import ConfigError
 
 
@@ -38,25 +37,19 @@ class DlmpcConfig:
 
 
 @numba.njit(cache=True)
-def _ync(m, hist, z, upast, du0, work):
+def _ync(m, creep, den, hist, z, upast, du0, work):
     """y_nc(k) for u(k) = u(k−1) + du0, normalised; ``m`` is the model's argument tuple."""
     theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std = m
     U = np.array([du0])
     y = np.empty(1)
     predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
             hist, z, upast, U, 1, 0, y, np.empty((1, 1)), np.empty((1, 1, 1)), work)
-    nc = ca.size
-    pm = theta.size - nc
-    acc, den = y[0], 1.0
-    for q in range(nc):
-        acc -= theta[pm + q] * ca[q] * z[q]
-        den += theta[pm + q] * (1.0 - ca[q])
-    return acc / den
+    return creep_free(y[0], creep, ca, den, z)
 
 
 @numba.njit(cache=True)
 def linearise(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
-              hist, z, upast, direction, a, b):
+              creep, den, hist, z, upast, direction, a, b):
     """eq. 4: a_i = ∂y_nc(k)/∂y_nc(k−i) (normalised), b_m = ∂y_nc(k)/∂u(k−m) [1/V].
 
     b_0 is one-sided, in ``direction`` (±1, the way the command is about to move): the
@@ -69,20 +62,21 @@ def linearise(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u
     hp = hist.copy()
     for i in range(na):
         hp[i] = hist[i] + h
-        f1 = _ync(args, hp, z, upast, 0.0, work)
+        f1 = _ync(args, creep, den, hp, z, upast, 0.0, work)
         hp[i] = hist[i] - h
-        f0 = _ync(args, hp, z, upast, 0.0, work)
+        f0 = _ync(args, creep, den, hp, z, upast, 0.0, work)
         hp[i] = hist[i]
         a[i] = (f1 - f0) / (2 * h)
     hu = 1e-6 * u_std
     hd = hu * direction
-    b[0] = (_ync(args, hist, z, upast, hd, work) - _ync(args, hist, z, upast, 0.0, work)) / hd
+    b[0] = (_ync(args, creep, den, hist, z, upast, hd, work)
+            - _ync(args, creep, den, hist, z, upast, 0.0, work)) / hd
     up = upast.copy()
     for m in range(1, b.size):
         up[m - 1] = upast[m - 1] + hu  # u(k) = u(k−1) + du0 stays put: du0 compensates
-        f1 = _ync(args, hist, z, up, -hu if m == 1 else 0.0, work)
+        f1 = _ync(args, creep, den, hist, z, up, -hu if m == 1 else 0.0, work)
         up[m - 1] = upast[m - 1] - hu
-        f0 = _ync(args, hist, z, up, hu if m == 1 else 0.0, work)
+        f0 = _ync(args, creep, den, hist, z, up, hu if m == 1 else 0.0, work)
         up[m - 1] = upast[m - 1]
         b[m] = (f1 - f0) / (2 * hu)
 
@@ -94,7 +88,7 @@ CHANNELS = (
 )
 
 
-class DlmpcController:
+class DlmpcController(ControllerBase):
     name = "dlmpc"
     channels = CHANNELS
 
@@ -124,7 +118,8 @@ class DlmpcController:
             self._prev = float(st.hist[0])
         r0 = float(reference[0])
         direction = 1.0 if r0 >= measurement else -1.0
-        linearise(*st.args(), st.hist, st.z, st.upast, direction, self.a, self.b)
+        linearise(*st.args(), st.creep, st.den, st.hist, st.z, st.upast, direction, self.a,
+                  self.b)
         ny, na, nbk = c.ny, st.na, self.b.size
         du_past = st.upast[:-1] - st.upast[1:]  # Δu(k−1), Δu(k−2), …
 

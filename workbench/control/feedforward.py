@@ -18,9 +18,9 @@ import math
 import numba
 import numpy as np
 
-from workbench.control.base import Limits, internal
+from workbench.control.base import ControllerBase, Limits, internal
 from workbench.errors import ConfigError
-from workbench.models.gru import _run
+from workbench.models.gru import GruModel, run_gru
 
 BURN_IN = 256  # model steps at the rest position before the first control step
 CHANNELS = (internal("inverse_output", "V", "the inverse model's command before limits"),)
@@ -47,21 +47,19 @@ def _substeps(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc, h, x, r_prev, r, x_mean, x_std
         x[i, 0] = (v - x_mean) / x_std
         x[i, 1] = inc / dx_std
         x[i, 2] = abs(inc) / dx_std
-    return _run(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc, x, h)[n - 1]
+    return run_gru(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc, x, h)[n - 1]
 
 
 class GruInverse:
     """u_ann(k) from r(k): a GRU inverse model stepped at its own rate."""
 
     def __init__(self, model, control_rate_hz: float):
-        if getattr(model, "family", None) != "gru" or \
+        if not isinstance(model, GruModel) or \
                 tuple(model.config.roles) != ("displacement", "command"):
             raise ConfigError("this controller needs an inverse model from displacement to "
                               "command: `workbench train gru --inverse …`")
         self.sub = substeps(model.rate_hz, control_rate_hz)
-        w = model.weights
-        self._w = (w["gru.weight_ih_l0"], w["gru.weight_hh_l0"], w["gru.bias_ih_l0"],
-                   w["gru.bias_hh_l0"], w["fc.weight"][0], float(w["fc.bias"][0]))
+        self._w = model.kernel_weights()
         self.s = model.scales
         self.h = np.zeros(model.config.hidden)
         self._x = np.zeros((self.sub, 3))
@@ -72,7 +70,7 @@ class GruInverse:
         x[:, 0] = (r - s.x_mean) / s.x_std
         self.h[:] = 0.0
         self.r_prev = r
-        return float(_run(*self._w, x, self.h)[-1]) * s.y_std + s.y_mean
+        return float(run_gru(*self._w, x, self.h)[-1]) * s.y_std + s.y_mean
 
     def __call__(self, r: float) -> float:
         s = self.s
@@ -81,7 +79,7 @@ class GruInverse:
         return float(out) * s.y_std + s.y_mean
 
 
-class InverseFeedforward:
+class InverseFeedforward(ControllerBase):
     name = "feedforward"
     channels = CHANNELS
     preview = 1

@@ -41,7 +41,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from workbench.control.base import Limits, internal
+from workbench.control.base import ControllerBase, Limits, internal
 from workbench.control.feedforward import GruInverse
 from workbench.errors import ConfigError
 
@@ -81,7 +81,7 @@ def _spow(z: float, a: float) -> float:
     return math.copysign(abs(z) ** a, z)
 
 
-class IftsmcController:
+class IftsmcController(ControllerBase):
     name = "iftsmc"
     channels = CHANNELS
     preview = 1
@@ -158,39 +158,3 @@ def plant_scaled_start(gain_um_per_v: float, config: IftsmcConfig, span_v: float
     K = span_v / 2
     lam = (ki / kd) / (a * integral_um_s ** (a - 1.0))
     return np.array([kp / kd, lam, K, kd / K])
-
-
-def autotune_iftsmc(make_twin, model, reference: np.ndarray, config: IftsmcConfig, *,
-                    seed: int | None, settle_n: int = 0, max_evals: int = 160,
-                    given: bool = False, progress=None) -> tuple[IftsmcConfig, dict]:
-    """α, λ, K, β by IAE on a twin (`tune_iae`): from ``config``'s values when the user
-    ``given`` them, else from `plant_scaled_start`."""
-    from dataclasses import replace
-
-    from workbench.control.tuning import static_gain, tune_iae
-
-    twin = make_twin()
-    info = twin.info
-    limits = Limits.of(info)
-    if given:
-        start = np.array([config.alpha, config.lam, config.K, config.beta])
-    else:
-        plant2 = model.second_order if config.equivalent else {}
-        start = plant_scaled_start(static_gain(twin, seed), config,
-                                   info.command_max_v - info.command_min_v,
-                                   k_over_d=plant2.get("k_over_d", 0.0),
-                                   b_over_d=plant2.get("b_over_d", 0.0))
-    if np.any(start <= 0):
-        raise ConfigError("tuning iftsmc needs α, λ, K and β > 0 to start from")
-
-    def build(params: np.ndarray) -> IftsmcController:
-        tuned = replace(config, alpha=params[0], lam=params[1], K=params[2], beta=params[3])
-        return IftsmcController(model, limits, info.rate_hz, tuned)
-
-    best, cost, evals, _ = tune_iae(twin, reference, build, np.log10(start), seed=seed,
-                                 settle_n=settle_n, max_evals=max_evals, progress=progress)
-    tuned = config if best is None else replace(config, alpha=float(best[0]),
-                                                lam=float(best[1]), K=float(best[2]),
-                                                beta=float(best[3]))
-    return tuned, {"alpha": tuned.alpha, "lam": tuned.lam, "K": tuned.K, "beta": tuned.beta,
-                   "iae": cost, "evaluations": evals, "start": start.tolist()}

@@ -35,9 +35,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from workbench.control.base import Limits, internal
+from workbench.control.base import ControllerBase, Limits, internal
 from workbench.control.multistep_kernels import forward, plan, shift_in
 from workbench.errors import ConfigError
+from workbench.models.lagged import LaggedModel
 
 
 @dataclass(frozen=True)
@@ -75,13 +76,13 @@ CHANNELS = (
 )
 
 
-class MultistepNmpc:
+class MultistepNmpc(ControllerBase):
     name = "nmpc-multistep"
     channels = CHANNELS
     preview = 2
 
     def __init__(self, model, limits: Limits, config: MultistepConfig, mfnn2=None):
-        if getattr(model, "family", None) != "multistep":
+        if not (isinstance(model, LaggedModel) and model.family == "multistep"):
             raise ConfigError("nmpc-multistep predicts with a multi-step NARMAX model "
                               "(`workbench train multistep …`)")
         c = model.config

@@ -48,10 +48,10 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from workbench.control.base import Limits, internal
-from workbench.control.nmpc_filter import state_vector
+from workbench.control.base import ControllerBase, Limits, internal
+from workbench.control.nmpc_filter import ALPHA, DISTURBANCE, state_vector
 from workbench.control.nmpc_kernels import control_step, pack
-from workbench.control.predictor import NarmaxState
+from workbench.models.narmax_runtime import NarmaxState
 from workbench.errors import ConfigError
 
 
@@ -116,7 +116,7 @@ def horizon_channels(n2: int):
                  for j in range(n2))
 
 
-class NmpcController:
+class NmpcController(ControllerBase):
     name = "nmpc"
 
     def __init__(self, model, limits: Limits, config: NmpcConfig = NmpcConfig()):
@@ -164,7 +164,8 @@ class NmpcController:
                               cholesky_failures=o[3],
                               predicted=self.yhat[0] * s.y_std + s.y_mean,
                               predicted_end=self.yhat[-1] * s.y_std + s.y_mean,
-                              disturbance=self._dist[3] * s.y_std, filter_gain=self._dist[9])
+                              disturbance=self._dist[DISTURBANCE] * s.y_std,
+                              filter_gain=self._dist[ALPHA])
         for key, value in zip(self._horizon_keys, self.yhat):
             self.internals[key] = value * s.y_std + s.y_mean
         return u

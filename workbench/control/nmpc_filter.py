@@ -21,12 +21,19 @@ GAIN_MIN, GAIN_MAX = 0.05, 0.5
 # over, under 2 %.
 HANDOVER = (0.85, 0.95)
 
+# The slots of the state vector ``dist`` (numba reads module-level ints as constants): the mode
+# (0 measured, 1 model, 2 filtered), the model state's disturbance pole, the model's ŷ(k−1), the
+# disturbance d (model state) or one-step bias b (filtered state), the noise variance σ², the
+# innovations' mean square S, its averaging rate 1/window, the gain's limits, the gain α in use
+# and the hand-over's start and end (all in the model's normalised units).
+(MODE, POLE, PREDICTED, DISTURBANCE, NOISE_VAR, INNOVATION_MS, RATE, ALPHA_MIN, ALPHA_MAX,
+ ALPHA, HANDOVER_START, HANDOVER_END) = range(12)
+
 
 def state_vector(mode: float, y0: float, *, pole: float = 0.0, noise: float = 0.0,
                  window: int = 300) -> np.ndarray:
-    """``dist`` at rest, normalised: [mode, disturbance pole, ŷ(k−1) = y0, d = 0, σ², S,
-    1/window, gain min, gain max, gain, hand-over start, hand-over end]. S starts at 4σ², a
-    gain of 0.75 clipped to GAIN_MAX: at first the estimate follows the sensor, until the
+    """``dist`` at rest, normalised, in the slot order above (ŷ(k−1) = y0, d = 0). S starts at
+    4σ², a gain of 0.75 clipped to GAIN_MAX: at first the estimate follows the sensor, until the
     innovations say how good the model is."""
     return np.array([mode, pole, y0, 0.0, noise * noise, 4.0 * noise * noise, 1.0 / window,
                      GAIN_MIN, GAIN_MAX, 1.0, *HANDOVER])
@@ -45,17 +52,18 @@ def update(dist, yn):
     α = P⁻/(P⁻ + σ²)), so α = 1 − σ²/Ŝ with Ŝ the innovations' running mean square; β follows
     from α by Kalata's relation for the optimal α–β filter, β = 2(2 − α) − 4√(1 − α). Where the
     model predicts well the gain falls and the noise is averaged out; where it errs the gain
-    rises. Where it errs by far more than the noise (α above ``dist[10]``) there is nothing
+    rises. Where it errs by far more than the noise (α above ``dist[HANDOVER_START]``) there is nothing
     to average, and the estimate hands over to the measurement: α → 1 and b → 0 by
-    ``dist[11]``."""
-    nu = yn - dist[2] - dist[3]
-    dist[5] += dist[6] * (nu * nu - dist[5])
-    raw = 1.0 - dist[4] / dist[5] if dist[5] > 0.0 else 1.0
-    a = min(dist[8], max(dist[7], raw))
+    ``dist[HANDOVER_END]``."""
+    nu = yn - dist[PREDICTED] - dist[DISTURBANCE]
+    dist[INNOVATION_MS] += dist[RATE] * (nu * nu - dist[INNOVATION_MS])
+    raw = 1.0 - dist[NOISE_VAR] / dist[INNOVATION_MS] if dist[INNOVATION_MS] > 0.0 else 1.0
+    a = min(dist[ALPHA_MAX], max(dist[ALPHA_MIN], raw))
     beta = 2.0 * (2.0 - a) - 4.0 * np.sqrt(1.0 - a)
-    w = min(1.0, max(0.0, (raw - dist[10]) / (dist[11] - dist[10])))
+    w = min(1.0, max(0.0, (raw - dist[HANDOVER_START])
+                     / (dist[HANDOVER_END] - dist[HANDOVER_START])))
     a += w * (1.0 - a)
-    dist[9] = a
-    estimate = dist[2] + dist[3] + a * nu
-    dist[3] = (1.0 - w) * (dist[3] + beta * nu)
+    dist[ALPHA] = a
+    estimate = dist[PREDICTED] + dist[DISTURBANCE] + a * nu
+    dist[DISTURBANCE] = (1.0 - w) * (dist[DISTURBANCE] + beta * nu)
     return estimate

@@ -1,13 +1,11 @@
-"""Numba kernels of the NMPC-LM controller (`001_…` §III): the NARMAX predictor over the
-horizon with its exact first and second derivatives in the decision variables, and
-Algorithm 2.
+"""Numba kernels of the NMPC-LM controller (`001_…` §III): Algorithm 2 and one control period.
 
 Decision variables U = [Δu(k) … Δu(k+Nu−1)] (eq. 11); after the control horizon the command
 is held. The predictor (eq. 12) starts from a state — creep-free output lags ``hist`` and
 creep states ``z``, both normalised, kept from the measurements, their filtered estimate or the
-model's own run (`control_step`) — and runs the model's own recursion
-(`workbench.models.narmax_kernels.step`, the same function; the tests compare the two) over
-N2 samples. Forward-mode differentiation through that recursion gives dŷ/dU and d²ŷ/dU²,
+model's own run (`control_step`) — and runs the model's own recursion over N2 samples
+(`workbench.models.narmax_runtime.predict`, the models' runtime: control never sees the
+parameter layout). Forward-mode differentiation through that recursion gives dŷ/dU and d²ŷ/dU²,
 hence the true Hessian of eq. 13: H = 2 Σ (∇ŷ ∇ŷᵀ − e ∇²ŷ) + 2ρ I, which need not be
 positive definite — the reason Algorithm 2 tests a Cholesky factorisation and raises λ
 four-fold when it fails.
@@ -21,196 +19,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from workbench.control.nmpc_filter import update
-
-PAPER, INCREMENT, HYSTERETIC = 0, 1, 2
-
-
-@numba.njit(cache=True)
-def _du_at(i, l, Nu):
-    """∂u(k+i)/∂Δu(k+l): future commands integrate U, held after the control horizon."""
-    return 1.0 if (i >= 0 and l <= i and l < Nu) else 0.0
-
-
-@numba.njit(cache=True)
-def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
-            hist0, z0, upast, U, N2, want, yhat, dY, d2Y, work):
-    """Predict ŷ(k … k+N2−1) (normalised) for the decision vector U.
-
-    ``Wh`` (H, na) = W1[:, :na] @ A: the hidden layer's weights on the creep-free output lags.
-    ``upast[m]`` = u(k−1−m). With ``want`` = 1 fill dY (N2, Nu), with ``want`` = 2 also
-    d2Y (N2, Nu, Nu). ``work`` comes from `workspace`. Causality keeps it cheap: ŷ(k+j)
-    depends on Δu(k+l) for l ≤ j only, and the curvature is symmetric.
-    """
-    Nu = U.size
-    nc = ca.size
-    pm = theta.size - nc
-    W2 = H * D + H
-    hist, z, dh, d2h, dz, d2z, dx, da, dn, d2n, uf = work
-    P = upast.size
-    for i in range(P):  # uf[P + i] = u(k+i)
-        uf[P - 1 - i] = upast[i]
-    v = upast[0]
-    for i in range(N2):
-        if i < Nu:
-            v += U[i]
-        uf[P + i] = v
-    for i in range(na):
-        hist[i] = hist0[i]
-    for q in range(nc):
-        z[q] = z0[q]
-    if want:
-        dh[:, :] = 0.0
-        dz[:, :] = 0.0
-        dY[:N2, :] = 0.0
-        if want > 1:
-            d2h[:, :, :] = 0.0
-            d2z[:, :, :] = 0.0
-            d2Y[:N2, :, :] = 0.0
-    x = np.empty(D - na)
-    vq = np.zeros(max(na, 1))
-    for j in range(N2):
-        nl = min(j + 1, Nu)  # the decisions that can reach ŷ(k+j)
-        # exogenous columns: linear in U except |Δu| (derivative sign, curvature 0)
-        if want:
-            dx[:, :] = 0.0
-        if form == PAPER:
-            for m in range(nb + 1):
-                i = j - nk - m
-                x[m] = (uf[P + i] - u_mean) / u_std
-                if want:
-                    for l in range(nl):
-                        dx[m, l] = _du_at(i, l, Nu) / u_std
-        else:
-            i = j - nk
-            x[0] = (uf[P + i] - u_mean) / u_std
-            if want:
-                for l in range(nl):
-                    dx[0, l] = _du_at(i, l, Nu) / u_std
-            for m in range(nb):
-                i = j - nk - m
-                d = (uf[P + i] - uf[P + i - 1]) / du_std
-                x[1 + m] = d
-                if form == HYSTERETIC:
-                    x[1 + nb + m] = abs(d)
-                if want:
-                    sg = 1.0 if d >= 0.0 else -1.0
-                    for l in range(nl):
-                        g = (_du_at(i, l, Nu) - _du_at(i - 1, l, Nu)) / du_std
-                        dx[1 + m, l] = g
-                        if form == HYSTERETIC:
-                            dx[1 + nb + m, l] = sg * g
-        # the net with gradient and curvature, minus the same at the rest point (eq)
-        out = 0.0
-        if want:
-            dn[:] = 0.0
-            if want > 1:
-                d2n[:, :] = 0.0
-        for rest in range(2 if eq else 1):
-            sign = 1.0 if rest == 0 else -1.0
-            acc = theta[W2 + H]
-            for hj in range(H):
-                a = theta[H * D + hj]
-                if rest == 0:
-                    for q in range(na):
-                        a += Wh[hj, q] * hist[q]
-                    for m in range(D - na):
-                        a += theta[hj * D + na + m] * x[m]
-                else:  # the static columns only: y_nc(k−1) and u(k−nk)
-                    a += theta[hj * D] * hist[0] + theta[hj * D + na] * x[0]
-                t = 1.0 - 2.0 / (np.exp(2.0 * a) + 1.0)  # tanh, 4× faster than libm's
-                w = theta[W2 + hj]
-                acc += w * t
-                if want:
-                    t1 = sign * w * (1.0 - t * t)
-                    t2 = -2.0 * t * t1
-                    if rest == 0:
-                        w = Wh[hj, 0] if na > 0 else 0.0
-                        for l in range(nl):
-                            da[l] = w * dh[0, l] if na > 0 else 0.0
-                        for q in range(1, na):
-                            w = Wh[hj, q]
-                            for l in range(nl):
-                                da[l] += w * dh[q, l]
-                        for m in range(D - na):
-                            w = theta[hj * D + na + m]
-                            for l in range(nl):
-                                da[l] += w * dx[m, l]
-                    else:
-                        w, w2 = theta[hj * D], theta[hj * D + na]
-                        for l in range(nl):
-                            da[l] = w * dh[0, l] + w2 * dx[0, l]
-                    for l in range(nl):
-                        dn[l] += t1 * da[l]
-                    if want > 1:
-                        for l in range(nl):
-                            for m2 in range(l + 1):
-                                d2n[l, m2] += t2 * da[l] * da[m2]
-                        # the curvature of the lags enters linearly: Σ_h t1_h W_hq, once
-                        if rest == 0:
-                            for q in range(na):
-                                vq[q] += t1 * Wh[hj, q]
-                        else:
-                            vq[0] += t1 * theta[hj * D]
-            if want > 1:
-                for q in range(na if rest == 0 else 1):
-                    v = vq[q]
-                    vq[q] = 0.0
-                    for l in range(nl):
-                        for m2 in range(l + 1):
-                            d2n[l, m2] += v * d2h[q, l, m2]
-            out += sign * acc
-        ync = oscale * out + (skip * hist[0] if na > 0 else 0.0)
-        y = ync
-        for q in range(nc):
-            z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
-            y += theta[pm + q] * z[q]
-        yhat[j] = y
-        # dn, d2n become the derivatives of y_nc(k+j); the creep stages filter them. Decisions
-        # l ≥ nl cannot reach this sample yet: their entries stay zero (filled at the start)
-        if want:
-            for l in range(nl):
-                g = oscale * dn[l] + (skip * dh[0, l] if na > 0 else 0.0)
-                dn[l] = g
-                vv = g
-                for q in range(nc):
-                    dz[q, l] = ca[q] * dz[q, l] + (1.0 - ca[q]) * g
-                    vv += theta[pm + q] * dz[q, l]
-                dY[j, l] = vv
-            if want > 1:
-                for l in range(nl):
-                    for m2 in range(l + 1):
-                        c2 = oscale * d2n[l, m2] + (skip * d2h[0, l, m2] if na > 0 else 0.0)
-                        d2n[l, m2] = c2
-                        vv = c2
-                        for q in range(nc):
-                            d2z[q, l, m2] = ca[q] * d2z[q, l, m2] + (1.0 - ca[q]) * c2
-                            vv += theta[pm + q] * d2z[q, l, m2]
-                        d2Y[j, l, m2] = vv
-                        d2Y[j, m2, l] = vv
-        for i in range(na - 1, 0, -1):
-            hist[i] = hist[i - 1]
-            if want:
-                for l in range(nl):
-                    dh[i, l] = dh[i - 1, l]
-                    if want > 1:
-                        for m2 in range(l + 1):
-                            d2h[i, l, m2] = d2h[i - 1, l, m2]
-        if na > 0:
-            hist[0] = ync
-            if want:
-                for l in range(nl):
-                    dh[0, l] = dn[l]
-                    if want > 1:
-                        for m2 in range(l + 1):
-                            d2h[0, l, m2] = d2n[l, m2]
-
-
-@numba.njit(cache=True)
-def workspace(na, nc, D, Nu, N2, P):
-    return (np.empty(na), np.empty(nc), np.zeros((na, Nu)), np.zeros((na, Nu, Nu)),
-            np.zeros((nc, Nu)), np.zeros((nc, Nu, Nu)), np.zeros((D - na, Nu)), np.empty(Nu),
-            np.empty(Nu), np.empty((Nu, Nu)), np.empty(P + N2))
+from workbench.control.nmpc_filter import DISTURBANCE, MODE, POLE, PREDICTED, update
+from workbench.models.narmax_runtime import invert_creep, predict, workspace
 
 
 @numba.njit(cache=True)
@@ -373,8 +183,7 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
 @numba.njit(cache=True)
 def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, reference, R, U, yhat,
                  out, measurement, u_prev, dist):
-    """One NMPC period in one call: take in y(k−1) (creep inversion, as
-    `workbench.control.predictor.NarmaxState.measured`), solve, clamp u(k) to the command
+    """One NMPC period in one call: take in y(k−1) (`invert_creep`), solve, clamp u(k) to the command
     range and slew limit, shift the plan and the command history. Returns u(k).
     ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step].
 
@@ -386,26 +195,17 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     regressor. Mode 2: from a filtered state (`nmpc_filter.update`), so that the sensor noise is
     not fed back through the lags."""
     y_mean, y_std, den, lo, hi, slew = sf[0], sf[1], sf[2], sf[3], sf[4], sf[5]
-    na, nc = hist.size, z.size
+    nc = z.size
     yn = (measurement - y_mean) / y_std
     d = 0.0
-    if dist[0] == 1.0:
-        d = dist[1] * dist[3] + (1.0 - dist[1]) * (yn - dist[2])
-        dist[3] = d
-        yn = dist[2]
-    elif dist[0] == 2.0:
+    if dist[MODE] == 1.0:
+        d = dist[POLE] * dist[DISTURBANCE] + (1.0 - dist[POLE]) * (yn - dist[PREDICTED])
+        dist[DISTURBANCE] = d
+        yn = dist[PREDICTED]
+    elif dist[MODE] == 2.0:
         yn = update(dist, yn)
-        d = dist[3]
-    acc = yn
-    for q in range(nc):
-        acc -= creep[q] * ca[q] * z[q]
-    ync = acc / den
-    for q in range(nc):
-        z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
-    for i in range(na - 1, 0, -1):
-        hist[i] = hist[i - 1]
-    if na > 0:
-        hist[0] = ync
+        d = dist[DISTURBANCE]
+    invert_creep(yn, creep, ca, den, hist, z)
     for j in range(R.size):
         R[j] = (reference[j] - y_mean) / y_std - d
     solve(theta, Wh, ca, ints, floats, hist, z, upast, R, U, yhat, out)
@@ -419,9 +219,9 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     elif u_prev - u > slew:
         u = u_prev - slew
     u = min(hi, max(lo, u))
-    if dist[0] > 0.0:  # the model's ŷ(k) under the command actually applied
+    if dist[MODE] > 0.0:  # the model's ŷ(k) under the command actually applied
         if u == u_prev + du:  # as planned: ŷ(k) depends on Δu(k) alone, the solve has it
-            dist[2] = yhat[0]
+            dist[PREDICTED] = yhat[0]
         else:  # clamped: predict it again for the applied Δu
             H, D, na_, eq, form, nk, nb = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5], \
                 ints[6]
@@ -430,7 +230,7 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
                     floats[2], floats[3], floats[4], hist, z, upast, np.array([u - u_prev]), 1,
                     0, y1, np.empty((1, 1)), np.empty((1, 1, 1)),
                     workspace(na_, nc, D, 1, 1, upast.size))
-            dist[2] = y1[0]
+            dist[PREDICTED] = y1[0]
     for l in range(U.size - 1):  # warm start: the rest of this plan, one period on
         U[l] = U[l + 1]
     for i in range(upast.size - 1, 0, -1):

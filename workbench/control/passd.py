@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from workbench.control.base import Limits, internal
+from workbench.control.base import ControllerBase, Limits, internal
 from workbench.control.multistep_kernels import shift_in
 from workbench.control.pid import PidConfig, PidController
 from workbench.errors import ConfigError
@@ -70,9 +70,10 @@ class PassdConfig:
                               "and bandwidth_hz > 0")
 
 
-class PassdController:
+class PassdController(ControllerBase):
     name = "passd"
     tracks = "end_effector"
+    observes = True
     channels = CHANNELS
     preview = 1
 

@@ -18,7 +18,7 @@ The derivative acts on the measurement (no kick on reference steps) through a fi
 filter of time constant Tf = kd / (kp N). The anti-windup tracking time Tt defaults to Ts·10.
 ``lookahead = 1`` uses e(k) = r(t_{k+1}) − y(t_k) instead: a one-period reference feedforward,
 for an inner loop whose target is a planned trajectory (the stick–slip controller's stack).
-``autotune`` (`workbench.control.tuning`) picks kp, ki, kd by minimising the IAE.
+``autotune_pid`` (`workbench.tuning.pid`) picks kp, ki, kd by minimising the IAE.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from workbench.control.base import Limits, internal
+from workbench.control.base import ControllerBase, Limits, internal
 from workbench.errors import ConfigError
 
 
@@ -59,7 +59,7 @@ CHANNELS = (
 )
 
 
-class PidController:
+class PidController(ControllerBase):
     name = "pid"
     channels = CHANNELS
     preview = 1

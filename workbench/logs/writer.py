@@ -20,7 +20,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from workbench.errors import LogFormatError, OutputExistsError, OutputPathError
-from workbench.logs import preview
+import workbench.logs.preview as preview
 from workbench.logs.format import (BLOCK_ENCODING, BLOCK_SCHEMA, END_RECORD, PROFILE,
                                    SESSION_FORMAT, SESSION_RECORD, Column, encode_block,
                                    schema_json)

@@ -1,9 +1,10 @@
-"""Model artifacts: ``models/NAME/{model.json, weights.pt, report.json}``.
+"""Model artifacts: ``models/NAME/{model.json, weights.npz, report.json}``.
 
 Artifacts are data, not code. ``model.json`` holds the family, the resolved config, the
-normalisation, the dataset version and its fingerprint, the software and git revision;
-``weights.pt`` holds plain tensors only and is read with ``torch.load(weights_only=True)``,
-so loading a model someone sent can never execute a pickled object. Which class rebuilds a
+normalisation, the dataset version and its fingerprint, the software and git revision, and
+the SHA-256 of every file and the shape of every weight array (`workbench.models.integrity`
+checks them all before a model is built); ``weights.npz`` holds plain float64 arrays, read by
+numpy without pickle. Loading needs neither torch nor the training code. Which class rebuilds a
 family is chosen from the visible table `FAMILIES`.
 """
 
@@ -11,41 +12,56 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import asdict
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from workbench.errors import ConfigError, LogFormatError
+from workbench.errors import LogFormatError, OutputExistsError
 from workbench.models.arx import ArxConfig, ArxModel
 from workbench.models.composite import CascadeModel, InverseMotionModel
 from workbench.models.features import Scales
 from workbench.models.gru import GruConfig, GruModel, GruScales
+from workbench.models.integrity import (MANIFEST, WEIGHTS, check_files, check_shapes, listing,
+                                        read_manifest, read_weights)
 from workbench.models.lagged import LaggedConfig, LaggedModel
-from workbench.models.narmax import NarmaxConfig, NarmaxModel
+from workbench.models.narmax import NarmaxConfig, NarmaxModel, n_params
 from workbench.provenance import software
 
-FORMAT = "workbench-model/1"
+FORMAT = "workbench-model/2"
+OLD_FORMATS = ("workbench-model/1",)
 
 
-def _narmax(doc, w):
+def _narmax_config(doc) -> NarmaxConfig:
     cfg = doc["config"]
-    config = NarmaxConfig(**{**cfg, "creep_taus_s": tuple(cfg["creep_taus_s"])})
-    return NarmaxModel(config, Scales(**doc["scales"]), doc["rate_hz"], w["theta"])
+    return NarmaxConfig(**{**cfg, "creep_taus_s": tuple(cfg["creep_taus_s"])})
+
+
+def _narmax(doc, w, prefix=""):
+    config = _narmax_config(doc)
+    check_shapes("narmax", w, {f"{prefix}theta": (n_params(config),)})
+    return NarmaxModel(config, Scales(**doc["scales"]), float(doc["rate_hz"]),
+                       w[f"{prefix}theta"])
 
 
 def _arx(doc, w):
-    return ArxModel(ArxConfig(**doc["config"]), w["a"], w["b"], float(w["c"][0]), doc["rate_hz"])
+    config = ArxConfig(**doc["config"])
+    check_shapes("arx", w, {"a": (config.na,), "b": (config.nb + 1,), "c": (1,)})
+    return ArxModel(config, w["a"], w["b"], float(w["c"][0]), float(doc["rate_hz"]))
 
 
 def _gru(doc, w):
-    return GruModel(GruConfig(**doc["config"]), GruScales(**doc["scales"]), doc["rate_hz"], w,
+    config = GruConfig(**doc["config"])
+    h = config.hidden
+    check_shapes("gru", w, {"gru.weight_ih_l0": (3 * h, 3), "gru.weight_hh_l0": (3 * h, h),
+                            "gru.bias_ih_l0": (3 * h,), "gru.bias_hh_l0": (3 * h,),
+                            "fc.weight": (1, h), "fc.bias": (1,)})
+    return GruModel(config, GruScales(**doc["scales"]), float(doc["rate_hz"]), w,
                     second_order=doc.get("second_order"))
 
 
@@ -54,23 +70,31 @@ def _lagged(doc, w):
     config = LaggedConfig(c["kind"], tuple(tuple(t) for t in c["terms"]),
                           tuple(tuple(t) for t in c["targets"]), tuple(c["base"]), c["hidden"],
                           c.get("meta", {}))
+    d, h, nt = len(config.terms), config.hidden, len(config.targets)
+    check_shapes(config.kind, w, {"W1": (h, d), "b1": (h,), "W2": (nt, h), "b2": (nt,),
+                                  "x_mean": (d,), "x_std": (d,), "t_std": (nt,)})
     return LaggedModel(config, w["x_mean"], w["x_std"], w["t_std"], w["W1"], w["b1"], w["W2"],
-                       w["b2"], doc["rate_hz"])
+                       w["b2"], float(doc["rate_hz"]))
 
 
 def _cascade(doc, w):
-    return CascadeModel(_narmax(doc["hysteresis"], {"theta": w["hysteresis.theta"]}),
-                        _narmax(doc["dynamic"], {"theta": w["dynamic.theta"]}))
+    return CascadeModel(_narmax(doc["hysteresis"], w, "hysteresis."),
+                        _narmax(doc["dynamic"], w, "dynamic."))
 
 
 def _inverse(doc, w):
-    return InverseMotionModel(_narmax(doc["estimator"], {"theta": w["estimator.theta"]}),
-                              w["W1"], w["b1"], w["W2"], float(w["b2"][0]), w["x_mean"],
-                              w["x_std"])
+    estimator = _narmax(doc["estimator"], w, "estimator.")
+    c = estimator.config
+    d, h = 1 + c.na + c.nb, w["W1"].shape[0] if w.get("W1") is not None else 0
+    check_shapes("inverse", w, {"W1": (h, d), "b1": (h,), "W2": (h,), "b2": (1,),
+                                "x_mean": (d,), "x_std": (d,)})
+    return InverseMotionModel(estimator, w["W1"], w["b1"], w["W2"], float(w["b2"][0]),
+                              w["x_mean"], w["x_std"])
 
 
-FAMILIES = {"narmax": _narmax, "arx": _arx, "gru": _gru, "multistep": _lagged,
-            "feedforward": _lagged, "cascade": _cascade, "inverse": _inverse}
+FAMILIES: dict[str, Callable[[dict, dict], Any]] = {
+    "narmax": _narmax, "arx": _arx, "gru": _gru, "multistep": _lagged, "feedforward": _lagged,
+    "cascade": _cascade, "inverse": _inverse}
 
 
 def _weights(model) -> dict[str, np.ndarray]:
@@ -96,54 +120,74 @@ def _weights(model) -> dict[str, np.ndarray]:
 
 def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any],
          force: bool = False) -> Path:
-    """Write the artifact atomically (a temporary folder renamed into place)."""
+    """Write the artifact into a temporary folder beside ``folder`` and move it into place;
+    an existing folder is replaced only with ``force``, and only once the new one is whole."""
     folder = Path(folder)
     if folder.exists() and not force:
-        raise ConfigError(f"{folder} exists; choose another --out or pass --force to replace it")
+        raise OutputExistsError(f"{folder} exists; choose another --out or pass --force to "
+                                "replace it")
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
     try:
+        weights = {k: np.ascontiguousarray(v, dtype=np.float64)
+                   for k, v in _weights(model).items()}
+        np.savez(tmp / WEIGHTS, **weights)
+        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json))
         doc = {"format": FORMAT, **model.describe(), "dataset": dataset,
                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-               "software": software()}
-        (tmp / "model.json").write_text(json.dumps(doc, indent=1, default=_json))
-        torch.save({k: torch.as_tensor(np.asarray(v, dtype=np.float64))
-                    for k, v in _weights(model).items()}, tmp / "weights.pt")
-        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json))
-        if folder.exists():
-            shutil.rmtree(folder)
-        os.rename(tmp, folder)
+               "software": software(), "files": listing(tmp, [WEIGHTS, "report.json"]),
+               "arrays": {k: {"shape": list(v.shape), "dtype": "float64"}
+                          for k, v in weights.items()}}
+        (tmp / MANIFEST).write_text(json.dumps(doc, indent=1, default=_json))
+        _replace(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return folder
 
 
-def load(folder: Path):
-    """Rebuild a model from its artifact; refuses anything but plain tensors."""
-    folder = Path(folder)
-    meta = folder / "model.json"
-    if not meta.is_file():
-        raise ConfigError(f"{folder}: no model.json; is it a model folder (models/NAME)?")
+def _replace(new: Path, folder: Path) -> None:
+    """Move ``new`` to ``folder``; an old folder is moved aside first and removed only after."""
+    old = None
+    if folder.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{folder.name}-old-", dir=folder.parent))
+        os.rmdir(old)
+        os.rename(folder, old)
     try:
-        doc = json.loads(meta.read_text())
-    except ValueError as exc:
-        raise LogFormatError(f"{meta}: not JSON ({exc})") from exc
+        os.rename(new, folder)
+    except BaseException:
+        if old is not None:
+            os.rename(old, folder)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def load(folder: Path):
+    """Rebuild a model from its artifact, after `workbench.models.integrity` has checked every
+    file, hash, shape and value."""
+    folder = Path(folder)
+    doc = read_manifest(folder)
+    meta = folder / MANIFEST
+    if doc.get("format") in OLD_FORMATS:
+        raise LogFormatError(f"{meta}: made by an older workbench (its weights.pt needs torch's "
+                             "unpickler, which this version does not run on files it reads); "
+                             "train the model again")
     if doc.get("format") != FORMAT:
         raise LogFormatError(f"{meta}: format {doc.get('format')!r} is not {FORMAT}")
     family = doc.get("family")
     if family not in FAMILIES:
         raise LogFormatError(f"{meta}: unknown model family {family!r}; known: "
                              f"{', '.join(FAMILIES)}")
+    check_files(folder, doc)
+    weights = read_weights(folder, doc)
     try:
-        raw = torch.load(folder / "weights.pt", weights_only=True, map_location="cpu")
-    except (pickle.UnpicklingError, RuntimeError, EOFError) as exc:
-        raise LogFormatError(f"{folder / 'weights.pt'}: refused — weights must be plain tensors "
-                             f"(torch.load weights_only): {str(exc).splitlines()[0]}") from exc
-    if not isinstance(raw, dict) or not all(isinstance(v, torch.Tensor) for v in raw.values()):
-        raise LogFormatError(f"{folder / 'weights.pt'}: expected a dict of tensors")
-    weights = {k: v.to(torch.float64).numpy() for k, v in raw.items()}
-    model = FAMILIES[family](doc, weights)
+        model = FAMILIES[family](doc, weights)
+    except LogFormatError as exc:
+        raise LogFormatError(f"{folder / WEIGHTS}: {exc}") from exc
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        what = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc).splitlines()[0]
+        raise LogFormatError(f"{meta}: not a valid {family} model description ({what})") from exc
     model.artifact = doc
     return model
 

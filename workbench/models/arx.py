@@ -9,7 +9,6 @@ from dataclasses import asdict, dataclass, field
 
 import numba
 import numpy as np
-from sklearn.linear_model import LinearRegression
 
 from workbench.datasets import lagged, narx_terms
 from workbench.errors import ConfigError
@@ -62,6 +61,8 @@ class ArxModel:
     @classmethod
     def fit(cls, *, config: ArxConfig, segments: list[tuple[np.ndarray, np.ndarray]],
             rate_hz: float) -> ArxModel:
+        from sklearn.linear_model import LinearRegression  # 0.5 s to import: fitting only
+
         terms = [("y", 0)] + narx_terms(output="y", inputs=["u"], na=config.na, nb=config.nb,
                                         nk=config.nk)
         rows = [lagged({"u": u, "y": y}, terms) for u, y in segments]

@@ -6,7 +6,7 @@ and its increment and increment magnitude (normalised): rate-independent hystere
 the sign of the increment, which a GRU otherwise resolves poorly for slow signals.
 
 `GruModel` runs the fast numba path (float64, identical to torch to rounding);
-`TorchGru` is the trainable twin.
+`workbench.training.torch_models.TorchGru` is the trainable twin.
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass, field
 
 import numba
 import numpy as np
-import torch
 
 from workbench.errors import ConfigError
 
@@ -62,21 +61,12 @@ def features(x: np.ndarray, s: GruScales) -> np.ndarray:
     return np.ascontiguousarray(np.stack([(x - s.x_mean) / s.x_std, d, np.abs(d)], axis=1))
 
 
-class TorchGru(torch.nn.Module):
-    def __init__(self, hidden: int, n_in: int = 3):
-        super().__init__()
-        self.gru = torch.nn.GRU(n_in, hidden, batch_first=True)
-        self.fc = torch.nn.Linear(hidden, 1)
-
-    def forward(self, x: torch.Tensor, h0: torch.Tensor | None = None) -> torch.Tensor:
-        """Shape: x (B, T, 3) -> (B, T) normalised outputs."""
-        z, _ = self.gru(x, h0)
-        return self.fc(z).squeeze(-1)
-
-
 @numba.njit(cache=True)
-def _run(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc, X, h):
-    """torch.nn.GRU equations (gates r, z, n in that order), then the linear output."""
+def run_gru(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc, X, h):
+    """torch.nn.GRU equations (gates r, z, n in that order), then the linear output.
+
+    Shapes: W_ih (3H, n_in), W_hh (3H, H), b_ih, b_hh (3H,), w_fc (H,), X (n, n_in) normalised
+    inputs, h (H,) the state, updated in place -> (n,) normalised outputs."""
     H = h.size
     n = X.shape[0]
     out = np.empty(n)
@@ -113,25 +103,19 @@ class GruModel:
     family: str = "gru"
     second_order: dict | None = None  # inverse models: eq. 9's m/d, b/d, k/d for the IFTSMC
 
-    @classmethod
-    def from_torch(cls, config: GruConfig, scales: GruScales, rate_hz: float,
-                   net: TorchGru) -> GruModel:
-        sd = {k: v.detach().to(torch.float64).cpu().numpy() for k, v in net.state_dict().items()}
-        return cls(config, scales, rate_hz, sd)
-
-    def to_torch(self) -> TorchGru:
-        net = TorchGru(self.config.hidden).double()
-        net.load_state_dict({k: torch.as_tensor(v) for k, v in self.weights.items()})
-        return net
+    def kernel_weights(self) -> tuple:
+        """(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc): `run_gru`'s weight arguments."""
+        w = self.weights
+        return (w["gru.weight_ih_l0"], w["gru.weight_hh_l0"], w["gru.bias_ih_l0"],
+                w["gru.bias_hh_l0"], w["fc.weight"][0], float(w["fc.bias"][0]))
 
     def simulate(self, x: np.ndarray, *, y_init: np.ndarray | None = None) -> np.ndarray:
         """Run the sequence ``x`` (the input role) from a zero state; ``y_init`` is unused
-        (a GRU carries no output feedback) and accepted for a uniform interface."""
-        w = self.weights
+        (a GRU carries no output feedback) and accepted for a uniform interface.
+        Shape: x (n,) -> (n,)."""
         X = features(np.ascontiguousarray(x, dtype=np.float64), self.scales)
         h = np.zeros(self.config.hidden)
-        out = _run(w["gru.weight_ih_l0"], w["gru.weight_hh_l0"], w["gru.bias_ih_l0"],
-                   w["gru.bias_hh_l0"], w["fc.weight"][0], float(w["fc.bias"][0]), X, h)
+        out = run_gru(*self.kernel_weights(), X, h)
         return out * self.scales.y_std + self.scales.y_mean
 
     def predict(self, x: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:

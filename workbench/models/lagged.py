@@ -13,7 +13,6 @@ from dataclasses import asdict, dataclass, field
 
 import numba
 import numpy as np
-import torch
 
 from workbench.datasets import lagged
 from workbench.errors import ConfigError
@@ -146,13 +145,3 @@ def _multistep_run(W1, b1, w2, b2, t_std, x_mean, x_std, lags, is_y, u, y, span)
             acc += w2[j] * np.tanh(a)
         y[k + 1] = y[k] + acc * t_std
     return y
-
-
-class TorchMLP(torch.nn.Module):
-    def __init__(self, n_in: int, hidden: int, n_out: int):
-        super().__init__()
-        self.hidden = torch.nn.Linear(n_in, hidden)
-        self.out = torch.nn.Linear(hidden, n_out)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.out(torch.tanh(self.hidden(x)))

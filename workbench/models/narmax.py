@@ -1,9 +1,9 @@
-"""NARMAX MLP (`001_…` eq. 3–6, `004_…` eq. 2): the model, its fast free-run, its torch twin.
+"""NARMAX MLP (`001_…` eq. 3–6, `004_…` eq. 2): the model and its fast free-run.
 
 `NarmaxModel` holds numpy parameters and runs through the numba kernels (simulation,
-one-step prediction, a controller's step); `TorchNarmax` is the same function in torch, for
-Adam training with backpropagation through time and as the reference the fast path is tested
-against. See `workbench.models.features` for the two regressor forms.
+one-step prediction; a controller's state and horizon in `narmax_runtime`), torch-free;
+`workbench.training.torch_models.TorchNarmax` is the same function in torch, for Adam training
+with backpropagation through time and as the reference the fast path is tested against. See `workbench.models.features` for the two regressor forms.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import torch
 
 from workbench.errors import ConfigError
 from workbench.models import narmax_kernels as NK
@@ -144,47 +143,3 @@ def initial_theta(config: NarmaxConfig, seed: int) -> np.ndarray:
     d, h = config.lags().width, config.hidden
     return np.concatenate([rng.normal(0, 0.5 / np.sqrt(d), h * d), np.zeros(h),
                            rng.normal(0, 0.1, h), [0.0], np.zeros(len(config.creep_taus_s))])
-
-
-class TorchNarmax(torch.nn.Module):
-    """The same model in torch (float64), for Adam/BPTT training and as the reference."""
-
-    def __init__(self, model: NarmaxModel):
-        super().__init__()
-        c, d = model.config, model.lags.width
-        h, nc = c.hidden, len(c.creep_taus_s)
-        t = torch.as_tensor(model.theta, dtype=torch.float64)
-        self.W1 = torch.nn.Parameter(t[:h * d].reshape(h, d).clone())
-        self.b1 = torch.nn.Parameter(t[h * d:h * d + h].clone())
-        self.W2 = torch.nn.Parameter(t[h * d + h:h * d + 2 * h].clone())
-        self.b2 = torch.nn.Parameter(t[h * d + 2 * h:h * d + 2 * h + 1].clone())
-        self.c = torch.nn.Parameter(t[h * d + 2 * h + 1:].clone())
-        args = model.kernel_args()
-        self.na = c.na
-        self.register_buffer("A", torch.as_tensor(args[3]))
-        self.skip, self.eq, self.oscale = args[4], bool(args[5]), args[7]
-        self.static = [int(i) for i in args[6]]
-        self.register_buffer("ca", torch.as_tensor(args[8]))
-
-    def theta(self) -> np.ndarray:
-        return torch.cat([self.W1.reshape(-1), self.b1, self.W2, self.b2, self.c]).detach().numpy()
-
-    def net(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(x @ self.W1.T + self.b1) @ self.W2 + self.b2
-
-    def forward(self, X: torch.Tensor, hist: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """Free run. Shapes: X (B, T, D − na) exogenous; hist (B, na) creep-free outputs,
-        newest first; z (B, nc) creep states -> (B, T) normalised outputs."""
-        outs = []
-        for k in range(X.shape[1]):
-            x = torch.cat([hist @ self.A.T, X[:, k]], dim=1)
-            out = self.net(x)
-            if self.eq:
-                rest = torch.zeros_like(x)
-                rest[:, self.static] = x[:, self.static]
-                out = out - self.net(rest)
-            ync = self.skip * hist[:, 0] + self.oscale * out
-            z = self.ca * z + (1 - self.ca) * ync[:, None]
-            outs.append(ync + z @ self.c)
-            hist = torch.cat([ync[:, None], hist[:, :-1]], dim=1)
-        return torch.stack(outs, dim=1)

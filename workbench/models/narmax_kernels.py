@@ -173,34 +173,3 @@ def creep_start(Y, taus_samples, at_rest: bool):
     if at_rest or Y.size == 0:
         return np.full(len(taus_samples), Y[0] if Y.size else 0.0)
     return np.array([Y[:max(1, min(Y.size, int(t)))].mean() for t in taus_samples])
-
-
-@numba.njit(cache=True)
-def step(theta, H, D, na, A, skip, eq, static, oscale, ca, x_exo, hist, z, x, xr, h, g):
-    """One prediction for a controller: updates ``hist`` (creep-free outputs, newest first)
-    and ``z`` in place and returns the normalised y(k). Scratch: x, xr (D), h, g (H)."""
-    nc = ca.size
-    pm = theta.size - nc
-    for i in range(na):
-        v = 0.0
-        for q in range(na):
-            v += A[i, q] * hist[q]
-        x[i] = v
-    for m in range(D - na):
-        x[na + m] = x_exo[m]
-    out = _net(theta, H, D, x, h, g)
-    if eq:
-        xr[:] = 0.0
-        for m in static:
-            xr[m] = x[m]
-        out -= _net(theta, H, D, xr, h, g)
-    ync = oscale * out + (skip * hist[0] if na > 0 else 0.0)
-    y = ync
-    for q in range(nc):
-        z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
-        y += theta[pm + q] * z[q]
-    for i in range(na - 1, 0, -1):
-        hist[i] = hist[i - 1]
-    if na > 0:
-        hist[0] = ync
-    return y

@@ -1,7 +1,8 @@
 """What each stage reads and writes, and the content hashes that decide whether it re-runs.
 
-A stage's inputs and outputs are read off its own command line through the table ``IO``: the
-options (or positional arguments, ``ARGS``) that name a file, a folder or a dataset version.
+A stage's inputs and outputs are read off its own command line through what its command
+declares (`workbench.pipeline.recipe.Io`, beside the command's own arguments): the options (or
+positional arguments, ``ARGS``) that name a file, a folder or a dataset version.
 A file hashes to its SHA-256; a folder (a model) to the hash of its files' names and hashes; a
 dataset ``NAME[@vN]`` to the hash of the version's manifest, which itself lists the SHA-256 of
 every Parquet file and of every source log.
@@ -14,39 +15,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from workbench.control.base import MODEL_OPTIONS
+from workbench.composition.plants import MODEL, RIG
 from workbench.datasets.store import Store
 from workbench.errors import ConfigError
-from workbench.pipeline.recipe import Stage
+from workbench.pipeline.recipe import ARGS, Io, Stage
 from workbench.provenance import sha256_file
 from workbench.workspace import Workspace
 
-ARGS = "<args>"  # the positional arguments
-
-
-@dataclass(frozen=True)
-class Io:
-    inputs: tuple[str, ...] = ()      # options naming files/folders read (or datasets, for view)
-    datasets: tuple[str, ...] = ()    # options naming a dataset NAME[@vN] read
-    outputs: tuple[str, ...] = ()     # options naming files/folders written
-    dataset_out: bool = False         # the first positional argument names the dataset written
-
-
-IO: dict[str, Io] = {
-    "acquire": Io(outputs=("out",)),
-    "import": Io(inputs=(ARGS,), outputs=("out",)),
-    "datasets create": Io(inputs=("from",), dataset_out=True),
-    "train": Io(datasets=("dataset", "hysteresis-dataset"), outputs=("out",)),
-    "evaluate": Io(inputs=(ARGS, "log"), datasets=("dataset",)),
-    "trial": Io(inputs=("model", "reference"), outputs=("out",)),
-    "replay": Io(inputs=(ARGS, "model", "plant"), outputs=("out",)),
-    "compare": Io(inputs=("model",), outputs=("out-dir", "markdown")),
-    "metrics": Io(inputs=(ARGS,)),
-    "view": Io(inputs=(ARGS, "log"), outputs=("save",)),
-}
-
-LIVE_PLANTS = ("gcs:",)  # a real device: what it does is not a function of the command line
-MODEL_KEYS = ("model", *MODEL_OPTIONS)  # `--set [CTL.]KEY=models/NAME` reads a model
+LIVE = (RIG,)  # a real device: what it does is not a function of the command line
 
 
 def _values(stage: Stage, key: str) -> list[str]:
@@ -55,7 +31,7 @@ def _values(stage: Stage, key: str) -> list[str]:
 
 def _as_path(value: str) -> str | None:
     """The path a value names, or None for one that names none (``sine``, ``p753``)."""
-    for prefix in ("file:", "model:"):
+    for prefix in ("file:", MODEL):
         if value.startswith(prefix):
             return value[len(prefix):]
     if not value or ":" in value:
@@ -63,14 +39,14 @@ def _as_path(value: str) -> str | None:
     return value
 
 
-def inputs(stage: Stage) -> tuple[list[str], list[str]]:
-    """(paths, dataset refs) a stage reads. For ``view``, a positional that is not a path on
-    disk is a dataset reference."""
-    io = IO.get(stage.verb, Io())
+def inputs(stage: Stage, io: Io | None) -> tuple[list[str], list[str]]:
+    """(paths, dataset refs) a stage reads, from its command's declaration. For ``view``, a
+    positional that is not a path on disk is a dataset reference."""
+    io = io or Io()
     paths, refs = [], []
-    for key in io.inputs:
+    for key in io.reads:
         for value in _values(stage, key):
-            if key in ("reference", "plant") and not value.startswith(("file:", "model:")):
+            if key in ("reference", "plant") and not value.startswith(("file:", MODEL)):
                 continue
             if (p := _as_path(value)) is not None:
                 paths.append(p)
@@ -78,23 +54,24 @@ def inputs(stage: Stage) -> tuple[list[str], list[str]]:
         refs += _values(stage, key)
     for item in stage.values("set"):
         key, _, value = item.partition("=")
-        if key.rpartition(".")[2] in MODEL_KEYS and value:
+        if key.rpartition(".")[2] in io.set_models and value:
             paths.append(value)
     return paths, refs
 
 
-def outputs(stage: Stage) -> list[str]:
-    io = IO.get(stage.verb, Io())
-    out = [v for key in io.outputs for v in _values(stage, key)]
+def outputs(stage: Stage, io: Io | None) -> list[str]:
+    """What a stage writes: paths, and ``dataset:NAME`` for a dataset version."""
+    io = io or Io()
+    out = [v for key in io.writes for v in _values(stage, key)]
     if io.dataset_out and stage.args:
         out.append(f"dataset:{stage.args[0]}")
     return out
 
 
-def cacheable(stage: Stage) -> bool:
+def cacheable(stage: Stage, io: Io | None) -> bool:
     """Whether a stage's outcome is a function of its command line and inputs: not on a real
-    device, and only for commands whose inputs ``IO`` knows (inspections just run again)."""
-    return stage.verb in IO and not any(v.startswith(LIVE_PLANTS) for v in stage.values("plant"))
+    device, and only for commands that declare what they read (inspections just run again)."""
+    return io is not None and not any(v.startswith(LIVE) for v in stage.values("plant"))
 
 
 def hash_tree(path: Path) -> str:
@@ -130,8 +107,8 @@ class Hasher:
             return self.dataset(value[len("dataset:"):])
         return self.path(value)
 
-    def stage_inputs(self, stage: Stage) -> dict[str, str | None]:
-        paths, refs = inputs(stage)
+    def stage_inputs(self, stage: Stage, io: Io | None) -> dict[str, str | None]:
+        paths, refs = inputs(stage, io)
         found = {p: self.path(p) for p in paths}
         for ref in refs:
             found[f"dataset:{ref}"] = self.dataset(ref)
@@ -143,11 +120,12 @@ class Hasher:
         return found
 
 
-def missing_inputs(stages: Iterable[Stage], exists: Callable[[str], bool]) -> tuple[Stage, str] | None:
+def missing_inputs(stages: Iterable[Stage], exists: Callable[[str], bool],
+                   io: Callable[[Stage], Io | None]) -> tuple[Stage, str] | None:
     """The first input that is neither on disk now nor written by an earlier stage."""
     produced: set[str] = set()
     for stage in stages:
-        paths, refs = inputs(stage)
+        paths, refs = inputs(stage, io(stage))
         for p in paths:
             made = p in produced or any(p.startswith(f"{out.rstrip('/')}/") for out in produced)
             if not made and not exists(p):
@@ -159,6 +137,6 @@ def missing_inputs(stages: Iterable[Stage], exists: Callable[[str], bool]) -> tu
         for ref in refs:
             if f"dataset:{ref.partition('@')[0]}" not in produced and not exists(f"dataset:{ref}"):
                 return stage, ref
-        for out in outputs(stage):
+        for out in outputs(stage, io(stage)):
             produced.add(out.partition("@")[0] if out.startswith("dataset:") else out)
     return None

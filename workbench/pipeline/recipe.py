@@ -47,14 +47,37 @@ class RecipeError(ConfigError):
     """A recipe refused before anything ran; the message names the file and line."""
 
 
+ARGS = "<args>"  # in an `Io`, the command's positional arguments
+
+
+@dataclass(frozen=True)
+class Io:
+    """What a command reads and writes, declared by the command beside its own arguments
+    (`workbench.cli.verbs.VerbParser.declare`): the options (or `ARGS`) that name files or
+    folders read, dataset versions ``NAME[@vN]`` read, files or folders written, whether its
+    first positional argument names the dataset it writes, and the ``--set KEY=models/NAME``
+    keys that read a model."""
+
+    reads: tuple[str, ...] = ()
+    datasets: tuple[str, ...] = ()
+    writes: tuple[str, ...] = ()
+    dataset_out: bool = False
+    set_models: tuple[str, ...] = ()
+
+
 @dataclass(frozen=True)
 class Verb:
-    """What the command line accepts for one command: taken from its argparse parser."""
+    """What the command line accepts for one command, as its parser recorded it: long options
+    without the dashes, those that take no value, those that repeat, the options the runner
+    owns that it takes (``workspace``, ``force``), and its `Io` (None: an inspection, never
+    cached)."""
 
     name: str
-    options: frozenset[str]           # long options without the dashes
-    flags: frozenset[str]             # options that take no value
+    options: frozenset[str]
+    flags: frozenset[str]
     repeatable: frozenset[str] = frozenset()
+    runner_options: frozenset[str] = frozenset()
+    io: Io | None = None
 
 
 @dataclass(frozen=True)
@@ -144,26 +167,55 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
     stage's option. An override nothing reads is an error, like an unknown key in the file.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise RecipeError(f"cannot read recipe {path}: {exc.strerror or exc}") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise RecipeError(f"{path}: not valid TOML: {exc}") from exc
-    lines = _Lines(text)
+    data, lines = _read(path)
 
     def where(table: str, key: str | None = None) -> str:
         n = lines.of(table, key)
         return f"{path}:{n}" if n else str(path)
 
+    name, description = _header(data, path, where)
+    variables, stage_sets = _variables(data, overrides or {}, builtins or {}, path, where)
+    tables = data.get("stage", {})
+    if not tables:
+        raise RecipeError(f"{path}: no stages; add a [stage.NAME] table with verb = \"…\"")
+    used: set[str] = set()
+    stages = [_stage(sname, table, verbs, stage_sets.pop(sname, {}), variables, used, where,
+                     lines)
+              for sname, table in tables.items()]
+    if stage_sets:
+        stage = sorted(stage_sets)[0]
+        raise RecipeError(f"--set {stage}.…: {path} has no stage {stage!r}; its stages are "
+                          f"{', '.join(tables)}")
+    unused = sorted(set(variables) - used - set(BUILTINS))
+    if unused:
+        raise RecipeError(f"{where('vars', unused[0])}: variable {unused[0]!r} is read by no "
+                          "stage; use it as \"${" + unused[0] + "}\" or remove it")
+    return Recipe(path=path, name=name, description=description, stages=tuple(stages),
+                  vars={k: v for k, v in variables.items() if k not in BUILTINS})
+
+
+def _read(path: Path) -> tuple[dict, _Lines]:
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecipeError(f"cannot read recipe {path}: "
+                          f"{getattr(exc, 'strerror', None) or exc}") from exc
+    try:
+        return tomllib.loads(text), _Lines(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise RecipeError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def _header(data: dict, path: Path, where) -> tuple[str, str]:
+    """The [pipeline] table: (name, description); nothing else at the top level."""
     unknown = set(data) - {"pipeline", "vars", "stage"}
     if unknown:
         key = sorted(unknown)[0]
         raise RecipeError(f"{where(key)}: unknown table [{key}]; a recipe has [pipeline], "
                           "[vars] and [stage.NAME] tables")
     head = data.get("pipeline", {})
+    if not isinstance(head, dict):
+        raise RecipeError(f"{where('pipeline')}: [pipeline] is a table")
     name = str(head.get("name") or path.stem)
     if not STAGE_NAME.match(name):
         raise RecipeError(f"{where('pipeline', 'name')}: pipeline name {name!r} must be letters, "
@@ -172,14 +224,23 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
     if extra:
         raise RecipeError(f"{where('pipeline', extra[0])}: [pipeline] has no key {extra[0]!r} "
                           "(it has name, description)")
+    return name, str(head.get("description", ""))
 
-    variables = dict(data.get("vars", {}))
+
+def _variables(data: dict, overrides: Mapping[str, str], builtins: Mapping[str, Any], path: Path,
+               where) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """[vars] with ``--set NAME=VALUE`` applied and variables substituted into each other,
+    and the ``--set STAGE.OPTION=VALUE`` overrides by stage."""
+    variables = data.get("vars", {})
+    if not isinstance(variables, dict):
+        raise RecipeError(f"{where('vars')}: [vars] is a table of NAME = value")
+    variables = dict(variables)
     taken = sorted(set(variables) & set(BUILTINS))
     if taken:
         raise RecipeError(f"{where('vars', taken[0])}: ${{{taken[0]}}} is provided by the runner; "
                           "name the variable otherwise")
     stage_sets: dict[str, dict[str, Any]] = {}
-    for key, raw in (overrides or {}).items():
+    for key, raw in overrides.items():
         stage, dot, option = key.partition(".")
         if dot:
             stage_sets.setdefault(stage, {})[option] = parse_value(raw)
@@ -189,8 +250,7 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
             known = ", ".join(sorted(variables)) or "none"
             raise RecipeError(f"--set {key}={raw}: {path} has no variable {key!r} (variables: "
                               f"{known}); a stage option is set as STAGE.OPTION=VALUE")
-
-    variables.update(builtins or {})
+    variables.update(builtins)
     for var, value in list(variables.items()):  # a variable may use the builtins and earlier ones
         if isinstance(value, str) and VAR.search(value):
             def known(m, var=var):
@@ -199,82 +259,79 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
                                       f"${{{m.group(1)}}}, which is not defined before it")
                 return _text(variables[m.group(1)])
             variables[var] = VAR.sub(known, value)
-    tables = data.get("stage", {})
-    if not tables:
-        raise RecipeError(f"{path}: no stages; add a [stage.NAME] table with verb = \"…\"")
-    used: set[str] = set()
-    stages = []
-    for sname, table in tables.items():
-        tag = f"stage.{sname}"
-        if not STAGE_NAME.match(sname) or not isinstance(table, dict):
-            raise RecipeError(f"{where(tag)}: stage names are letters, digits, - or _, and a "
-                              "stage is a table")
-        verb_name = table.get("verb")
-        if verb_name not in verbs:
-            raise RecipeError(f"{where(tag, 'verb')}: stage {sname!r} has "
-                              f"{'no verb' if verb_name is None else f'unknown verb {verb_name!r}'}"
-                              f"; the verbs are {', '.join(sorted(verbs))}")
-        verb = verbs[verb_name]
-        options = {k: v for k, v in table.items() if k not in RESERVED}
-        for key, value in stage_sets.pop(sname, {}).items():
-            options[key] = value
-        for key, value in options.items():
-            if key not in verb.options:
-                hint = (f" (write it as {key.replace('_', '-')!r})"
-                        if key.replace("_", "-") in verb.options else "")
-                raise RecipeError(f"{where(tag, key)}: stage {sname!r}: `workbench {verb_name}` "
-                                  f"has no option --{key}{hint}; see `workbench {verb_name} "
-                                  "--help`")
-            if key in verb.flags and not isinstance(value, bool):
-                raise RecipeError(f"{where(tag, key)}: stage {sname!r}: --{key} is a flag; write "
-                                  f"{key} = true or false")
-            if isinstance(value, list) and key not in verb.repeatable:
-                raise RecipeError(f"{where(tag, key)}: stage {sname!r}: --{key} takes one value, "
-                                  f"not a list; write a comma-separated string if the command "
-                                  "takes A,B,…")
+    return variables, stage_sets
 
-        def substitute(value: Any, key: str) -> Any:
-            if isinstance(value, list):
-                return [substitute(v, key) for v in value]
-            if not isinstance(value, str):
-                return value
-            for var in VAR.findall(value):
-                if var not in variables:
-                    raise RecipeError(f"{where(tag, key)}: stage {sname!r} uses ${{{var}}}, which "
-                                      f"[vars] does not define")
-                used.add(var)
-            whole = VAR.fullmatch(value)
-            if whole:
-                return variables[whole.group(1)]
-            return VAR.sub(lambda m: _text(variables[m.group(1)]), value)
 
-        accept = table.get("accept-exit", [0])
-        if not (isinstance(accept, list) and all(isinstance(c, int) for c in accept)):
-            raise RecipeError(f"{where(tag, 'accept-exit')}: stage {sname!r}: accept-exit is a "
-                              "list of exit codes, e.g. [0, 3] for a trial that may diverge")
-        background, ready = table.get("background", False), table.get("ready")
-        if not isinstance(background, bool) or (ready is not None and not background):
-            raise RecipeError(f"{where(tag, 'background')}: stage {sname!r}: background is true "
-                              "or false, and ready (a path that appears once the server is up) "
-                              "goes with background = true")
-        args = table.get("args", [])
-        if isinstance(args, str):
-            args = [args]
-        stages.append(Stage(
-            name=sname, verb=verb_name,
-            args=tuple(_text(a) for a in substitute(list(args), "args")),
-            options={k: substitute(v, k) for k, v in options.items()},
-            note=str(table.get("note", "")), line=lines.of(tag), background=background,
-            accept_exit=tuple(accept),
-            ready=None if ready is None else _text(substitute(ready, "ready"))))
-    if stage_sets:
-        stage = sorted(stage_sets)[0]
-        raise RecipeError(f"--set {stage}.…: {path} has no stage {stage!r}; its stages are "
-                          f"{', '.join(tables)}")
-    unused = sorted(set(variables) - used - set(BUILTINS))
-    if unused:
-        raise RecipeError(f"{where('vars', unused[0])}: variable {unused[0]!r} is read by no "
-                          "stage; use it as \"${" + unused[0] + "}\" or remove it")
-    return Recipe(path=path, name=name, description=str(head.get("description", "")),
-                  stages=tuple(stages),
-                  vars={k: v for k, v in variables.items() if k not in BUILTINS})
+def _check_options(sname: str, verb: Verb, options: Mapping[str, Any], tag: str, where) -> None:
+    """Every key an option the command takes, flags as booleans, lists only where it repeats."""
+    for key, value in options.items():
+        if key not in verb.options:
+            hint = (f" (write it as {key.replace('_', '-')!r})"
+                    if key.replace("_", "-") in verb.options else "")
+            raise RecipeError(f"{where(tag, key)}: stage {sname!r}: `workbench {verb.name}` "
+                              f"has no option --{key}{hint}; see `workbench {verb.name} "
+                              "--help`")
+        if key in verb.flags and not isinstance(value, bool):
+            raise RecipeError(f"{where(tag, key)}: stage {sname!r}: --{key} is a flag; write "
+                              f"{key} = true or false")
+        if isinstance(value, list) and key not in verb.repeatable:
+            raise RecipeError(f"{where(tag, key)}: stage {sname!r}: --{key} takes one value, "
+                              f"not a list; write a comma-separated string if the command "
+                              "takes A,B,…")
+
+
+def _substitute(value: Any, key: str, variables: Mapping[str, Any], used: set[str],
+                sname: str, tag: str, where) -> Any:
+    """``${NAME}`` in ``value`` (a whole-value reference keeps the variable's type)."""
+    if isinstance(value, list):
+        return [_substitute(v, key, variables, used, sname, tag, where) for v in value]
+    if not isinstance(value, str):
+        return value
+    for var in VAR.findall(value):
+        if var not in variables:
+            raise RecipeError(f"{where(tag, key)}: stage {sname!r} uses ${{{var}}}, which "
+                              f"[vars] does not define")
+        used.add(var)
+    whole = VAR.fullmatch(value)
+    if whole:
+        return variables[whole.group(1)]
+    return VAR.sub(lambda m: _text(variables[m.group(1)]), value)
+
+
+def _stage(sname: str, table: Any, verbs: Mapping[str, Verb], sets: Mapping[str, Any],
+           variables: Mapping[str, Any], used: set[str], where, lines: _Lines) -> Stage:
+    """One [stage.NAME] table, checked and substituted."""
+    tag = f"stage.{sname}"
+    if not STAGE_NAME.match(sname) or not isinstance(table, dict):
+        raise RecipeError(f"{where(tag)}: stage names are letters, digits, - or _, and a "
+                          "stage is a table")
+    verb_name = table.get("verb")
+    if not isinstance(verb_name, str) or verb_name not in verbs:
+        raise RecipeError(f"{where(tag, 'verb')}: stage {sname!r} has "
+                          f"{'no verb' if verb_name is None else f'unknown verb {verb_name!r}'}"
+                          f"; the verbs are {', '.join(sorted(verbs))}")
+    options = {k: v for k, v in table.items() if k not in RESERVED}
+    options.update(sets)
+    _check_options(sname, verbs[verb_name], options, tag, where)
+    accept = table.get("accept-exit", [0])
+    if not (isinstance(accept, list) and all(isinstance(c, int) for c in accept)):
+        raise RecipeError(f"{where(tag, 'accept-exit')}: stage {sname!r}: accept-exit is a "
+                          "list of exit codes, e.g. [0, 3] for a trial that may diverge")
+    background, ready = table.get("background", False), table.get("ready")
+    if not isinstance(background, bool) or (ready is not None and not background):
+        raise RecipeError(f"{where(tag, 'background')}: stage {sname!r}: background is true "
+                          "or false, and ready (a path that appears once the server is up) "
+                          "goes with background = true")
+    args = table.get("args", [])
+    if isinstance(args, str):
+        args = [args]
+    if not isinstance(args, list):
+        raise RecipeError(f"{where(tag, 'args')}: stage {sname!r}: args is a list of strings")
+
+    def sub(value, key):
+        return _substitute(value, key, variables, used, sname, tag, where)
+    return Stage(name=sname, verb=verb_name, args=tuple(_text(a) for a in sub(list(args), "args")),
+                 options={k: sub(v, k) for k, v in options.items()},
+                 note=str(table.get("note", "")), line=lines.of(tag), background=background,
+                 accept_exit=tuple(accept), ready=None if ready is None else _text(sub(ready,
+                                                                                     "ready")))

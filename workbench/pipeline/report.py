@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from workbench.pipeline.recipe import Recipe
+from workbench.pipeline.results import StageResult
 from workbench.workspace import Workspace
-
-if TYPE_CHECKING:
-    from workbench.pipeline.runner import StageResult
 
 
 def _link(run_dir: Path, ws: Workspace, value: str) -> str:

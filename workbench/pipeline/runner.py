@@ -24,7 +24,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -33,8 +33,9 @@ from typing import Any
 from workbench import __version__
 from workbench.errors import WorkbenchError
 from workbench.pipeline.artifacts import Hasher, cacheable, missing_inputs, outputs
-from workbench.pipeline.recipe import Recipe, RecipeError, Stage
+from workbench.pipeline.recipe import Io, Recipe, RecipeError, Stage, Verb
 from workbench.pipeline.report import write_report
+from workbench.pipeline.results import StageResult
 from workbench.provenance import software
 from workbench.workspace import Workspace
 
@@ -43,24 +44,6 @@ Execute = Callable[[list[str]], int]  # runs one command line in-process, return
 
 class StageFailed(WorkbenchError, RuntimeError):
     """A stage exited non-zero; what finished before it stays valid and is reused next time."""
-
-
-@dataclass
-class StageResult:
-    name: str
-    command: list[str]
-    status: str = "pending"  # ran | cached | serving | failed | interrupted | not run | not selected
-    seconds: float = 0.0
-    key: str = ""
-    inputs: dict[str, str | None] = field(default_factory=dict)
-    outputs: dict[str, str | None] = field(default_factory=dict)
-    exit_code: int | None = None
-    stdout: str = ""
-
-    def record(self) -> dict[str, Any]:
-        return {"name": self.name, "command": self.command, "status": self.status,
-                "seconds": round(self.seconds, 3), "key": self.key, "inputs": self.inputs,
-                "outputs": self.outputs, "exit_code": self.exit_code}
 
 
 class _Tee(io.TextIOBase):
@@ -110,9 +93,13 @@ def _key(stage: Stage, inputs: dict[str, str | None]) -> str:
 
 
 class Runner:
+    """Runs a recipe's stages in a workspace; ``execute(argv)`` runs one command line and
+    ``verbs`` says what each command accepts, reads and writes."""
+
     def __init__(self, recipe: Recipe, ws: Workspace, execute: Execute, *,
-                 accepts: Callable[[str, str], bool] = lambda verb, option: True):
-        self.recipe, self.ws, self.execute, self.accepts = recipe, ws, execute, accepts
+                 verbs: Mapping[str, Verb]):
+        self.recipe, self.ws, self.execute, self.verbs = recipe, ws, execute, verbs
+        self.replace_any = False  # `workbench run --force`: replace files it did not write
         self.hasher = Hasher(ws)
         self.home = ws.runs / recipe.name
         self.cache_path = self.home / "cache.json"
@@ -130,16 +117,63 @@ class Runner:
         servers = [s for s in self.recipe.stages[:first] if s.background]  # what they talk to
         return servers + chosen
 
+    def io(self, stage: Stage) -> Io | None:
+        return self.verbs[stage.verb].io
+
+    def accepts(self, verb: str, option: str) -> bool:
+        v = self.verbs.get(verb)
+        return v is not None and (option in v.options or option in v.runner_options)
+
     def check(self, stages: Sequence[Stage]) -> None:
-        """Refuse a run whose inputs are neither on disk nor made by an earlier stage."""
+        """Refuse a run that writes outside its workspace, or whose inputs are neither on disk
+        nor made by an earlier stage."""
+        root = self.ws.root.resolve()
+        for stage in stages:
+            for out in outputs(stage, self.io(stage)):
+                if out.startswith("dataset:"):
+                    continue
+                if not self.ws.output(out).resolve().is_relative_to(root):
+                    raise RecipeError(f"{self.recipe.path}:{stage.line}: stage {stage.name!r} "
+                                      f"writes {out!r}, outside the workspace {root}; a recipe "
+                                      "writes only inside its workspace (use a relative path)")
+
         def exists(value: str) -> bool:
             return self.hasher.artifact(value) is not None
 
-        if (gap := missing_inputs(stages, exists)) is not None:
+        if not self.replace_any:
+            cache = self._cache()
+            for stage in stages:
+                if not stage.background and (out := self._foreign(stage, cache)) is not None:
+                    raise RecipeError(f"{self.recipe.path}:{stage.line}: stage {stage.name!r} "
+                                      f"would replace {out!r}, which this pipeline did not write "
+                                      "(or which changed since it did); move it away, or pass "
+                                      "--force to `workbench run` to replace it")
+        if (gap := missing_inputs(stages, exists, self.io)) is not None:
             stage, value = gap
             raise RecipeError(f"{self.recipe.path}:{stage.line}: stage {stage.name!r} reads "
                               f"{value!r}, which is not in {self.ws.root} and no earlier stage "
                               "writes it")
+
+    def _foreign(self, stage: Stage, cache: dict[str, Any]) -> str | None:
+        """The first output of ``stage`` on disk now that this pipeline did not write."""
+        entry = cache.get(stage.name, {})
+        ours = {**entry.get("owned", {}), **entry.get("outputs", {})}
+        for out in outputs(stage, self.io(stage)):
+            if out.startswith("dataset:"):
+                continue  # a new version never replaces an old one
+            now = self.hasher.artifact(out)
+            if now is not None and ours.get(out) != now:
+                return out
+        return None
+
+    def _own(self, stage: Stage) -> None:
+        """Record what ``stage`` left on disk as this pipeline's, whatever its exit."""
+        cache = self._cache()
+        entry = cache.setdefault(stage.name, {})
+        owned = {out: h for out in outputs(stage, self.io(stage))
+                 if not out.startswith("dataset:") and (h := self.hasher.artifact(out))}
+        entry["owned"] = {**entry.get("owned", {}), **owned}
+        _write_json(self.cache_path, cache)
 
     def _cache(self) -> dict[str, Any]:
         try:
@@ -149,7 +183,7 @@ class Runner:
 
     def _reusable(self, stage: Stage, key: str, cache: dict[str, Any]) -> dict[str, str] | None:
         entry = cache.get(stage.name)
-        if not entry or entry.get("key") != key or not cacheable(stage):
+        if not entry or entry.get("key") != key or not cacheable(stage, self.io(stage)):
             return None
         now = {out: self.hasher.artifact(out) for out in entry.get("outputs", {})}
         return now if now == entry["outputs"] else None
@@ -158,6 +192,7 @@ class Runner:
     def run(self, *, start: str | None = None, only: str | None = None, force: bool = False,
             echo=print) -> tuple[Path, list[StageResult]]:
         stages = self.select(start=start, only=only)
+        self.replace_any = force
         self.check(stages)
         forced = force or start is not None or only is not None
         self.home.mkdir(parents=True, exist_ok=True)
@@ -189,11 +224,11 @@ class Runner:
                 echo(f"[{i}/{len(stages)}] {stage.name}: {' '.join(result.command)}")
                 self._stage(stage, result, run_dir, forced=forced, echo=echo)
                 save("running")
-        except StageFailed:
-            status = "failed"
-            raise
         except KeyboardInterrupt:
             status = "interrupted"
+            raise
+        except BaseException:  # a failed stage, or the runner itself: never "succeeded"
+            status = "failed"
             raise
         finally:
             self._stop_servers(echo)
@@ -265,7 +300,7 @@ class Runner:
             self._serve(stage, result, run_dir, echo)
             return
         cache = self._cache()
-        result.inputs = self.hasher.stage_inputs(stage)
+        result.inputs = self.hasher.stage_inputs(stage, self.io(stage))
         result.key = _key(stage, result.inputs)
         log_path = run_dir / "logs" / f"{stage.name}.log"
         reused = None if forced else self._reusable(stage, result.key, cache)
@@ -277,6 +312,8 @@ class Runner:
             echo(f"    unchanged since run {cache[stage.name].get('run', '?')}: "
                  "reused from the cache")
             return
+        # replacing is safe: `check` refused any output in the way that this pipeline did not
+        # write, unless `workbench run --force` said to replace it
         argv = self._argv(stage, force=True)
         captured = io.StringIO()
         t0 = time.perf_counter()
@@ -289,7 +326,12 @@ class Runner:
                 code = exc.code if isinstance(exc.code, int) else 2
             except KeyboardInterrupt:
                 result.status, result.seconds = "interrupted", time.perf_counter() - t0
+                self._own(stage)
                 raise
+            except Exception as exc:  # the command crashed instead of refusing cleanly
+                print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+                code = 1
+        self._own(stage)
         result.seconds, result.exit_code = time.perf_counter() - t0, code
         result.stdout = captured.getvalue()
         if code == 130:
@@ -302,13 +344,14 @@ class Runner:
                               f"Earlier stages stay cached: fix it and run again, or "
                               f"`--from {stage.name}`")
         result.status = "ran"
-        result.outputs = {out: self.hasher.artifact(out) for out in outputs(stage)}
+        result.outputs = {out: self.hasher.artifact(out) for out in outputs(stage, self.io(stage))}
         lost = [o for o, h in result.outputs.items() if h is None]
         if lost:
             result.status = "failed"
             raise StageFailed(f"stage {stage.name!r} exited 0 but did not write {lost[0]!r}")
         cache = self._cache()  # re-read: nothing else should write it, but never lose entries
-        cache[stage.name] = {"key": result.key, "outputs": result.outputs,
-                             "stdout": result.stdout, "run": run_dir.name}
+        cache[stage.name] = {**cache.get(stage.name, {}), "key": result.key,
+                             "outputs": result.outputs, "stdout": result.stdout,
+                             "run": run_dir.name}
         _write_json(self.cache_path, cache)
         echo(f"    done in {result.seconds:.1f} s")

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from workbench.errors import ConfigError
-from workbench.plants import kernels as K
+import workbench.plants.kernels as K
 from workbench.plants.params import Amplifier, Friction, PEAParams, Sensor
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from workbench.config import to_dict
-from workbench.plants import kernels as K
+import workbench.plants.kernels as K
 from workbench.plants.packing import fine_grid, pack_pea, quantise
 from workbench.plants.params import PEAParams
 from workbench.plants.protocol import (Block, PlantBase, PlantInfo, Sample, check_command,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.plants import kernels as K
+import workbench.plants.kernels as K
 from workbench.plants.packing import pack_friction, pack_pea, pack_sensor
 from workbench.plants.params import StickSlipParams
 from workbench.plants.pea import KernelPlant, pea_rest_state

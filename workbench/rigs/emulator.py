@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.errors import ConfigError
 from workbench.rigs.gcs import ERRORS
 
 IDN = "(c)2026 workbench GCS emulator, E-7xx emulated ({plant}), 0000000000, 1.0.0"
@@ -283,8 +284,11 @@ class PtyServer:
         self.link = link
         if link is not None:
             link = Path(link)
-            if link.is_symlink() or link.exists():
+            if link.is_symlink():  # a stale link of an earlier emulator
                 link.unlink()
+            elif link.exists():
+                raise ConfigError(f"--link {link}: exists and is not a symlink; the emulator "
+                                  "replaces only its own stale links — choose another path")
             link.parent.mkdir(parents=True, exist_ok=True)
             link.symlink_to(self.tty)
 

@@ -10,8 +10,8 @@ import torch
 from workbench.datasets import lagged
 from workbench.errors import ConfigError
 from workbench.models.composite import CascadeModel, InverseMotionModel
-from workbench.models.lagged import TorchMLP
-from workbench.models.narmax import NarmaxConfig, TorchNarmax
+from workbench.models.narmax import NarmaxConfig
+from workbench.training.torch_models import TorchMLP, TorchNarmax
 from workbench.training.adam import AdamConfig, train_adam
 from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 from workbench.training.records import Records

@@ -10,7 +10,8 @@ import numpy as np
 import torch
 
 from workbench.errors import ConfigError
-from workbench.models.gru import GruConfig, GruModel, GruScales, TorchGru, features
+from workbench.models.gru import GruConfig, GruModel, GruScales, features
+from workbench.training.torch_models import TorchGru, gru_from_torch
 from workbench.models.second_order import fit_second_order
 from workbench.training.adam import AdamConfig, train_adam
 from workbench.training.records import Records
@@ -69,7 +70,7 @@ def fit_gru(config: GruConfig, fit: GruFitConfig, train: Records, val: Records, 
     report = train_adam(net, batch_loss, validate, fit.adam, progress=progress)
     if not np.isfinite(report["best_val"]):
         raise ConfigError("GRU training produced no finite validation score")
-    model = GruModel.from_torch(config, scales, train.rate_hz, net.double())
+    model = gru_from_torch(config, scales, train.rate_hz, net.double())
     if config.inverse:  # the IFTSMC's u_eq needs eq. 9's plant, identified on the same record
         plant2 = fit_second_order(list(zip(train.inputs, train.outputs)), train.rate_hz)
         model.second_order = plant2.as_dict()

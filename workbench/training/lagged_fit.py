@@ -10,7 +10,8 @@ import torch
 
 from workbench.datasets import lagged
 from workbench.errors import ConfigError
-from workbench.models.lagged import LaggedConfig, LaggedModel, TorchMLP
+from workbench.models.lagged import LaggedConfig, LaggedModel
+from workbench.training.torch_models import TorchMLP
 from workbench.training.adam import AdamConfig, train_adam
 from workbench.training.records import Records
 

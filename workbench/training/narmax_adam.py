@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from workbench.models.narmax import NarmaxModel, TorchNarmax
+from workbench.models.narmax import NarmaxModel
+from workbench.training.torch_models import TorchNarmax
 from workbench.training.adam import AdamConfig, train_adam
 from workbench.training.narmax_fit import _creep_states, _problem, _validation
 from workbench.training.records import Records

@@ -2,7 +2,7 @@
 
 ``--plant model:models/NAME`` steps the model's free run: each command u(k) yields the model's
 y(k) from its own past outputs, as `NarmaxModel.simulate` would, one sample at a time (the
-same kernels as the NMPC predictor). The command range comes from the model's training data,
+same runtime as the NMPC predictor, `workbench.models.narmax_runtime`). The command range comes from the model's training data,
 so a twin is never driven where its model was never identified.
 """
 
@@ -10,19 +10,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.control.nmpc_kernels import predict, workspace
-from workbench.control.predictor import NarmaxState
 from workbench.errors import ConfigError
+from workbench.models.narmax_runtime import NarmaxState, predict, workspace
 from workbench.plants.protocol import PlantBase, PlantInfo, Sample, block_from_samples, \
     check_command, check_commands
 
-PREFIX = "model:"
 
 
 class ModelPlant(PlantBase):
+    """A NARMAX model stepped as a `Plant` (kind ``model``, simulated, no state channels).
+
+    Parameters
+    ----------
+    model : NarmaxModel
+        The identified model.
+    name : str
+        The plant's name in logs (``model:models/NAME`` or ``model twin of …``).
+    rest : (float, float)
+        (command [V], displacement [um]) at rest — a replayed log's first sample.
+    command_range : (float, float), optional
+        [V]; default: the range the model was trained on.
+    """
+
     def __init__(self, model, *, name: str, rest: tuple[float, float],
                  command_range: tuple[float, float] | None = None):
-        """``rest`` = (command, displacement) at rest — a replayed log's first sample."""
         self.state = NarmaxState(model)
         ranges = model.artifact["dataset"].get("ranges", {}) if hasattr(model, "artifact") else {}
         lo, hi = command_range or ranges.get("command") or (-np.inf, np.inf)

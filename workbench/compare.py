@@ -1,0 +1,115 @@
+"""Controllers side by side on the same references — `001_…` Table IV.
+
+One `TrialRequest` per (reference, controller) on the same plant and seed; each is an
+independent trial logged under the output folder, so the cells can run in any order or
+anywhere. The table holds RMS / MAX (or other metrics) per row (reference) and column
+(controller), with the ratio of the first controller's figure to each other's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from workbench.composition.plants import PlantSpec
+from workbench.composition.request import TrialRequest
+from workbench.errors import ConfigError
+from workbench.trials import run_trial
+
+METRICS = {"mae": "MAE", "rmse": "RMS", "max": "MAX", "iae": "IAE", "mean_iae": "mean IAE",
+           "rrmse": "RRMSE %", "final_error": "final"}
+
+
+@dataclass(frozen=True)
+class CompareRequest:
+    """``controllers`` on ``rows`` of (reference kind, frequency [Hz]); ``models`` and
+    ``options`` per controller; the rest as a trial's."""
+
+    plant: PlantSpec
+    controllers: tuple[str, ...]
+    rows: tuple[tuple[str, float], ...]
+    out_dir: Path
+    models: dict[str, Path | None] = field(default_factory=dict)
+    options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    amplitude_um: float = 4.0
+    offset_um: float = 4.0
+    duration_s: float = 1.0
+    settle_s: float = 0.2
+    seed: int | None = None
+    force: bool = False
+
+
+def parse_references(items: list[str]) -> list[tuple[str, float]]:
+    """``["sine:1,10,50"]`` -> [("sine", 1.0), ("sine", 10.0), ("sine", 50.0)]."""
+    rows = []
+    for item in items:
+        kind, sep, freqs = item.partition(":")
+        if not sep or not freqs:
+            raise ConfigError(f"--references {item!r}: expected KIND:F1,F2,… e.g. sine:1,10,50")
+        try:
+            rows += [(kind, float(f)) for f in freqs.split(",")]
+        except ValueError as exc:
+            raise ConfigError(f"--references {item!r}: frequencies must be numbers") from exc
+    return rows
+
+
+def cells(request: CompareRequest) -> list[tuple[int, str, TrialRequest]]:
+    """(row index, controller, trial) for every cell of the table."""
+    from workbench.references import ReferenceSpec
+
+    out = []
+    for i, (kind, f) in enumerate(request.rows):
+        spec = ReferenceSpec.parse(kind, {"frequency_hz": f, "amplitude_v": request.amplitude_um,
+                                          "offset_v": request.offset_um})
+        for ctl in request.controllers:
+            trial = TrialRequest(plant=request.plant, controller=ctl,
+                                 out=request.out_dir / f"{ctl}_{kind}{f:g}.mcap",
+                                 reference=spec, duration_s=request.duration_s,
+                                 model=request.models.get(ctl),
+                                 options=dict(request.options.get(ctl, {})),
+                                 settle_s=request.settle_s, seed=request.seed,
+                                 force=request.force)
+            out.append((i, ctl, trial))
+    return out
+
+
+def run_compare(request: CompareRequest, *, resolve: Callable[[str], Path] = Path,
+                on_cell: Callable[[str, float, str, Any], None] | None = None) -> list[dict]:
+    """Run every cell; returns one row per reference with each controller's metrics, status
+    and log. ``on_cell(kind, frequency, controller, summary)`` sees each as it finishes."""
+    if not request.controllers:
+        raise ConfigError("--controllers names no controller")
+    results = [{"reference": kind, "frequency_hz": f, "controllers": {}}
+               for kind, f in request.rows]
+    for i, ctl, trial in cells(request):
+        s = run_trial(trial, resolve=resolve)
+        results[i]["controllers"][ctl] = {**{k: s.metrics[k] for k in METRICS},
+                                          "status": s.status, "log": str(trial.out)}
+        if on_cell is not None:
+            on_cell(*request.rows[i], ctl, s)
+    return results
+
+
+def markdown(results: list[dict], controllers: list[str],
+             metrics: list[str] = ("rmse", "max")) -> str:
+    """The table: one row per reference, each controller's ``metrics`` (the first one gives
+    the ratios of the baseline, the first controller, to each other)."""
+    base, first = controllers[0], metrics[0]
+    names = " / ".join(METRICS[m] for m in metrics)
+    head = "| reference | " + " | ".join(f"{c} {names} (um)" for c in controllers)
+    head += "".join(f" | {base}/{c}" for c in controllers[1:]) + " |\n"
+    head += "|---" * (1 + len(controllers) + len(controllers) - 1) + "|\n"
+    lines = []
+    for row in results:
+        cells_ = [f"{row['reference']} {row['frequency_hz']:g} Hz"]
+        for c in controllers:
+            r = row["controllers"][c]
+            mark = "" if r["status"] == "completed" else f" ({r['status']})"
+            cells_.append(" / ".join(f"{r[m]:.4g}" for m in metrics) + mark)
+        for c in controllers[1:]:
+            b, r = row["controllers"][base][first], row["controllers"][c][first]
+            cells_.append(f"{b / r:.1f}×" if r > 0 else "—")
+        lines.append("| " + " | ".join(cells_) + " |")
+    return head + "\n".join(lines) + "\n"
