@@ -36,8 +36,7 @@ def describe(path: Path) -> dict:
                         "columns": [{"name": c.name, "unit": c.unit, "role": c.role}
                                     for c in topic.columns]}
     return {"path": str(path), "complete": log.complete, "recovery": log.note,
-            "bytes": path.stat().st_size,
-            "status": (log.end or {}).get("status", "unfinished"),
+            "loss": log.loss, "bytes": path.stat().st_size, "status": log.status,
             "topics": topics, "other_topics": log.other_topics,
             "attachments": sorted(log.attachments), "session": log.session, "end": log.end}
 
@@ -48,7 +47,7 @@ def run_info(args) -> int:
         print_json(d)
         return 0
     s = d["session"]
-    state = "finished" if d["complete"] else "NOT finished (recovered)"
+    state = "finished" if d["complete"] else "NOT finished (cut short; complete chunks read)"
     print(f"{d['path']} — {state}, status {d['status']}, {d['bytes'] / 1e6:.2f} MB")
     if s:
         plant = s.get("plant", {})

@@ -1,15 +1,16 @@
 """Read a session log into polars, recovering what a crash left.
 
-The reader walks the file's records in order, so it needs neither the summary nor the footer:
-a log cut short by ``kill -9`` yields every complete chunk, and `RecoveredLogWarning` says how
-much was recovered and where the file ends.
+The reader walks the file's records in order (`workbench.logs.records`), so it needs neither
+the summary nor the footer: a log cut anywhere yields every complete chunk, reads as
+``truncated`` (never ``completed``, whatever its ``session_end`` says), and
+`RecoveredLogWarning` says how much was recovered, where the file ends and what was lost.
+Format 2 (protobuf blocks) and format 1 (``x-workbench-columns``) logs are both read.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import struct
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,12 +19,13 @@ from typing import Any
 import numpy as np
 import polars as pl
 from mcap.exceptions import McapError
-from mcap.records import Attachment, Channel, Footer, Metadata, Schema
+from mcap.records import Attachment, Channel, Metadata, Schema
 
 from workbench.errors import LogFormatError
-from workbench.logs.records import RawMessage, iter_records
-from workbench.logs.format import (BLOCK_ENCODING, END_RECORD, SESSION_RECORD, Column,
-                                   decode_block, parse_schema)
+from workbench.logs.blocks import BlockLayout, decode_block, layout_from
+from workbench.logs.format import (COLUMNS_KEY, END_RECORD, LEGACY_ENCODING, SESSION_RECORD,
+                                   Column, decode_legacy_block, parse_legacy_schema)
+from workbench.logs.records import NotMcap, RawMessage, RecordWalker
 from workbench.signals import SAMPLE_TOPIC
 
 
@@ -35,6 +37,7 @@ class RecoveredLogWarning(UserWarning):
 class Topic:
     name: str
     columns: tuple[Column, ...]
+    layout: BlockLayout | None = field(default=None, repr=False)  # None: format 1
     messages: int = 0
     parts: list[list[np.ndarray]] = field(default_factory=list, repr=False)
 
@@ -42,12 +45,22 @@ class Topic:
     def samples(self) -> int:
         return sum(len(p[0]) for p in self.parts)
 
+    def decode(self, data, where: str) -> None:
+        if self.layout is None:
+            self.parts.append(decode_legacy_block(self.columns, data, where=where))
+        else:
+            self.parts.append(decode_block(self.layout, data, where=where))
+        self.messages += 1
+
 
 @dataclass
 class SessionLog:
     """A session log in memory: metadata, topics and their samples.
 
-    ``complete`` is False when the file lacked its footer; ``note`` then says what was kept.
+    ``complete`` is False when the file lacked its footer (cut short); ``note`` then says what
+    was kept and ``loss`` what is known of what was not. ``status`` is the ``session_end``
+    status of a complete log, ``truncated`` for a cut one, ``unfinished`` for a complete file
+    with no ``session_end`` (a foreign writer's).
     """
 
     path: Path
@@ -58,6 +71,13 @@ class SessionLog:
     attachments: dict[str, bytes]
     complete: bool
     note: str | None = None
+    loss: dict[str, Any] | None = None
+
+    @property
+    def status(self) -> str:
+        if not self.complete:
+            return "truncated"
+        return (self.end or {}).get("status", "unfinished")
 
     def frame(self, topic: str = SAMPLE_TOPIC) -> pl.DataFrame:
         """All samples of ``topic`` as a DataFrame (columns as in the schema)."""
@@ -82,67 +102,86 @@ def read_log(path: str | os.PathLike, *, topics: set[str] | None = None) -> Sess
         stream = open(path, "rb")
     except FileNotFoundError:
         raise LogFormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise LogFormatError(f"{path} is a directory, not a session log") from None
     except OSError as exc:
         raise LogFormatError(f"{path}: cannot open ({exc.strerror})") from exc
     with stream:
         return _read(path, stream, topics)
 
 
+@dataclass
+class _State:
+    path: Path
+    wanted: set[str] | None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    by_channel: dict[int, Topic] = field(default_factory=dict)
+    other: dict[int, str] = field(default_factory=dict)
+    other_counts: dict[str, int] = field(default_factory=dict)
+    topics: dict[str, Topic] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+
+
 def _read(path: Path, stream, wanted: set[str] | None) -> SessionLog:
-    schemas: dict[int, Schema] = {}
-    by_channel: dict[int, Topic] = {}
-    other: dict[int, str] = {}
-    other_counts: dict[str, int] = {}
-    topics: dict[str, Topic] = {}
-    metadata: dict[str, dict[str, str]] = {}
-    attachments: dict[str, bytes] = {}
-    complete, failure, records = False, None, 0
+    state, walker, failure = _State(path, wanted), RecordWalker(stream), None
     try:
-        for record in iter_records(stream):
-            records += 1
-            if isinstance(record, RawMessage):
-                topic = by_channel.get(record.channel_id)
-                if topic is not None:
-                    topic.parts.append(decode_block(topic.columns, record.data, where=str(path)))
-                    topic.messages += 1
-                elif record.channel_id in other:
-                    name = other[record.channel_id]
-                    other_counts[name] = other_counts.get(name, 0) + 1
-            elif isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                _register(path, record, schemas, wanted, by_channel, other, topics)
-            elif isinstance(record, Metadata):
-                metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, Attachment):
-                attachments[record.name] = record.data
-            elif isinstance(record, Footer):
-                complete = True
-    except (McapError, EOFError, struct.error, ValueError, OSError) as exc:
-        if records == 0:
-            raise LogFormatError(f"{path}: not an MCAP session log ({exc})") from exc
+        for record in walker:
+            _take(state, record)
+    except NotMcap as exc:
+        raise LogFormatError(f"{path}: not an MCAP session log ({exc})") from None
+    except McapError as exc:
         failure = exc
-    session = _session(path, metadata)
-    end = json.loads(metadata[END_RECORD]["summary"]) if END_RECORD in metadata else None
-    log = SessionLog(path, session, end, topics, other_counts, attachments, complete)
-    if not complete:
+    session = _session(path, state.metadata)
+    end = _end(state.metadata)
+    log = SessionLog(path, session, end, state.topics, state.other_counts, state.attachments,
+                     walker.complete)
+    if not walker.complete:
+        log.loss = _loss(log, walker)
         log.note = _recovery_note(log, failure)
         warnings.warn(RecoveredLogWarning(log.note), stacklevel=3)
     return log
 
 
-def _register(path, record, schemas, wanted, by_channel, other, topics) -> None:
-    schema = schemas.get(record.schema_id)
-    if record.message_encoding == BLOCK_ENCODING and schema is not None:
-        if wanted is not None and record.topic not in wanted:
-            return
-        columns = parse_schema(schema.data, where=f"{path} {record.topic}")
-        topic = topics.setdefault(record.topic, Topic(record.topic, columns))
-        if topic.columns != columns:
-            raise LogFormatError(f"{path}: topic {record.topic} changes its columns")
-        by_channel[record.id] = topic
+def _take(state: _State, record) -> None:
+    if isinstance(record, RawMessage):
+        topic = state.by_channel.get(record.channel_id)
+        if topic is not None:
+            topic.decode(record.data, f"{state.path} {topic.name} message {topic.messages + 1}")
+        elif record.channel_id in state.other:
+            name = state.other[record.channel_id]
+            state.other_counts[name] = state.other_counts.get(name, 0) + 1
+    elif isinstance(record, Schema):
+        state.schemas[record.id] = record
+    elif isinstance(record, Channel):
+        _register(state, record)
+    elif isinstance(record, Metadata):
+        state.metadata[record.name] = dict(record.metadata)
+    elif isinstance(record, Attachment):
+        state.attachments[record.name] = record.data
+
+
+def _register(state: _State, record: Channel) -> None:
+    if record.id in state.by_channel or record.id in state.other:
+        return  # a repeat (a channel may be written again inside a chunk)
+    schema = state.schemas.get(record.schema_id)
+    where = f"{state.path} {record.topic}"
+    if schema is not None and record.message_encoding == LEGACY_ENCODING:
+        layout, columns = None, parse_legacy_schema(schema.data, where=where)
+    elif schema is not None and record.message_encoding == "protobuf" \
+            and COLUMNS_KEY in record.metadata:
+        layout = layout_from(schema.name, schema.data, record.metadata[COLUMNS_KEY], where=where)
+        columns = layout.columns
     else:
-        other[record.id] = record.topic
+        state.other[record.id] = record.topic
+        return
+    if state.wanted is not None and record.topic not in state.wanted:
+        state.other[record.id] = record.topic
+        return
+    topic = state.topics.setdefault(record.topic, Topic(record.topic, columns, layout))
+    if topic.columns != columns or topic.layout != layout:
+        raise LogFormatError(f"{state.path}: topic {record.topic} changes its columns")
+    state.by_channel[record.id] = topic
 
 
 def _session(path: Path, metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
@@ -150,39 +189,73 @@ def _session(path: Path, metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
     if record is None:
         return {}
     try:
-        return json.loads(record["session"])
-    except (KeyError, ValueError) as exc:
-        raise LogFormatError(f"{path}: the {SESSION_RECORD} metadata is not JSON ({exc})") from exc
+        session = json.loads(record["session"])
+    except (KeyError, ValueError, RecursionError) as exc:
+        raise LogFormatError(f"{path}: the {SESSION_RECORD} metadata is not JSON "
+                             f"({type(exc).__name__})") from None
+    if not isinstance(session, dict):
+        raise LogFormatError(f"{path}: the {SESSION_RECORD} metadata is not a JSON object")
+    return session
+
+
+def _end(metadata: dict[str, dict[str, str]]) -> dict[str, Any] | None:
+    record = metadata.get(END_RECORD)
+    if record is None:
+        return None
+    try:
+        end = json.loads(record.get("summary", "{}"))
+    except (ValueError, RecursionError):
+        end = {}
+    end = end if isinstance(end, dict) else {}
+    end.setdefault("status", record.get("status", "unknown"))
+    return end
+
+
+def _loss(log: SessionLog, walker: RecordWalker) -> dict[str, Any]:
+    planned = log.session.get("samples_planned") if isinstance(log.session, dict) else None
+    got = log.topics[SAMPLE_TOPIC].samples if SAMPLE_TOPIC in log.topics else 0
+    loss: dict[str, Any] = {"file_bytes": walker.size, "unread_bytes": walker.size
+                            - walker.good_bytes, "end_record": log.end is not None}
+    if isinstance(planned, int) and planned >= got:
+        loss.update(samples_planned=planned, samples_missing=planned - got)
+    return loss
 
 
 def _recovery_note(log: SessionLog, failure: Exception | None) -> str:
     kept = []
     for t in log.topics.values():
-        n = t.samples
-        if n and t.parts:
-            last = t.parts[-1][0][-1] * 1e-9
-            kept.append(f"{n} samples of {t.name} up to t = {last:.3f} s")
+        if t.samples:
+            last = next(p[0][-1] for p in reversed(t.parts) if p[0].size) * 1e-9
+            kept.append(f"{t.samples} samples of {t.name} up to t = {last:.3f} s")
     what = "; ".join(kept) or "no samples"
-    reason = f" ({type(failure).__name__})" if failure else ""
-    return (f"{log.path} was not finished (the writer was killed?); recovered {what} from its "
-            f"complete chunks{reason}")
+    loss = log.loss or {}
+    lost = f"; the last {loss['unread_bytes']} bytes are an incomplete chunk or record" \
+        if loss.get("unread_bytes") else ""
+    if "samples_missing" in loss:
+        lost += f"; {loss['samples_missing']} of the {loss['samples_planned']} planned samples " \
+                "are missing"
+    if loss.get("end_record"):
+        lost += f"; its session_end ({log.end.get('status')}) was written, only the index is cut"
+    reason = f" ({failure})" if failure else ""
+    return (f"{log.path} was not finished (the writer was killed, or the file was cut); "
+            f"recovered {what} from its complete chunks{lost}{reason}")
 
 
 def log_columns(path: str | os.PathLike, topic: str = SAMPLE_TOPIC) -> tuple[Column, ...]:
     """The columns of ``topic`` without reading the samples (schemas come first in a log)."""
     path = Path(path)
-    schemas: dict[int, Schema] = {}
+    state = _State(path, {topic})
     try:
         with open(path, "rb") as stream:
-            for record in iter_records(stream):
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel) and record.topic == topic:
-                    if record.message_encoding != BLOCK_ENCODING or record.schema_id not in schemas:
-                        break
-                    return parse_schema(schemas[record.schema_id].data, where=f"{path} {topic}")
+            for record in RecordWalker(stream):
+                if isinstance(record, (Schema, Channel)):
+                    _take(state, record)
+                    if topic in state.topics:
+                        return state.topics[topic].columns
+                elif isinstance(record, RawMessage):
+                    break  # channels precede their messages
     except FileNotFoundError:
         raise LogFormatError(f"{path}: no such file") from None
-    except (McapError, EOFError, struct.error, ValueError) as exc:
+    except McapError as exc:
         raise LogFormatError(f"{path}: not an MCAP session log ({exc})") from exc
     raise LogFormatError(f"{path}: no {topic} block topic; is it a workbench session log?")

@@ -1,10 +1,19 @@
-"""`SessionWriter`: an MCAP session log that is always finished.
+"""`SessionWriter`: an MCAP session log that is always finished, bounded in what a crash can
+lose, and in place only when the session succeeded.
 
-Whatever ends a session — completion, an exception, Ctrl-C (the CLI maps SIGTERM to it too) —
-the context manager writes a ``workbench.session_end`` record with the status and finishes the
-file (summary, footer). Only ``kill -9`` or power loss leaves a file without a footer; its
-complete chunks are still read back by `workbench.logs.read_log` (chunks are flushed to the OS
-as they complete, and at least every ``flush_every_s`` of wall-clock time).
+- Whatever ends a session — completion, an exception, Ctrl-C (the CLI maps SIGTERM to it) — the
+  context manager closes the last chunk, writes ``workbench.session_end`` after it and finishes
+  the file (summary, footer).
+- The file is ``NAME.partial.mcap`` while it is written (`workbench.logs.output`). A session that
+  ends ``completed`` — or ``diverged``: the divergence detector stopped a trial, which is a
+  result, recorded whole and legitimately — is moved onto ``NAME.mcap``. One that ends
+  ``interrupted`` or ``failed`` stays ``NAME.partial.mcap``, finished and readable, and a
+  `PartialLogWarning` says where; an existing ``NAME.mcap`` is left as it was.
+- A chunk holds at most `CHUNK_SAMPLES` samples and `CHUNK_BYTES` bytes (a block is split
+  across messages if need be), and is closed at least every ``flush_every_s`` of wall-clock
+  time; each closed chunk is handed to the OS at once. ``kill -9`` therefore loses at most one
+  chunk, whatever the pace — a simulator logs far faster than real time — and
+  `workbench.logs.read_log` reads every complete chunk of what it leaves.
 """
 
 from __future__ import annotations
@@ -12,38 +21,30 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 
-from workbench.errors import LogFormatError, OutputExistsError, OutputPathError
+from workbench.errors import LogFormatError
 from workbench.logs import preview
+from workbench.logs.blocks import BlockLayout, descriptor_set, encode_block
+from workbench.logs.container import ContainerWriter
 from workbench.logs.format import (BLOCK_ENCODING, BLOCK_SCHEMA, END_RECORD, PROFILE,
-                                   SESSION_FORMAT, SESSION_RECORD, Column, encode_block,
-                                   schema_json)
+                                   SESSION_FORMAT, SESSION_RECORD, columns_for,
+                                   columns_metadata)
+from workbench.logs.output import open_new, partial_path, prepare_output, publish
 from workbench.signals import PREVIEW_TOPIC, SAMPLE_TOPIC, T_NS, Channel
 
-CHUNK_BYTES = 1 << 20
+CHUNK_SAMPLES = 2048  # a kill -9 loses at most this many samples (0.2 s at 10 kHz)
+CHUNK_BYTES = 512 * 1024  # ... and at most this much data, however wide the rows
+SUCCESS = ("completed", "diverged")  # the statuses whose log is moved onto its target
 
 
-def prepare_output(path: str | os.PathLike, *, force: bool) -> Path:
-    """Check an output path before any work starts: refuse to overwrite, create parents."""
-    out = Path(path)
-    if out.is_dir():
-        raise OutputPathError(f"{out} is a directory; give a file name such as {out / 'run.mcap'}")
-    if out.exists() and not force:
-        raise OutputExistsError(f"{out} exists; choose another --out or pass --force to replace it")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputPathError(f"cannot create the directory {out.parent}: {exc.strerror}") from exc
-    if not os.access(out.parent, os.W_OK):
-        raise OutputPathError(f"cannot write into {out.parent}: permission denied; choose another "
-                              "--out")
-    return out
+class PartialLogWarning(UserWarning):
+    """A session ended interrupted or failed; its finished log kept its ``.partial`` name."""
 
 
 class SessionWriter:
@@ -52,91 +53,135 @@ class SessionWriter:
     ``SessionWriter(path, session={...}, streams={"/samples": channels})``; then
     ``write(topic, block)`` any number of times; ``close(status, **summary)`` or leave the
     ``with`` block. ``preview_hz`` (0 for none) adds the ``/preview`` copy of ``/samples``.
+    ``path`` is the target; ``written`` is where the file is (its ``.partial`` name until a
+    successful close moves it).
     """
 
     def __init__(self, path: str | os.PathLike, *, session: Mapping[str, Any],
                  streams: Mapping[str, tuple[Channel, ...]], force: bool = False,
                  preview_hz: float = 100.0, flush_every_s: float = 1.0,
-                 compression: CompressionType = CompressionType.ZSTD):
+                 compression: str = "zstd"):
         self.path = prepare_output(path, force=force)
+        self.written = partial_path(self.path)
+        self._force = force
+        self._layouts = {topic: BlockLayout.of(_columns(topic, c)) for topic, c in streams.items()}
+        self._file = open_new(self.written, force=force)
         try:
-            self._file = open(self.path, "wb")
-        except OSError as exc:
-            raise OutputPathError(f"cannot open {self.path} for writing: {exc.strerror}") from exc
-        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=compression)
-        self._writer.start(profile=PROFILE, library=f"workbench {session.get('software', {}).get('workbench', '')}".strip())
-        self._writer.add_metadata(SESSION_RECORD, {"format": SESSION_FORMAT,
-                                                   "session": json.dumps(session, default=_json)})
-        self._columns: dict[str, tuple[Column, ...]] = {}
-        self._channel_ids: dict[str, int] = {}
-        for topic, channels in streams.items():
-            self._add_stream(topic, channels)
+            self._open(session, compression)
+            self._open_preview(streams, preview_hz)
+        except BaseException:  # nothing worth keeping was written
+            self._file.close()
+            self.written.unlink(missing_ok=True)
+            raise
         self.samples = {topic: 0 for topic in streams}
-        self._preview_period = round(1e9 / preview_hz) if preview_hz > 0 else 0
-        self._preview_bucket = -1
-        if self._preview_period and SAMPLE_TOPIC in streams:
-            fields = [c.name for c in self._columns[SAMPLE_TOPIC][1:]]
-            sid = self._writer.register_schema(preview.SCHEMA_NAME, "protobuf",
-                                               preview.descriptor_set(fields))
-            self._preview_id = self._writer.register_channel(PREVIEW_TOPIC, "protobuf", sid)
-        else:
-            self._preview_period = 0
+        self._chunk_samples = 0
         self._flush_every = flush_every_s
         self._last_flush = time.monotonic()
         self._closed = False
 
-    def _add_stream(self, topic: str, channels: tuple[Channel, ...]) -> None:
-        if not channels or channels[0] != T_NS:
-            raise LogFormatError(f"stream {topic}: the first channel must be t_ns")
-        columns = tuple(Column.of(c) for c in channels)
-        sid = self._writer.register_schema(BLOCK_SCHEMA, BLOCK_ENCODING, schema_json(columns))
-        self._channel_ids[topic] = self._writer.register_channel(topic, BLOCK_ENCODING, sid)
-        self._columns[topic] = columns
+    def _open(self, session: Mapping[str, Any], compression: str) -> None:
+        version = session.get("software", {}).get("workbench", "")
+        self._mcap = ContainerWriter(self._file, profile=PROFILE, compression=compression,
+                                     library=f"workbench {version}".strip())
+        self._mcap.add_metadata(SESSION_RECORD, {"format": SESSION_FORMAT,
+                                                 "session": json.dumps(session, default=_json)})
+        self._channel_ids = {}
+        for topic, layout in self._layouts.items():
+            sid = self._mcap.add_schema(BLOCK_SCHEMA, "protobuf", descriptor_set(layout.columns))
+            self._channel_ids[topic] = self._mcap.add_channel(
+                topic, BLOCK_ENCODING, sid, columns_metadata(layout.columns))
+        self._file.flush()  # the session record and the channels survive any crash
+
+    def _open_preview(self, streams, preview_hz: float) -> None:
+        self._preview = None
+        if not (preview_hz > 0 and SAMPLE_TOPIC in streams):
+            return
+        columns = self._layouts[SAMPLE_TOPIC].columns[1:]
+        fields = [c.field for c in columns]
+        sid = self._mcap.add_schema(preview.SCHEMA_NAME, "protobuf",
+                                    preview.descriptor_set(fields))
+        self._preview_id = self._mcap.add_channel(
+            PREVIEW_TOPIC, "protobuf", sid,
+            {preview.FIELDS_KEY: json.dumps({c.field: c.name for c in columns})})
+        self._preview_names = [c.name for c in columns]
+        self._preview = preview.WindowMeans(round(1e9 / preview_hz), len(columns))
 
     def write(self, topic: str, block: Mapping[str, np.ndarray]) -> None:
-        """Append a block of samples (columns by channel name) to ``topic``."""
+        """Append a block of samples (columns by channel name, each (n,)) to ``topic``."""
         t = np.asarray(block[T_NS.name], dtype=np.int64)
         if t.size == 0:
             return
-        data = encode_block(self._columns[topic], block)
-        t0 = int(t[0])
-        self._writer.add_message(self._channel_ids[topic], log_time=t0, publish_time=t0, data=data)
-        self.samples[topic] += t.size
-        if topic == SAMPLE_TOPIC and self._preview_period:
-            self._write_preview(t, block)
+        if t[0] < 0:
+            raise LogFormatError(f"{topic}: t_ns must be ≥ 0 (ns since the reset), got {t[0]}")
+        layout = self._layouts[topic]
+        step = max(1, min(CHUNK_SAMPLES, CHUNK_BYTES // _row_bytes(layout)))
+        for start in range(0, t.size, step):
+            part = block if t.size <= step else {c.name: block[c.name][start:start + step]
+                                                 for c in layout.columns}
+            self._write_part(topic, layout, part, t[start:start + step])
+        if topic == SAMPLE_TOPIC and self._preview is not None:
+            values = np.vstack([np.asarray(block[n], dtype=np.float64)
+                                for n in self._preview_names])
+            self._write_preview(*self._preview.add(t, values))
         if self._flush_every and time.monotonic() - self._last_flush > self._flush_every:
             self.flush()
 
-    def _write_preview(self, t: np.ndarray, block: Mapping[str, np.ndarray]) -> None:
-        idx, self._preview_bucket = preview.pick(t, self._preview_period, self._preview_bucket)
-        names = [c.name for c in self._columns[SAMPLE_TOPIC][1:]]
-        rows = np.column_stack([np.asarray(block[n], dtype=np.float64)[idx] for n in names])
-        for i, row in zip(idx.tolist(), rows.tolist()):
-            ti = int(t[i])
-            self._writer.add_message(self._preview_id, log_time=ti, publish_time=ti,
-                                     data=preview.encode(ti, row))
+    def _write_part(self, topic, layout, part, t: np.ndarray) -> None:
+        data = encode_block(layout, part)
+        if self._chunk_samples + t.size > CHUNK_SAMPLES or \
+                self._mcap.chunk_bytes + len(data) > CHUNK_BYTES:
+            self._close_chunk()
+        self._mcap.add_message(self._channel_ids[topic], int(t[0]), data)
+        self._chunk_samples += t.size
+        self.samples[topic] += t.size
+
+    def _write_preview(self, t: np.ndarray, means: np.ndarray) -> None:
+        if t.size:
+            data, offsets = preview.records(self._preview_id, t, means)
+            self._mcap.add_records(self._preview_id, t, data, offsets)
+
+    def _close_chunk(self) -> None:
+        self._mcap.close_chunk()
+        self._file.flush()  # to the OS: what kill -9 leaves
+        self._chunk_samples = 0
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         now = time.time_ns()
-        self._writer.add_attachment(create_time=now, log_time=now, name=name,
-                                    media_type=media_type, data=data)
+        self._mcap.add_attachment(name=name, media_type=media_type, data=data, log_time=now,
+                                  create_time=now)
 
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the OS (survives kill -9)."""
-        self._writer.flush()
+        self._close_chunk()
         self._last_flush = time.monotonic()
 
     def close(self, status: str = "completed", **summary: Any) -> None:
+        """Finish the file: the last chunk, then ``session_end`` with ``status`` and
+        ``summary``, then the summary section and footer; move it onto ``path`` if the status
+        is a success (`SUCCESS`), else warn where it was kept."""
         if self._closed:
             return
         self._closed = True
         try:
+            if self._preview is not None:
+                self._write_preview(*self._preview.flush())
+            self._close_chunk()
             end = {"status": status, "samples": dict(self.samples), **summary}
-            self._writer.add_metadata(END_RECORD, {"status": status,
-                                                   "summary": json.dumps(end, default=_json)})
-            self._writer.finish()
+            self._mcap.add_metadata(END_RECORD, {"status": status,
+                                                 "summary": json.dumps(end, default=_json)})
+            self._mcap.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
         finally:
             self._file.close()
+        if status in SUCCESS:
+            publish(self.written, self.path, force=self._force)
+            self.written = self.path
+        else:
+            kept = "was left as it was" if self.path.exists() else "was not written"
+            warnings.warn(PartialLogWarning(
+                f"the session ended {status}: its log is {self.written}, finished and readable "
+                f"({self.path} {kept})"), stacklevel=2)
 
     def __enter__(self) -> SessionWriter:
         return self
@@ -148,6 +193,16 @@ class SessionWriter:
             self.close("interrupted")
         else:
             self.close("failed", error=f"{exc_type.__name__}: {exc}")
+
+
+def _columns(topic: str, channels: tuple[Channel, ...]):
+    if not channels or channels[0] != T_NS:
+        raise LogFormatError(f"stream {topic}: the first channel must be t_ns")
+    return columns_for(tuple(channels))
+
+
+def _row_bytes(layout: BlockLayout) -> int:
+    return sum(np.dtype(c.dtype).itemsize for c in layout.columns)
 
 
 def _json(value: Any) -> Any:
