@@ -1,6 +1,9 @@
-"""Session log throughput: columnar blocks vs one JSON message per sample (time + 3 channels).
+"""Session log throughput, format 2 (protobuf blocks, bounded chunks, window-mean preview) vs
+one JSON message per sample (time + 3 channels).
 
-Budgets: write >= 1 M samples/s, read into polars >= 2 M samples/s.
+Budgets: write >= 3 M samples/s, read into polars >= 5 M samples/s (wall clock, as `make bench`
+has always measured). The CPU time of this process is printed beside it: on a shared machine
+the wall clock is inflated by the other processes, the CPU time much less.
 """
 
 from __future__ import annotations
@@ -27,17 +30,26 @@ def _data(n: int):
             "displacement": rng.normal(size=n), "true_displacement": rng.normal(size=n)}
 
 
-def _ours(path: Path, data, block=1000) -> tuple[float, float]:
+class _Clock:
+    """Wall-clock and CPU seconds of a block of code."""
+
+    def __enter__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall, self.cpu = time.perf_counter() - self.wall, time.process_time() - self.cpu
+
+
+def _ours(path: Path, data, block=1000) -> tuple[_Clock, _Clock]:
     n = data["t_ns"].size
-    t0 = time.perf_counter()
-    with SessionWriter(path, session={"kind": "bench"}, streams={"/samples": CHANNELS},
-                       force=True) as log:
-        for s in range(0, n, block):
-            log.write("/samples", {k: v[s:s + block] for k, v in data.items()})
-    write = n / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    frame = read_log(path).frame()
-    read = n / (time.perf_counter() - t0)
+    with _Clock() as write:
+        with SessionWriter(path, session={"kind": "bench"}, streams={"/samples": CHANNELS},
+                           force=True) as log:
+            for s in range(0, n, block):
+                log.write("/samples", {k: v[s:s + block] for k, v in data.items()})
+    with _Clock() as read:
+        frame = read_log(path).frame()
     assert frame.height == n
     return write, read
 
@@ -65,16 +77,20 @@ def _json_per_sample(path: Path, data) -> tuple[float, float]:
 
 
 def logs() -> list[dict]:
+    n = 2_000_000
     with tempfile.TemporaryDirectory() as tmp:
-        ours = _ours(Path(tmp) / "ours.mcap", _data(2_000_000))
+        write, read = _ours(Path(tmp) / "ours.mcap", _data(n))
         base = _json_per_sample(Path(tmp) / "json.mcap", _data(100_000))
+    w, r = n / write.wall, n / read.wall
     return [
-        {"name": "log write (t + 3 channels)", "value": ours[0] / 1e6, "unit": "M samples/s",
-         "budget": ">= 1", "ok": ours[0] >= 1e6,
-         "baseline": f"JSON per sample {base[0] / 1e3:.0f} k/s", "ratio": ours[0] / base[0]},
-        {"name": "log read into polars", "value": ours[1] / 1e6, "unit": "M samples/s",
-         "budget": ">= 2", "ok": ours[1] >= 2e6,
-         "baseline": f"JSON per sample {base[1] / 1e3:.0f} k/s", "ratio": ours[1] / base[1]},
+        {"name": "log write (t + 3 channels)", "value": w / 1e6, "unit": "M samples/s",
+         "budget": ">= 3", "ok": w >= 3e6,
+         "baseline": f"JSON per sample {base[0] / 1e3:.0f} k/s; CPU time "
+                     f"{n / write.cpu / 1e6:.2f} M/s", "ratio": w / base[0]},
+        {"name": "log read into polars", "value": r / 1e6, "unit": "M samples/s",
+         "budget": ">= 5", "ok": r >= 5e6,
+         "baseline": f"JSON per sample {base[1] / 1e3:.0f} k/s; CPU time "
+                     f"{n / read.cpu / 1e6:.2f} M/s", "ratio": r / base[1]},
     ]
 
 

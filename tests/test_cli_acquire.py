@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, doc_blocks, run_cli, workbench_cmd
 
-from workbench.logs import read_log
+from workbench.logs import partial_path, read_log
 from workbench.plants import PRESETS
 
 
@@ -121,18 +121,19 @@ def _wait_for_data(out, seconds=20.0):
 def test_ctrl_c_and_sigterm_finish_the_log(sig, tmp_path):
     out = tmp_path / "rt.mcap"
     proc = _start_realtime(out)
-    _wait_for_data(out)
+    _wait_for_data(partial_path(out))  # a log is NAME.partial.mcap until it succeeds
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130 and "interrupted" in err
-    log = read_log(out)
+    assert proc.returncode == 130 and "interrupted" in err and "rt.partial.mcap" in err
+    assert not out.exists()
+    log = read_log(partial_path(out))
     assert log.complete and log.end["status"] == "interrupted"
     assert 5_000 < log.frame().height < 600_000
 
 
 def test_kill_9_leaves_a_readable_log(tmp_path):
-    out = tmp_path / "crash.mcap"
-    proc = _start_realtime(out)
+    out = partial_path(tmp_path / "crash.mcap")
+    proc = _start_realtime(tmp_path / "crash.mcap")
     _wait_for_data(out)
     time.sleep(1.5)  # at least one wall-clock flush after the first data
     proc.kill()

@@ -102,12 +102,13 @@ def emulator(tmp_path):
 
 def _kill_device_during(emulator_proc, ws, *args):
     """Run ``workbench ARGS`` writing runs/cut.mcap; kill -9 the emulator 2 s after the log
-    opens. Returns (exit code, stdout, stderr)."""
+    opens (as runs/cut.partial.mcap: it stays so, the session failed). Returns (exit code,
+    stdout, stderr)."""
     run = subprocess.Popen([sys.executable, "-m", "workbench", *args, "--workspace", str(ws)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            env={**os.environ, "PYTHONPATH": str(ROOT)})
     for _ in range(400):
-        if (ws / "runs" / "cut.mcap").exists():
+        if (ws / "runs" / "cut.partial.mcap").exists():
             break
         time.sleep(0.05)
     time.sleep(2)
@@ -141,7 +142,7 @@ def test_acquire_and_a_trial_through_the_link_and_device_loss(emulator, tmp_path
         "--set", "ki=1000", "--reference", "sine", "--frequency", "1", "--amplitude", "4",
         "--offset", "6", "--duration", "30", "--out", "runs/cut.mcap")
     assert code == 3 and "DeviceLost" in stdout
-    cut = read_log(ws / "runs" / "cut.mcap")
+    cut = read_log(ws / "runs" / "cut.partial.mcap")
     assert cut.complete and cut.end["status"] == "failed" and "DeviceLost" in cut.end["reason"]
     assert cut.frame().height > 50
 
@@ -153,7 +154,7 @@ def test_an_acquisition_whose_device_vanishes_keeps_every_sample_received(emulat
         proc, ws, "acquire", "--plant", f"gcs:{link}", "--excitation", "multisine", "--band",
         "0.5:20", "--duration", "30", "--out", "runs/cut.mcap")
     assert code == 2 and "link went away" in stderr
-    log = read_log(ws / "runs" / "cut.mcap")
+    log = read_log(ws / "runs" / "cut.partial.mcap")
     assert log.complete and log.end["status"] == "failed" and "DeviceLost" in log.end["error"]
     t = log.frame()["t_ns"].to_numpy()
     assert t.size > 100 and (t[-1] - t[0]) / 1e9 > 1.0  # blocks of 0.01 s: little is lost

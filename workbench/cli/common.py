@@ -113,8 +113,10 @@ class LiveView:
         from workbench.viz import stream
 
         spec = stream.ViewerSpec.parse(args.viewer)  # refuse a bad --viewer before any work
-        if spec.mode == "save":
-            spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)))
+        if spec.mode == "save":  # refused now if it exists, not when the first block comes
+            spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)),
+                                     force=getattr(args, "force", False))
+            stream.check_save(spec)
         self.spec, self.args, self.name, self.session = spec, args, name, session
         self.rec = self.sink = None
 

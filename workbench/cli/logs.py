@@ -13,15 +13,23 @@ def add(sub, parents) -> None:
     info = verbs.add_parser("info", parents=parents, help="channels, sample counts, duration, rates, metadata",
                             description="Print what a session log holds. A log cut short by a "
                                         "crash is read up to its last complete chunk, with a "
-                                        "warning saying how much was recovered.")
+                                        "warning saying how much was recovered. For NAME.mcap "
+                                        "of a session that did not finish, its "
+                                        "NAME.partial.mcap is read, with a warning.")
     info.add_argument("file", type=Path, metavar="FILE.mcap")
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.set_defaults(run=run_info)
 
 
 def describe(path: Path) -> dict:
-    from workbench.logs import read_log
+    import warnings
 
+    from workbench.logs import PartialLogWarning, read_log
+    from workbench.logs.output import existing_log
+
+    path, note = existing_log(path)  # runs/x.mcap of a session that failed: its .partial.mcap
+    if note:
+        warnings.warn(PartialLogWarning(note), stacklevel=2)
     log = read_log(path)
     topics = {}
     for name, topic in log.topics.items():

@@ -98,7 +98,8 @@ def run(args) -> int:
 
         spec = stream.ViewerSpec.parse(args.viewer)
         if spec.mode == "save":
-            spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)))
+            spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)),
+                                     force=args.force)
         rec = stream.open_stream(spec, name=f"train {args.family} → {args.out}",
                                  blueprint=blueprints.training(), bind=args.bind)
         sink = TrainingSink(rec)

@@ -4,12 +4,14 @@ A session log opens with its default layout (reference, measurement, command, er
 hysteresis loop over a trailing window, controller internals, the session record); several
 logs open side by side (PID vs NMPC on one reference); a model folder shows its free run and
 one-step prediction against the measured data it was validated on, with the errors and its
-training stages. ``--save FILE.rrd`` writes a file (open it with ``rerun FILE.rrd``);
+training stages. ``--save FILE.rrd`` writes a file (open it with ``rerun FILE.rrd``; an
+existing file is replaced only with ``--force``, and only once the recording is complete);
 otherwise the recording is served on 127.0.0.1 until Ctrl-C.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 
@@ -25,6 +27,7 @@ def add(sub, parents) -> None:
                         "(NAME@vN, or NAME for its latest version)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun file")
+    p.add_argument("--force", action="store_true", help="replace an existing --save file")
     out.add_argument("--serve", action="store_true", help="serve to a viewer (the default)")
     out.add_argument("--connect", nargs="?", const="", metavar="URL",
                      help="send to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
@@ -53,10 +56,8 @@ def run(args) -> int:
 
         rec = stream.open_stream(spec, name=models[0].name, blueprint=blueprints.model(),
                                  bind=args.bind)
-        try:
+        with _finishing(rec, spec):
             view_model(rec, models[0], ws, log=ws.input(args.log) if args.log else None)
-        finally:
-            _finish(rec, spec)
         return 0
     from workbench.logs import read_log
     from workbench.viz.session import log_sessions
@@ -69,10 +70,8 @@ def run(args) -> int:
                                                                                    tracks=tracks)
     rec = stream.open_stream(spec, name=", ".join(p.name for p in logs), blueprint=bp,
                              bind=args.bind)
-    try:
+    with _finishing(rec, spec):
         log_sessions(rec, read, labels)
-    finally:
-        _finish(rec, spec)
     return 0
 
 
@@ -92,10 +91,8 @@ def _dataset(args, ws, ref: str) -> int:
     spec = _spec(args, ws)
     rec = stream.open_stream(spec, name=ds.id, blueprint=blueprints.dataset(SPLITS),
                              bind=args.bind)
-    try:
+    with _finishing(rec, spec):
         view_dataset(rec, ds)
-    finally:
-        _finish(rec, spec)
     return 0
 
 
@@ -103,7 +100,9 @@ def _spec(args, ws):
     from workbench.viz import stream
 
     if args.save:
-        return stream.ViewerSpec("save", str(ws.output(args.save)))
+        spec = stream.ViewerSpec("save", str(ws.output(args.save)), force=args.force)
+        stream.check_save(spec)  # before any work
+        return spec
     if args.connect is not None:
         return stream.ViewerSpec("connect", args.connect or None)
     return stream.ViewerSpec("serve")
@@ -112,6 +111,19 @@ def _spec(args, ws):
 def _labels(paths: list[Path]) -> list[str]:
     stems = [p.stem for p in paths]
     return stems if len(set(stems)) == len(stems) else [f"{i}_{s}" for i, s in enumerate(stems)]
+
+
+@contextlib.contextmanager
+def _finishing(rec, spec):
+    """Finish the recording after the work; a saved file takes its name only if it succeeded."""
+    from workbench.viz import stream
+
+    try:
+        yield
+    except BaseException:
+        stream.close(rec, ok=False)
+        raise
+    _finish(rec, spec)
 
 
 def _finish(rec, spec) -> None:

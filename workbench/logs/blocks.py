@@ -89,12 +89,14 @@ class BlockLayout:
     numbers: tuple[int, ...]
     slots: dict[int, int] = field(default_factory=dict, compare=False)
     tags: tuple[bytes, ...] = field(default=(), compare=False)
+    dtypes: tuple[np.dtype, ...] = field(default=(), compare=False)
 
     @classmethod
     def of(cls, columns: tuple[Column, ...], numbers: tuple[int, ...] | None = None):
         numbers = numbers or tuple(range(1, len(columns) + 1))
         return cls(columns, numbers, {n: i for i, n in enumerate(numbers)},
-                   tuple(varint((n << 3) | 2) for n in numbers))
+                   tuple(varint((n << 3) | 2) for n in numbers),
+                   tuple(np.dtype(c.dtype) for c in columns))
 
 
 def encode_block(layout: BlockLayout, block) -> bytes:
@@ -110,8 +112,45 @@ def encode_block(layout: BlockLayout, block) -> bytes:
     return b"".join(parts)
 
 
-def decode_block(layout: BlockLayout, data, *, where: str) -> list[np.ndarray]:
-    """The columns of one SampleBlock message (``data``: bytes or memoryview), each (n,)."""
+def decode_block(layout: BlockLayout, data, *, where) -> list[np.ndarray]:
+    """The columns of one SampleBlock message (``data``: bytes or memoryview), each (n,).
+    ``where`` (a string, or a function returning one) prefixes an error."""
+    out = _canonical(layout, data)
+    if out is None:
+        out = _general(layout, data, where)
+    n = out[0].size
+    for c, values in zip(layout.columns, out):
+        if values.size != n:
+            raise LogFormatError(f"{_where(where)}: column {c.name!r} has {values.size} values "
+                                 f"in a block of {n} samples")
+    return out
+
+
+def _where(where) -> str:
+    return where() if callable(where) else where
+
+
+def _canonical(layout: BlockLayout, data) -> list[np.ndarray] | None:
+    """The fast path: every field once, in order, packed — as the writer lays it out; None
+    if the message is laid out otherwise (`_general` then reads it, or says what is wrong)."""
+    pos, end, out = 0, len(data), []
+    try:
+        for tag, dt in zip(layout.tags, layout.dtypes):
+            if data[pos:pos + len(tag)] != tag:
+                return None
+            size, pos = read_varint(data, pos + len(tag), end)
+            if size > end - pos or size % dt.itemsize:
+                return None
+            out.append(np.frombuffer(data, dtype=dt, count=size // dt.itemsize, offset=pos))
+            pos += size
+    except LogFormatError:
+        return None
+    return out if pos == end else None
+
+
+def _general(layout: BlockLayout, data, where) -> list[np.ndarray]:
+    """Any valid protobuf encoding of the message: fields in any order, packed runs split,
+    unpacked elements, unknown fields skipped."""
     found: list[list[np.ndarray]] = [[] for _ in layout.columns]
     pos, end = 0, len(data)
     try:
@@ -142,15 +181,9 @@ def decode_block(layout: BlockLayout, data, *, where: str) -> list[np.ndarray]:
                 raise LogFormatError(f"field {key >> 3} has wire type {wire}, which a "
                                      f"SampleBlock never holds")
     except LogFormatError as exc:
-        raise LogFormatError(f"{where}: not a SampleBlock message: {exc}") from None
-    out = [p[0] if len(p) == 1 else np.concatenate(p) if p else np.empty(0, c.dtype)
-           for p, c in zip(found, layout.columns)]
-    n = out[0].size
-    for c, values in zip(layout.columns, out):
-        if values.size != n:
-            raise LogFormatError(f"{where}: column {c.name!r} has {values.size} values in a "
-                                 f"block of {n} samples")
-    return out
+        raise LogFormatError(f"{_where(where)}: not a SampleBlock message: {exc}") from None
+    return [p[0] if len(p) == 1 else np.concatenate(p) if p else np.empty(0, c.dtype)
+            for p, c in zip(found, layout.columns)]
 
 
 def _values(column: Column, data, pos: int, size: int) -> np.ndarray:

@@ -100,8 +100,9 @@ class ContainerWriter:
         """One message; ``publish_time`` = ``log_time`` (both session time, ns)."""
         head = MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, 0, log_time,
                                  log_time)
-        self._index(channel_id, np.array([log_time], dtype=np.uint64),
-                    np.array([self._chunk_bytes], dtype=np.uint64))
+        self._chunk_singles.setdefault(channel_id, []).extend((log_time, self._chunk_bytes))
+        self._counts[channel_id] += 1
+        self._span(log_time, log_time)
         self._chunk_parts += (head, data)
         self._chunk_bytes += len(head) + len(data)
 
@@ -111,8 +112,11 @@ class ContainerWriter:
         ``offsets`` (n,) where each starts in it, ``log_times`` (n,) their log times (ns)."""
         if not len(log_times):
             return
-        self._index(channel_id, np.asarray(log_times, dtype=np.uint64),
-                    np.asarray(offsets, dtype=np.uint64) + np.uint64(self._chunk_bytes))
+        times = np.asarray(log_times, dtype=np.uint64)
+        self._chunk_bulk.setdefault(channel_id, []).append(
+            (times, np.asarray(offsets, dtype=np.uint64) + np.uint64(self._chunk_bytes)))
+        self._counts[channel_id] += len(times)
+        self._span(int(times.min()), int(times.max()))
         self._chunk_parts.append(records)
         self._chunk_bytes += len(records)
 
@@ -123,7 +127,7 @@ class ContainerWriter:
 
     def close_chunk(self) -> None:
         """Compress the open chunk and write it, then its message indexes (no-op if empty)."""
-        if not self._chunk_index:
+        if not (self._chunk_singles or self._chunk_bulk):
             return
         data = b"".join(self._chunk_parts)
         packed = self._compress(data)
@@ -137,7 +141,11 @@ class ContainerWriter:
         self._write(packed)
         chunk_length = self._pos - chunk_offset
         index_offsets, index_start = {}, self._pos
-        for channel_id, pieces in self._chunk_index.items():
+        for channel_id in sorted({*self._chunk_singles, *self._chunk_bulk}):
+            pieces = list(self._chunk_bulk.get(channel_id, []))
+            if channel_id in self._chunk_singles:
+                pairs = np.array(self._chunk_singles[channel_id], dtype=np.uint64).reshape(-1, 2)
+                pieces.append((pairs[:, 0], pairs[:, 1]))
             index_offsets[channel_id] = self._pos
             self._write(_message_index(channel_id, pieces))
         self._chunk_indexes.append(ChunkIndex(
@@ -184,13 +192,11 @@ class ContainerWriter:
     def _reset_chunk(self) -> None:
         self._chunk_parts: list[bytes | memoryview] = []
         self._chunk_bytes = 0
-        self._chunk_index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._chunk_singles: dict[int, list[int]] = {}  # flat (log_time, offset) pairs
+        self._chunk_bulk: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
         self._chunk_times: list[int] = []
 
-    def _index(self, channel_id: int, log_times: np.ndarray, offsets: np.ndarray) -> None:
-        self._chunk_index.setdefault(channel_id, []).append((log_times, offsets))
-        self._counts[channel_id] += len(log_times)
-        lo, hi = int(log_times.min()), int(log_times.max())
+    def _span(self, lo: int, hi: int) -> None:
         for span in (self._chunk_times, self._time_range):
             if span:
                 span[0], span[1] = min(span[0], lo), max(span[1], hi)

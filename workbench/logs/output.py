@@ -43,6 +43,21 @@ def prepare_output(path: str | os.PathLike, *, force: bool) -> Path:
     return out
 
 
+def existing_log(path: str | os.PathLike) -> tuple[Path, str | None]:
+    """The log to inspect for ``path``: itself, or — when only that exists — the partial log a
+    session to it left (interrupted, failed or killed), with a note saying which was read."""
+    path = Path(path)
+    partial = partial_path(path)
+    if path.exists():
+        later = f"; {partial} holds a later session that did not finish" \
+            if partial.exists() and partial != path else ""
+        return path, (f"reading {path}{later}" if later else None)
+    if partial.exists():
+        return partial, (f"{path} does not exist; reading {partial}, the log of a session to it "
+                         "that did not finish")
+    return path, None
+
+
 def open_new(path: Path, *, force: bool):
     """Open ``path`` for writing; without ``force`` it must not exist (O_EXCL: two sessions
     writing the same output cannot both start)."""

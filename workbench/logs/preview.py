@@ -22,6 +22,8 @@ Message records included — are built in one numpy structured array.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from google.protobuf import descriptor_pb2
 
@@ -61,7 +63,9 @@ class WindowMeans:
 
     def add(self, t_ns: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``t_ns`` (n,) int64, ``values`` (k, n); returns (m,) times and (k, m) means."""
-        windows = t_ns // self.period
+        # float division: exact at every window edge for t < 2**53 ns (104 days), and an order
+        # of magnitude cheaper than numpy's int64 floor division
+        windows = np.floor(t_ns / self.period).astype(np.int64)
         starts = np.flatnonzero(np.diff(windows)) + 1
         starts = np.concatenate([[0], starts])
         counts = np.diff(np.append(starts, t_ns.size))
@@ -94,6 +98,7 @@ class WindowMeans:
         return t, means
 
 
+@functools.lru_cache(maxsize=16)
 def message_dtype(k: int) -> np.dtype:
     """One MCAP Message record holding one Preview message of k values, field by field."""
     spec = [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),

@@ -45,12 +45,15 @@ class Topic:
     def samples(self) -> int:
         return sum(len(p[0]) for p in self.parts)
 
-    def decode(self, data, where: str) -> None:
-        if self.layout is None:
-            self.parts.append(decode_legacy_block(self.columns, data, where=where))
-        else:
-            self.parts.append(decode_block(self.layout, data, where=where))
+    def decode(self, data, path: Path) -> None:
         self.messages += 1
+        if self.layout is None:
+            self.parts.append(decode_legacy_block(self.columns, data, where=self._where(path)()))
+        else:
+            self.parts.append(decode_block(self.layout, data, where=self._where(path)))
+
+    def _where(self, path: Path):
+        return lambda: f"{path} {self.name} message {self.messages}"  # built only for an error
 
 
 @dataclass
@@ -124,7 +127,8 @@ class _State:
 
 
 def _read(path: Path, stream, wanted: set[str] | None) -> SessionLog:
-    state, walker, failure = _State(path, wanted), RecordWalker(stream), None
+    state, failure = _State(path, wanted), None
+    walker = RecordWalker(stream, keep=state.by_channel)  # grows as channels are registered
     try:
         for record in walker:
             _take(state, record)
@@ -132,6 +136,10 @@ def _read(path: Path, stream, wanted: set[str] | None) -> SessionLog:
         raise LogFormatError(f"{path}: not an MCAP session log ({exc})") from None
     except McapError as exc:
         failure = exc
+    for channel_id, n in walker.skipped.items():
+        if channel_id in state.other:
+            name = state.other[channel_id]
+            state.other_counts[name] = state.other_counts.get(name, 0) + n
     session = _session(path, state.metadata)
     end = _end(state.metadata)
     log = SessionLog(path, session, end, state.topics, state.other_counts, state.attachments,
@@ -147,10 +155,7 @@ def _take(state: _State, record) -> None:
     if isinstance(record, RawMessage):
         topic = state.by_channel.get(record.channel_id)
         if topic is not None:
-            topic.decode(record.data, f"{state.path} {topic.name} message {topic.messages + 1}")
-        elif record.channel_id in state.other:
-            name = state.other[record.channel_id]
-            state.other_counts[name] = state.other_counts.get(name, 0) + 1
+            topic.decode(record.data, state.path)
     elif isinstance(record, Schema):
         state.schemas[record.id] = record
     elif isinstance(record, Channel):
@@ -212,13 +217,31 @@ def _end(metadata: dict[str, dict[str, str]]) -> dict[str, Any] | None:
 
 
 def _loss(log: SessionLog, walker: RecordWalker) -> dict[str, Any]:
-    planned = log.session.get("samples_planned") if isinstance(log.session, dict) else None
-    got = log.topics[SAMPLE_TOPIC].samples if SAMPLE_TOPIC in log.topics else 0
-    loss: dict[str, Any] = {"file_bytes": walker.size, "unread_bytes": walker.size
-                            - walker.good_bytes, "end_record": log.end is not None}
-    if isinstance(planned, int) and planned >= got:
-        loss.update(samples_planned=planned, samples_missing=planned - got)
+    """What a cut file lost: its unreadable tail, and — when the session says how long it was
+    planned to run (``phases_ns``, ``period_ns`` or ``rate_hz``) — the samples after the last
+    one recovered."""
+    loss: dict[str, Any] = {"file_bytes": walker.size,
+                            "unread_bytes": walker.size - walker.good_bytes,
+                            "end_record": log.end is not None}
+    end_ns, period_ns = _planned(log.session)
+    if end_ns is not None and period_ns:
+        topic = log.topics.get(SAMPLE_TOPIC)
+        last = next((int(p[0][-1]) for p in reversed(topic.parts) if p[0].size), None) \
+            if topic else None
+        missing = (end_ns - last) / period_ns if last is not None else end_ns / period_ns + 1
+        loss.update(planned_end_s=end_ns * 1e-9, samples_missing=max(0, round(missing)))
     return loss
+
+
+def _planned(session: dict[str, Any]) -> tuple[int | None, float | None]:
+    """The last ``t_ns`` a session planned, and its sample period (ns), if it says."""
+    try:
+        ends = [int(span[1]) for span in session.get("phases_ns", {}).values()
+                if isinstance(span, list) and len(span) == 2]
+        period = session.get("period_ns") or 1e9 / float(session["rate_hz"])
+        return (max(ends) if ends else None), float(period)
+    except (KeyError, TypeError, ValueError, ZeroDivisionError, AttributeError):
+        return None, None
 
 
 def _recovery_note(log: SessionLog, failure: Exception | None) -> str:
@@ -232,8 +255,8 @@ def _recovery_note(log: SessionLog, failure: Exception | None) -> str:
     lost = f"; the last {loss['unread_bytes']} bytes are an incomplete chunk or record" \
         if loss.get("unread_bytes") else ""
     if "samples_missing" in loss:
-        lost += f"; {loss['samples_missing']} of the {loss['samples_planned']} planned samples " \
-                "are missing"
+        lost += f"; {loss['samples_missing']} samples of the session planned to t = " \
+                f"{loss['planned_end_s']:.3f} s are missing"
     if loss.get("end_record"):
         lost += f"; its session_end ({log.end.get('status')}) was written, only the index is cut"
     reason = f" ({failure})" if failure else ""

@@ -31,6 +31,7 @@ from workbench.logs.container import MAGIC
 MAX_CHUNK_BYTES = 1 << 30  # refuse to inflate a chunk past this (a hostile size field)
 _HEAD = struct.Struct("<BQ")
 _MESSAGE = struct.Struct("<HIQQ")
+_CHANNEL_ID = struct.Struct("<H")
 _CHUNK = struct.Struct("<QQQI")
 _PARSERS = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read,
             Opcode.METADATA: Metadata.read, Opcode.ATTACHMENT: Attachment.read,
@@ -58,13 +59,21 @@ class NotMcap(McapError):
 class RecordWalker:
     """``for record in RecordWalker(stream)``: records in file order. ``complete`` is True once
     the footer and the closing magic were read; ``good_bytes`` is where the last complete
-    record ends, ``size`` the file's length."""
+    record ends, ``size`` the file's length.
 
-    def __init__(self, stream):
+    ``keep`` (a set or dict of channel ids, which the caller may grow while walking) limits
+    the messages yielded; the others are only counted in ``skipped`` (channel id -> count),
+    which spares a `RawMessage` per preview message.
+    """
+
+    def __init__(self, stream, keep=None):
         self._stream = stream
+        self._keep = keep
+        self.skipped: dict[int, int] = {}
         self.size = _size(stream)
         self.good_bytes = 0
         self.complete = False
+        self._zstd = None
 
     def __iter__(self) -> Iterator[object]:
         if self._stream.read(len(MAGIC)) != MAGIC:
@@ -91,12 +100,51 @@ class RecordWalker:
             if opcode == Opcode.DATA_END:
                 in_summary = True
             elif opcode == Opcode.CHUNK and not in_summary:
-                yield from _chunk(body, where)
+                yield from self._chunk(body, where)
             elif opcode == Opcode.MESSAGE and not in_summary:
-                yield _message(body, where)
+                message = _message(body, where)
+                if self._keep is None or message.channel_id in self._keep:
+                    yield message
+                else:
+                    self._skip(message.channel_id)
             elif opcode in _PARSERS and not in_summary:
                 yield _parse(opcode, body, where)
             self.good_bytes = pos
+
+    def _skip(self, channel_id: int) -> None:
+        self.skipped[channel_id] = self.skipped.get(channel_id, 0) + 1
+
+    def _chunk(self, body: bytes, where: int) -> Iterator[object]:
+        data = _inflate(body, where, self)
+        view = memoryview(data)
+        keep, skipped = self._keep, self.skipped
+        offset, end = 0, len(data)
+        while offset < end:
+            if end - offset < _HEAD.size:
+                raise CorruptLog(f"the chunk at byte {where} ends inside a record header")
+            opcode, length = _HEAD.unpack_from(data, offset)
+            body_at = offset + _HEAD.size
+            if length > end - body_at:
+                raise CorruptLog(f"a record in the chunk at byte {where} runs past the chunk")
+            offset = body_at + length
+            if opcode == Opcode.MESSAGE:
+                if length < _MESSAGE.size:
+                    raise CorruptLog(f"a message in the chunk at byte {where} is {length} "
+                                     "bytes long")
+                channel_id = _CHANNEL_ID.unpack_from(data, body_at)[0]
+                if keep is None or channel_id in keep:
+                    yield _message(view[body_at:offset], where)
+                else:
+                    skipped[channel_id] = skipped.get(channel_id, 0) + 1
+            elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+                yield _parse(opcode, data[body_at:offset], where)
+
+    def zstd(self):
+        if self._zstd is None:
+            import zstandard
+
+            self._zstd = zstandard.ZstdDecompressor()
+        return self._zstd
 
 
 def _size(stream) -> int:
@@ -124,25 +172,7 @@ def _message(body, where: int) -> RawMessage:
     return RawMessage(channel_id, log_time, memoryview(body)[_MESSAGE.size:])
 
 
-def _chunk(body: bytes, where: int) -> Iterator[object]:
-    data = _inflate(body, where)
-    view = memoryview(data)
-    offset, end = 0, len(data)
-    while offset < end:
-        if end - offset < _HEAD.size:
-            raise CorruptLog(f"the chunk at byte {where} ends inside a record header")
-        opcode, length = _HEAD.unpack_from(data, offset)
-        body_at = offset + _HEAD.size
-        if length > end - body_at:
-            raise CorruptLog(f"a record in the chunk at byte {where} runs past the chunk")
-        offset = body_at + length
-        if opcode == Opcode.MESSAGE:
-            yield _message(view[body_at:offset], where)
-        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
-            yield _parse(opcode, data[body_at:offset], where)
-
-
-def _inflate(body: bytes, where: int) -> bytes:
+def _inflate(body: bytes, where: int, walker: RecordWalker) -> bytes:
     """The chunk's records, decompressed and checked against its declared size and CRC."""
     try:
         _, _, size, crc = _CHUNK.unpack_from(body, 0)
@@ -157,7 +187,7 @@ def _inflate(body: bytes, where: int) -> bytes:
     if len(packed) != data_len or size > MAX_CHUNK_BYTES:
         raise CorruptLog(f"the chunk at byte {where} declares {data_len} bytes ({size} "
                          "uncompressed), which it does not hold")
-    data = _decompress(compression, packed, size, where)
+    data = _decompress(compression, packed, size, where, walker)
     if len(data) != size:
         raise CorruptLog(f"the chunk at byte {where} inflates to {len(data)} bytes, not the "
                          f"{size} it declares")
@@ -166,7 +196,8 @@ def _inflate(body: bytes, where: int) -> bytes:
     return data
 
 
-def _decompress(compression: str, packed: memoryview, size: int, where: int) -> bytes:
+def _decompress(compression: str, packed: memoryview, size: int, where: int,
+                walker: RecordWalker) -> bytes:
     try:
         if compression == "zstd":
             import zstandard
@@ -174,7 +205,7 @@ def _decompress(compression: str, packed: memoryview, size: int, where: int) -> 
             declared = zstandard.frame_content_size(packed)
             if declared > size:  # -1: not declared, then max_output_size bounds it
                 raise CorruptLog(f"the chunk at byte {where} inflates past its declared size")
-            return zstandard.ZstdDecompressor().decompress(packed, max_output_size=size)
+            return walker.zstd().decompress(packed, max_output_size=size)
         if compression == "lz4":
             import lz4.frame
 

@@ -40,6 +40,7 @@ from workbench.signals import PREVIEW_TOPIC, SAMPLE_TOPIC, T_NS, Channel
 
 CHUNK_SAMPLES = 2048  # a kill -9 loses at most this many samples (0.2 s at 10 kHz)
 CHUNK_BYTES = 512 * 1024  # ... and at most this much data, however wide the rows
+PREVIEW_BATCH = 16_384  # samples averaged into preview messages at once (numpy's per-call cost)
 SUCCESS = ("completed", "diverged")  # the statuses whose log is moved onto its target
 
 
@@ -105,6 +106,8 @@ class SessionWriter:
             {preview.FIELDS_KEY: json.dumps({c.field: c.name for c in columns})})
         self._preview_names = [c.name for c in columns]
         self._preview = preview.WindowMeans(round(1e9 / preview_hz), len(columns))
+        self._pending: list[tuple[np.ndarray, np.ndarray]] = []  # samples not yet previewed
+        self._pending_n = 0
 
     def write(self, topic: str, block: Mapping[str, np.ndarray]) -> None:
         """Append a block of samples (columns by channel name, each (n,)) to ``topic``."""
@@ -120,9 +123,11 @@ class SessionWriter:
                                                  for c in layout.columns}
             self._write_part(topic, layout, part, t[start:start + step])
         if topic == SAMPLE_TOPIC and self._preview is not None:
-            values = np.vstack([np.asarray(block[n], dtype=np.float64)
-                                for n in self._preview_names])
-            self._write_preview(*self._preview.add(t, values))
+            self._pending.append((t.copy(), np.vstack([np.asarray(block[n], dtype=np.float64)
+                                                       for n in self._preview_names])))
+            self._pending_n += t.size
+            if self._pending_n >= PREVIEW_BATCH:
+                self._write_preview()
         if self._flush_every and time.monotonic() - self._last_flush > self._flush_every:
             self.flush()
 
@@ -135,7 +140,17 @@ class SessionWriter:
         self._chunk_samples += t.size
         self.samples[topic] += t.size
 
-    def _write_preview(self, t: np.ndarray, means: np.ndarray) -> None:
+    def _write_preview(self, last: bool = False) -> None:
+        """Preview messages for the windows completed by the samples pending (all, if last)."""
+        if self._pending:
+            t = np.concatenate([p[0] for p in self._pending])
+            values = np.concatenate([p[1] for p in self._pending], axis=1)
+            self._pending, self._pending_n = [], 0
+            self._add_preview(*self._preview.add(t, values))
+        if last:
+            self._add_preview(*self._preview.flush())
+
+    def _add_preview(self, t: np.ndarray, means: np.ndarray) -> None:
         if t.size:
             data, offsets = preview.records(self._preview_id, t, means)
             self._mcap.add_records(self._preview_id, t, data, offsets)
@@ -152,6 +167,8 @@ class SessionWriter:
 
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the OS (survives kill -9)."""
+        if self._preview is not None:
+            self._write_preview()
         self._close_chunk()
         self._last_flush = time.monotonic()
 
@@ -164,7 +181,7 @@ class SessionWriter:
         self._closed = True
         try:
             if self._preview is not None:
-                self._write_preview(*self._preview.flush())
+                self._write_preview(last=True)
             self._close_chunk()
             end = {"status": status, "samples": dict(self.samples), **summary}
             self._mcap.add_metadata(END_RECORD, {"status": status,

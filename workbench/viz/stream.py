@@ -14,16 +14,19 @@ from pathlib import Path
 
 import rerun as rr
 
-from workbench.errors import ConfigError
+from workbench.errors import ConfigError, OutputExistsError, OutputPathError
+from workbench.logs.output import partial_path, publish
 
 APP_ID = "workbench"
 DEFAULT_PORT = 9876
+_SAVES: dict[int, tuple[Path, Path, bool]] = {}  # open save streams: (written, target, force)
 
 
 @dataclass(frozen=True)
 class ViewerSpec:
     mode: str  # off | save | serve | connect | spawn
     target: str | None = None
+    force: bool = False  # save: replace an existing file
 
     @classmethod
     def parse(cls, text: str | None) -> ViewerSpec:
@@ -46,9 +49,10 @@ def open_stream(spec: ViewerSpec, *, name: str, blueprint=None, bind: str = "127
         return None
     rec = rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
     if spec.mode == "save":
-        path = Path(spec.target)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(str(path), default_blueprint=blueprint)
+        path = check_save(spec)
+        written = partial_path(path)  # moved onto path by close(), only if the work succeeded
+        rec.save(str(written), default_blueprint=blueprint)
+        _SAVES[id(rec)] = (written, path, spec.force)
     elif spec.mode == "serve":
         sink = rr.GrpcServerSink(bind_ip=bind, port=port)
         rec.set_sinks(sink, default_blueprint=blueprint)
@@ -64,8 +68,32 @@ def open_stream(spec: ViewerSpec, *, name: str, blueprint=None, bind: str = "127
     return rec
 
 
-def close(rec: rr.RecordingStream | None) -> None:
-    """Flush and finish: a saved file gets its footer only here."""
+def check_save(spec: ViewerSpec) -> Path:
+    """Refuse a save target before any work: not ``.rrd``, a directory, or an existing file
+    without ``--force``; create its folder."""
+    path = Path(spec.target)
+    if path.suffix != ".rrd":
+        raise ConfigError(f"{path}: a Rerun recording must end in .rrd")
+    if path.is_dir():
+        raise OutputPathError(f"{path} is a directory; give a file name such as "
+                              f"{path / 'view.rrd'}")
+    if path.exists() and not spec.force:
+        raise OutputExistsError(f"{path} exists; choose another file or pass --force to "
+                                "replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def close(rec: rr.RecordingStream | None, *, ok: bool = True) -> None:
+    """Flush and finish: a saved file gets its footer only here, and is moved onto its target
+    if ``ok`` (else its partial file is removed)."""
     if rec is not None:
         rec.flush()
         rec.disconnect()
+        saved = _SAVES.pop(id(rec), None)
+        if saved is not None:
+            written, path, force = saved
+            if ok:
+                publish(written, path, force=force)
+            else:
+                written.unlink(missing_ok=True)
