@@ -10,6 +10,7 @@ Format 2 (protobuf blocks) and format 1 (``x-workbench-columns``) logs are both 
 from __future__ import annotations
 
 import json
+import math
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -223,25 +224,29 @@ def _loss(log: SessionLog, walker: RecordWalker) -> dict[str, Any]:
     loss: dict[str, Any] = {"file_bytes": walker.size,
                             "unread_bytes": walker.size - walker.good_bytes,
                             "end_record": log.end is not None}
-    end_ns, period_ns = _planned(log.session)
+    start_ns, end_ns, period_ns = _planned(log.session)
     if end_ns is not None and period_ns:
         topic = log.topics.get(SAMPLE_TOPIC)
         last = next((int(p[0][-1]) for p in reversed(topic.parts) if p[0].size), None) \
             if topic else None
-        missing = (end_ns - last) / period_ns if last is not None else end_ns / period_ns + 1
+        missing = (end_ns - last) / period_ns if last is not None else \
+            (end_ns - start_ns) / period_ns + 1
         loss.update(planned_end_s=end_ns * 1e-9, samples_missing=max(0, round(missing)))
     return loss
 
 
-def _planned(session: dict[str, Any]) -> tuple[int | None, float | None]:
-    """The last ``t_ns`` a session planned, and its sample period (ns), if it says."""
+def _planned(session: dict[str, Any]) -> tuple[int | None, int | None, float | None]:
+    """The first and last ``t_ns`` a session planned, and its sample period (ns), if it
+    says (``phases_ns``, and ``period_ns`` or ``rate_hz``)."""
     try:
-        ends = [int(span[1]) for span in session.get("phases_ns", {}).values()
-                if isinstance(span, list) and len(span) == 2]
-        period = session.get("period_ns") or 1e9 / float(session["rate_hz"])
-        return (max(ends) if ends else None), float(period)
-    except (KeyError, TypeError, ValueError, ZeroDivisionError, AttributeError):
-        return None, None
+        spans = [(int(s[0]), int(s[1])) for s in session.get("phases_ns", {}).values()
+                 if isinstance(s, list) and len(s) == 2]
+        period = float(session.get("period_ns") or 1e9 / float(session["rate_hz"]))
+        if not spans or not (math.isfinite(period) and period > 0):
+            return None, None, None
+        return min(s[0] for s in spans), max(s[1] for s in spans), period
+    except (KeyError, TypeError, ValueError, ZeroDivisionError, AttributeError, OverflowError):
+        return None, None, None
 
 
 def _recovery_note(log: SessionLog, failure: Exception | None) -> str:
