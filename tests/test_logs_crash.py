@@ -9,9 +9,7 @@ together, the four cost about their process starts (a trial's imports torch toda
 workbench.models) and 1.5 s of running each.
 """
 
-import io
 import os
-import struct
 import subprocess
 import sys
 import threading
@@ -20,12 +18,8 @@ import warnings
 
 import numpy as np
 import pytest
-import zstandard
 from conftest import ROOT
-from mcap.data_stream import ReadDataStream
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Schema
-from mcap_protobuf.decoder import DecoderFactory
+from mcap_truth import chunks_of
 
 from workbench.cli.logs import describe
 from workbench.logs import partial_path, read_log
@@ -89,44 +83,6 @@ def crashes(tmp_path_factory):
         t.join(timeout=300)
     assert set(results) == set(RUNS), f"runs that failed to be observed: {set(RUNS) - set(results)}"
     return results, folder
-
-
-def chunks_of(data: bytes) -> list[tuple[int, int]]:
-    """(end offset, /samples count) of each complete chunk, walking the records with mcap's
-    parsers and decoding the blocks with protobuf: no workbench code."""
-    pos, out, schemas, decode, samples_id = 8, [], {}, None, None
-    while pos + 9 <= len(data):
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        end = pos + 9 + length
-        if end > len(data):
-            break
-        stream = ReadDataStream(io.BytesIO(data[pos + 9:end]))
-        if opcode == Opcode.SCHEMA:
-            schema = Schema.read(stream)
-            schemas[schema.id] = schema
-        elif opcode == Opcode.CHANNEL:
-            channel = Channel.read(stream)
-            if channel.topic == "/samples":
-                samples_id = channel.id
-                decode = DecoderFactory().decoder_for("protobuf", schemas[channel.schema_id])
-        elif opcode == Opcode.CHUNK:
-            chunk = Chunk.read(stream)
-            records = zstandard.ZstdDecompressor().decompress(
-                chunk.data, max_output_size=chunk.uncompressed_size)
-            out.append((end, _count(records, samples_id, decode)))
-        pos = end
-    return out
-
-
-def _count(records: bytes, channel_id: int, decode) -> int:
-    n, pos = 0, 0
-    while pos < len(records):
-        opcode, length = struct.unpack_from("<BQ", records, pos)
-        body = records[pos + 9:pos + 9 + length]
-        if opcode == Opcode.MESSAGE and struct.unpack_from("<H", body)[0] == channel_id:
-            n += len(decode(body[22:]).t_ns)
-        pos += 9 + length
-    return n
 
 
 @pytest.mark.parametrize("name", list(RUNS))

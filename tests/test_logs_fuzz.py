@@ -4,20 +4,17 @@ returns a log or raises one LogFormatError; a cut log gives back exactly its com
 never reads as completed. The expected chunks come from mcap's and protobuf's own readers, not
 from the workbench's."""
 
-import io
 import struct
 import warnings
 
 import numpy as np
 import pytest
-import zstandard
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Chunk
 from mcap_protobuf.decoder import DecoderFactory
+from mcap_truth import chunks_of
 
 from workbench.errors import LogFormatError
 from workbench.logs import SessionWriter, read_log
@@ -32,8 +29,8 @@ CHANNELS = (T_NS, COMMAND, DISPLACEMENT, TRUE_DISPLACEMENT)
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
-    """A finished log of 24 blocks of 1000 samples (12 chunks), its bytes, and per chunk its
-    end offset and /samples count as mcap and protobuf see them."""
+    """A finished log of 24 blocks of 1000 samples (12 chunks), its bytes, per chunk its end
+    offset and /samples count as mcap and protobuf see them, and every t_ns."""
     path = tmp_path_factory.mktemp("fuzz") / "a.mcap"
     rng = np.random.default_rng(7)
     with SessionWriter(path, session={"kind": "test", "period_ns": 100_000,
@@ -44,32 +41,8 @@ def log(tmp_path_factory):
             w.write("/samples", {"t_ns": t, **{c.name: rng.normal(size=1000)
                                                for c in CHANNELS[1:]}})
     data = path.read_bytes()
-    with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-        decode = next(DecoderFactory().decoder_for("protobuf", s) for s in summary.schemas.values()
-                      if s.name == "workbench.SampleBlock")
-    samples_id = next(c.id for c in summary.channels.values() if c.topic == "/samples")
-    chunks = []
-    for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        start = index.chunk_start_offset
-        chunk = Chunk.read(ReadDataStream(io.BytesIO(data[start + 9:start + index.chunk_length])))
-        records = zstandard.ZstdDecompressor().decompress(chunk.data,
-                                                          max_output_size=chunk.uncompressed_size)
-        chunks.append((start + index.chunk_length, _count(records, samples_id, decode)))
     t = np.concatenate([_t(m) for m in _all_samples(path)])
-    return data, chunks, t, tmp_path_factory.mktemp("cuts")
-
-
-def _count(records: bytes, channel_id: int, decode) -> int:
-    n, pos = 0, 0
-    while pos < len(records):
-        opcode, length = struct.unpack_from("<BQ", records, pos)
-        body = records[pos + 9:pos + 9 + length]
-        if opcode == Opcode.MESSAGE and struct.unpack_from("<H", body)[0] == channel_id:
-            n += len(decode(body[22:]).t_ns)
-        pos += 9 + length
-    return n
+    return data, chunks_of(data), t, tmp_path_factory.mktemp("cuts")
 
 
 def _all_samples(path):
