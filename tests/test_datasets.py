@@ -34,7 +34,8 @@ def make_log(path, n=5000, rate=1000.0, seed=0, channels=CHANNELS, edit=None, fi
     if finish:
         w.close()
     else:
-        w.flush()  # the process "dies" here: no footer
+        w.flush()  # the process "dies" here: no footer, and the log keeps its partial name
+        w.written.replace(path)  # as if copied off the crashed machine
     return path
 
 
