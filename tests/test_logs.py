@@ -161,7 +161,7 @@ def test_preview_is_the_window_mean_and_does_not_alias(tmp_path):
 def test_chunks_are_bounded_in_samples_and_bytes_whatever_the_block(tmp_path):
     wide = (T_NS,) + tuple(Channel(f"c{i}", "V", Role.STATE, "") for i in range(80))
     n = 20_000
-    cols = {"t_ns": np.arange(1, n + 1, dtype=np.int64)}
+    cols = {"t_ns": np.arange(1, n + 1, dtype=np.int64) * 100_000}  # 10 kHz: 200 previews
     cols.update({c.name: np.full(n, float(i)) for i, c in enumerate(wide[1:])})
     for channels, name in ((CHANNELS, "narrow"), (wide, "wide")):
         path = tmp_path / f"{name}.mcap"
@@ -177,7 +177,7 @@ def test_chunks_are_bounded_in_samples_and_bytes_whatever_the_block(tmp_path):
                          if c.message_start_time <= message.log_time <= c.message_end_time)
                 per_chunk[k] += len(m.t_ns)
         assert sum(per_chunk) == n and max(per_chunk) <= CHUNK_SAMPLES
-        assert max(c.uncompressed_size for c in indexes) <= CHUNK_BYTES + 16_384
+        assert max(c.uncompressed_size for c in indexes) <= CHUNK_BYTES  # preview included
         assert read_log(path).frame().height == n
 
 

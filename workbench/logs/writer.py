@@ -31,7 +31,7 @@ import numpy as np
 from workbench.errors import LogFormatError
 from workbench.logs import preview
 from workbench.logs.blocks import BlockLayout, descriptor_set, encode_block
-from workbench.logs.container import ContainerWriter
+from workbench.logs.container import MESSAGE_HEAD, ContainerWriter
 from workbench.logs.format import (BLOCK_ENCODING, BLOCK_SCHEMA, END_RECORD, PROFILE,
                                    SESSION_FORMAT, SESSION_RECORD, columns_for,
                                    columns_metadata)
@@ -117,7 +117,7 @@ class SessionWriter:
         if t[0] < 0:
             raise LogFormatError(f"{topic}: t_ns must be ≥ 0 (ns since the reset), got {t[0]}")
         layout = self._layouts[topic]
-        step = max(1, min(CHUNK_SAMPLES, CHUNK_BYTES // _row_bytes(layout)))
+        step = max(1, min(CHUNK_SAMPLES, (CHUNK_BYTES - _framing(layout)) // _row_bytes(layout)))
         for start in range(0, t.size, step):
             part = block if t.size <= step else {c.name: block[c.name][start:start + step]
                                                  for c in layout.columns}
@@ -134,7 +134,7 @@ class SessionWriter:
     def _write_part(self, topic, layout, part, t: np.ndarray) -> None:
         data = encode_block(layout, part)
         if self._chunk_samples + t.size > CHUNK_SAMPLES or \
-                self._mcap.chunk_bytes + len(data) > CHUNK_BYTES:
+                self._mcap.chunk_bytes + MESSAGE_HEAD.size + len(data) > CHUNK_BYTES:
             self._close_chunk()
         self._mcap.add_message(self._channel_ids[topic], int(t[0]), data)
         self._chunk_samples += t.size
@@ -151,9 +151,16 @@ class SessionWriter:
             self._add_preview(*self._preview.flush())
 
     def _add_preview(self, t: np.ndarray, means: np.ndarray) -> None:
-        if t.size:
-            data, offsets = preview.records(self._preview_id, t, means)
-            self._mcap.add_records(self._preview_id, t, data, offsets)
+        """Preview messages into the open chunk, or the next ones: they count towards the
+        byte bound like the samples."""
+        size = preview.message_dtype(means.shape[0]).itemsize
+        room = max(1, CHUNK_BYTES // size)
+        for start in range(0, t.size, room):
+            part = slice(start, start + room)
+            data, offsets = preview.records(self._preview_id, t[part], means[:, part])
+            if self._mcap.chunk_bytes + len(data) > CHUNK_BYTES:
+                self._close_chunk()
+            self._mcap.add_records(self._preview_id, t[part], data, offsets)
 
     def _close_chunk(self) -> None:
         self._mcap.close_chunk()
@@ -219,7 +226,13 @@ def _columns(topic: str, channels: tuple[Channel, ...]):
 
 
 def _row_bytes(layout: BlockLayout) -> int:
-    return sum(np.dtype(c.dtype).itemsize for c in layout.columns)
+    return sum(dt.itemsize for dt in layout.dtypes)
+
+
+def _framing(layout: BlockLayout) -> int:
+    """The most bytes a block message holds besides its values: the record head, and a tag
+    and a (≤ 5-byte) length per field."""
+    return MESSAGE_HEAD.size + sum(len(tag) + 5 for tag in layout.tags)
 
 
 def _json(value: Any) -> Any:
