@@ -108,7 +108,7 @@ def _start_realtime(out):
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for_data(out, seconds=20.0):
+def _wait_for_data(out, seconds=90.0):  # a start under load can take 20 s
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         if out.exists() and out.stat().st_size > 200_000:
