@@ -209,6 +209,7 @@ def _run(request: TrialRequest, built: _Built, on_progress, on_block) -> TrialSu
                             time.perf_counter() - started, controller, built.tuning)
         log.close(result.status, **{k: v for k, v in summary.as_dict().items()
                                     if k not in ("path", "status")})
+    summary.path = log.written  # a failed or interrupted trial's log keeps its partial name
     if result.status == "interrupted":
         raise KeyboardInterrupt
     return summary

@@ -13,15 +13,23 @@ def add(sub, parents) -> None:
     info = verbs.add_parser("info", parents=parents, help="channels, sample counts, duration, rates, metadata",
                             description="Print what a session log holds. A log cut short by a "
                                         "crash is read up to its last complete chunk, with a "
-                                        "warning saying how much was recovered.")
+                                        "warning saying how much was recovered. For NAME.mcap "
+                                        "of a session that did not finish, its "
+                                        "NAME.partial.mcap is read, with a warning.")
     info.add_argument("file", type=Path, metavar="FILE.mcap")
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.set_defaults(run=run_info)
 
 
 def describe(path: Path) -> dict:
-    from workbench.logs import read_log
+    import warnings
 
+    from workbench.logs import PartialLogWarning, read_log
+    from workbench.logs.output import existing_log
+
+    path, note = existing_log(path)  # runs/x.mcap of a session that failed: its .partial.mcap
+    if note:
+        warnings.warn(PartialLogWarning(note), stacklevel=2)
     log = read_log(path)
     topics = {}
     for name, topic in log.topics.items():
@@ -36,8 +44,7 @@ def describe(path: Path) -> dict:
                         "columns": [{"name": c.name, "unit": c.unit, "role": c.role}
                                     for c in topic.columns]}
     return {"path": str(path), "complete": log.complete, "recovery": log.note,
-            "bytes": path.stat().st_size,
-            "status": (log.end or {}).get("status", "unfinished"),
+            "loss": log.loss, "bytes": path.stat().st_size, "status": log.status,
             "topics": topics, "other_topics": log.other_topics,
             "attachments": sorted(log.attachments), "session": log.session, "end": log.end}
 
@@ -48,7 +55,7 @@ def run_info(args) -> int:
         print_json(d)
         return 0
     s = d["session"]
-    state = "finished" if d["complete"] else "NOT finished (recovered)"
+    state = "finished" if d["complete"] else "NOT finished (cut short; complete chunks read)"
     print(f"{d['path']} — {state}, status {d['status']}, {d['bytes'] / 1e6:.2f} MB")
     if s:
         plant = s.get("plant", {})

@@ -120,7 +120,3 @@ def pack_friction(friction: Friction, dt: float) -> np.ndarray:
 def quantise(value: float, lsb_um: float) -> float:
     """The kernels' quantiser, for the first sample taken at reset."""
     return math.floor(value / lsb_um + 0.5) * lsb_um if lsb_um > 0.0 else value
-
-
-def sensor_period_s(sensor_p: np.ndarray, dt: float) -> float:
-    return float(sensor_p[K.SP_EVERY]) * dt
