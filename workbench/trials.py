@@ -360,8 +360,11 @@ def run_controlled_trial(*, plant: str, controller: str, reference, duration_s: 
                          settle_s: float = 0.2, seed: int | None = None, force: bool = False,
                          realtime: bool = False, divergence_um: float | None = None,
                          on_progress: Callable | None = None,
-                         on_block: Callable | None = None) -> TrialSummary:
-    """The ``workbench trial`` stage: load the model, build (and tune) the controller, run."""
+                         on_block: Callable | None = None,
+                         backend: Callable[[Controller], Controller] | None = None
+                         ) -> TrialSummary:
+    """The ``workbench trial`` stage: load the model, build (and tune) the controller, run.
+    ``backend(controller)`` replaces the built controller by a twin (``--backend c``)."""
     from workbench.control import make_controller
     from workbench.excitation import Range
     from workbench.models.artifacts import load
@@ -394,7 +397,7 @@ def run_controlled_trial(*, plant: str, controller: str, reference, duration_s: 
                                       model=loaded, options=options, twin=twin,
                                       tune_seed=None if seed is None else seed + 1)
         setup.update(record)
-        return ctl
+        return backend(ctl) if backend is not None else ctl
 
     extra = {"model": None if loaded is None else {"path": str(model),
                                                    "family": loaded.family,

@@ -67,6 +67,9 @@ def add(sub, parents) -> None:
                    help="stop safely when |r − y| stays above this for 5 ms (default: the "
                         "reference's span + 1 um)")
     p.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
+    p.add_argument("--backend", choices=("numba", "c"), default="numba",
+                   help="c: the controller (nmpc, dlmpc, pid) exported to C and compiled now "
+                        "(docs/export.md); default: %(default)s")
     add_viewer_option(p)
     p.set_defaults(run=run)
 
@@ -144,12 +147,21 @@ def run(args) -> int:
             duration_s=args.duration, settle_s=args.settle, seed=trial_seed,
             out=ws.output(args.out), force=args.force, realtime=args.realtime,
             divergence_um=args.divergence, on_progress=bar,
-            on_block=live if live.on else None)
+            on_block=live if live.on else None, backend=backend(args.backend))
     finally:
         bar.close()
         live.close()
     report(summary, args.json)
     return 0 if summary.status == "completed" else 3
+
+
+def backend(name: str):
+    """The controller's twin the trial runs instead (``--backend c``), or None."""
+    if name == "numba":
+        return None
+    from workbench.export.backend import c_controller
+
+    return c_controller
 
 
 def report(summary, as_json: bool) -> None:
