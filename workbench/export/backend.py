@@ -63,5 +63,5 @@ def c_controller(controller, *, precision: str = "double") -> CController:
                              source="the trial's controller (trial --backend c)")
     with tempfile.TemporaryDirectory(prefix="wb-backend-c-") as tmp:
         write_files(Path(tmp), gen.files)
-        binding = build(gen, Path(tmp))
+        binding = build(gen, Path(tmp), instead="or run the trial with --backend numba")
     return CController(controller, binding, gen)

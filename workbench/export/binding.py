@@ -50,8 +50,12 @@ class Binding:
         return "float64" if self.precision == "double" else "float32"
 
 
-def compiler() -> str:
-    """The C compiler cffi will run: ``$CC``, else the one Python was built with."""
+NO_COMPILE = "or pass --no-compile to write the C sources alone, unverified"
+
+
+def compiler(instead: str = NO_COMPILE) -> str:
+    """The C compiler cffi will run: ``$CC``, else the one Python was built with; ``instead``
+    ends the refusal's message (what to do without one)."""
     spec = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
     where = "$CC" if os.environ.get("CC") else "Python's build configuration"
     words = shlex.split(spec)
@@ -59,8 +63,7 @@ def compiler() -> str:
     if shutil.which(exe) is None:
         raise CompilerMissing(
             f"no C compiler: {exe!r} (named by {where}) is not installed or not on PATH; "
-            "install one (e.g. apt-get install gcc) or set CC, or pass --no-compile to write "
-            "the C sources alone, unverified")
+            f"install one (e.g. apt-get install gcc) or set CC, {instead}")
     return exe
 
 
@@ -97,11 +100,11 @@ def _captured(path: Path):
             os.close(saved[1])
 
 
-def build(gen: Generated, folder: Path) -> Binding:
+def build(gen: Generated, folder: Path, instead: str = NO_COMPILE) -> Binding:
     """Compile ``folder`` (where ``gen``'s files are written) into a module and load it."""
     import cffi
 
-    cc = compiler()
+    cc = compiler(instead)
     ffi = cffi.FFI()
     ffi.cdef(_cdef(gen))
     name = f"_wb_{gen.top}_{gen.digest()[:12]}_{os.getpid()}_{next(_COUNTER)}"

@@ -230,7 +230,8 @@ def model_sources(model, *, precision: str = "double", name: str = "model",
 
 
 _REPLAY = {
-    "declaration": """/* n steps, open loop: command_v[k] = wb_${top}_step(c, reference_um + k, measurement_um[k]),
+    "declaration": """/* n steps, open loop:
+ * command_v[k] = wb_${top}_step(c, reference_um + k, measurement_um[k]),
  * so reference_um holds n − 1 + WB_${TOP}_PREVIEW values and measurement_um[k] = y(k−1).
  * internals (n × WB_${TOP}_N_INTERNALS) and step_ns (each step's time) may be NULL. */
 void wb_host_replay(wb_${top} *c, long n, const wb_real *reference_um,
@@ -254,8 +255,9 @@ void wb_host_replay(wb_${top} *c, long n, const wb_real *reference_um,
 }""",
 }
 _FREE_RUN = {
-    "declaration": """/* NarmaxModel.simulate in C: y_um[k] for WB_NA ≤ k < n from the commands u_v[0 … n−1] and
- * the first WB_NA measured samples y_um[0 … WB_NA−1], which stay. step_ns may be NULL. */
+    "declaration": """/* NarmaxModel.simulate in C: y_um[k] for WB_NA ≤ k < n from the commands
+ * u_v[0 … n−1] and the first WB_NA measured samples y_um[0 … WB_NA−1], which stay.
+ * step_ns may be NULL. */
 void wb_host_free_run(long n, const wb_real *u_v, wb_real *y_um, double *step_ns);""",
     "body": """void wb_host_free_run(long n, const wb_real *u_v, wb_real *y_um, double *step_ns)
 {

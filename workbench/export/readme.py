@@ -88,6 +88,14 @@ def _verified(manifest: dict) -> str:
         return ("**Not verified**: written with `--no-compile`, so the C was neither compiled "
                 "nor compared with the Python runtime. Export again without it to verify.")
     src = v["source"]
+    if src.get("kind") == "closed-loop trials":
+        return (f"Verified at export, in closed loop (a float controller: `docs/export.md`): the "
+                f"Python controller and this C, compiled with `{manifest['compile']['compiler']}"
+                f" {' '.join(manifest['compile']['flags'])}`, each ran {v['steps']} steps on "
+                f"`{src['plant']}` (seed {src['seed']}, the same reference); their commands "
+                f"agree to {v['max_rel_diff']:.3g} relative (max |Δ| / max |value|; bound "
+                f"{v['bound']:g}) and their tracking RMS to a ratio of {v['rms_ratio']:.4f} "
+                f"({v['rms_um']['c'] * 1e3:.4g} against {v['rms_um']['python'] * 1e3:.4g} nm).")
     what = (f"the logged trial `{src['path']}`" if src.get("kind") == "log" else
             f"a trial of the Python controller on `{src.get('plant')}` (seed {src.get('seed')})"
             if src.get("kind") == "trial" else src.get("description", "a command record"))

@@ -114,20 +114,20 @@ def _model_record(model, cfg: ExportConfig) -> tuple[np.ndarray, np.ndarray, dic
     logged session, or a seeded 1–200 Hz multisine over u_mean ± u_std from y_mean."""
     from workbench.excitation import Range, make_excitation, prepare
 
-    na = model.config.na
+    n = cfg.steps + model.config.na  # the first na samples start the run: steps predictions
     if cfg.log is not None:
         from workbench.export.verify import from_log
 
-        rec = from_log(cfg.log, cfg.steps, 0, float(model.rate_hz))
-        return rec.command[:cfg.steps], rec.measurement[:cfg.steps], rec.source
+        rec = from_log(cfg.log, n, 0, float(model.rate_hz))
+        return rec.command[:n], rec.measurement[:n], rec.source
     s, rate = model.scales, float(model.rate_hz)
     band = (1.0, min(200.0, rate / 10))
     e = prepare(make_excitation("multisine", band_hz=band),
                 limits=Range(s.u_mean - s.u_std, s.u_mean + s.u_std), rate_hz=rate,
-                duration_s=cfg.steps / rate, seed=VERIFY_SEED, plant="the model's input range")
-    u = e.render(rate_hz=rate, duration_s=cfg.steps / rate, seed=VERIFY_SEED)
+                duration_s=n / rate, seed=VERIFY_SEED, plant="the model's input range")
+    u = e.render(rate_hz=rate, duration_s=n / rate, seed=VERIFY_SEED)
     y = np.full(u.size, s.y_mean)
-    return u, y, {"kind": "excitation", "steps": int(u.size), "seed": VERIFY_SEED,
+    return u, y, {"kind": "excitation", "steps": cfg.steps, "seed": VERIFY_SEED,
                   "description": f"a {band[0]:g}–{band[1]:g} Hz multisine over u_mean ± u_std "
                                  f"(seed {VERIFY_SEED}), from y_mean"}
 
@@ -164,6 +164,9 @@ def _export_controller(cfg: ExportConfig, name: str, model, plant) -> dict:
     if cfg.log is None and cfg.compile and not plant.info.simulated:
         raise ConfigError(f"{cfg.plant} is a real stage: the export does not run a verification "
                           "trial on it; give a logged trial with --log FILE.mcap")
+    if cfg.log is not None and cfg.precision == "float":
+        raise ConfigError("a float controller is verified in closed loop on a simulator "
+                          "(docs/export.md), not on --log; drop --log, or export in double")
     reference, settle_n, gain = verification_reference(plant, model, cfg.steps)
     ctl, _ = make_controller(name, plant=plant, reference=reference, settle_n=settle_n,
                              model=model, options=dict(cfg.options), twin=None, tune_seed=None)
@@ -172,10 +175,16 @@ def _export_controller(cfg: ExportConfig, name: str, model, plant) -> dict:
                              source=f"{cfg.model} (dataset {dataset}) on {cfg.plant}"
                              if model is not None else f"the plant {cfg.plant}")
     rec = None
-    if cfg.compile:
+    if cfg.compile and cfg.precision == "double":
         rec = (V.from_log(cfg.log, cfg.steps, ctl.preview, plant.info.rate_hz) if cfg.log
                else V.trial_record(ctl, plant, reference, seed=VERIFY_SEED, steps=cfg.steps,
                                    source={"plant": cfg.plant}))
+
+    def verify(binding):
+        if rec is not None:
+            return V.verify_controller(ctl, binding, rec, cfg.precision, gen.top)
+        return V.verify_closed_loop(ctl, binding, gen, plant, reference, settle_n=settle_n,
+                                    seed=VERIFY_SEED, steps=cfg.steps, precision=cfg.precision)
     info = plant.info
     track = reference[settle_n:]
     rest = rec.rest if rec is not None else (float(reference[0]), info.rest_v)
@@ -196,8 +205,7 @@ def _export_controller(cfg: ExportConfig, name: str, model, plant) -> dict:
         plant=info.record(cfg.plant, cfg.plant_args), controller=ctl.describe(),
         rate_hz=info.rate_hz, settings=settings)
     return write_c(gen, cfg.out, force=cfg.force, compile=cfg.compile, manifest=manifest,
-                   verify=lambda b: V.verify_controller(ctl, b, rec, cfg.precision, gen.top),
-                   rec_values=rec_values)
+                   verify=verify, rec_values=rec_values)
 
 
 def verification_reference(plant, model, steps: int) -> tuple[np.ndarray, int, float]:

@@ -12,8 +12,14 @@ Agreement is normwise: ``max_rel_diff`` = max_k |u_C(k) − u_Py(k)| / max_k |u_
 command near 0 V would make a per-sample ratio meaningless). Bounds: 1e-9 in double for every
 unit; DL-MPC 1e-7, because its finite-difference linearisation at the |Δu| kink amplifies
 rounding (the Python DL-MPC differs from itself by 5e-9 over the same 10,000 steps when OpenBLAS
-runs its generic kernel instead of the Haswell one: `docs/export.md`); in float the bounds
-measured and documented there.
+runs its generic kernel instead of the Haswell one: `docs/export.md`).
+
+A float controller is verified in closed loop instead: an open-loop replay has no feedback,
+so the float and the double controller, fed the same recorded measurements, part ways on
+their own command histories (4 % and more over 10,000 steps on `p753`), which says nothing of
+how the float one controls. In closed loop on the same simulator, seed and reference both
+track, and their commands agree to 2e-3 (`docs/export.md`); the bound is 1e-2, and the
+tracking RMS of both is reported.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from workbench.errors import ConfigError, WorkbenchError
 
 STEPS = 10_000
 BOUNDS = {"double": {"nmpc": 1e-9, "pid": 1e-9, "dlmpc": 1e-7, "narmax": 1e-9},
-          "float": {"nmpc": 5e-3, "pid": 1e-4, "dlmpc": 5e-2, "narmax": 1e-4}}
+          "float": {"nmpc": 1e-2, "pid": 1e-2, "dlmpc": 1e-2, "narmax": 1e-4}}
 
 
 class VerificationFailed(WorkbenchError, RuntimeError):
@@ -176,6 +182,29 @@ def verify_model(model, binding, u: np.ndarray, y: np.ndarray, precision: str,
     python = model.simulate(u, y_init=y[:max(na, 1)])
     c = c_free_run(binding, u, y[:na])
     return {"source": source, **agreement(python[na:], c[na:], BOUNDS[precision]["narmax"])}
+
+
+def verify_closed_loop(ctl, binding, gen, plant, reference: np.ndarray, *, settle_n: int,
+                       seed: int, steps: int, precision: str) -> dict:
+    """The Python controller and its C twin each in a closed-loop trial on ``plant`` (the
+    same seed and reference): their commands and their tracking RMS."""
+    from workbench.export.backend import CController
+    from workbench.trials import closed_loop
+
+    runs = {}
+    for name, c in (("python", ctl), ("c", CController(ctl, binding, gen))):
+        result = closed_loop(plant, c, reference[:steps], seed=seed)
+        if result.status != "completed":
+            raise VerificationFailed(f"the {name} controller's verification trial ended "
+                                     f"{result.status}: {result.reason}")
+        runs[name] = result.columns
+    out = agreement(runs["python"]["command"], runs["c"]["command"], BOUNDS[precision][gen.top])
+    rms = {name: float(np.sqrt(np.mean((cols["reference"][1 + settle_n:] -
+                                        cols["displacement"][1 + settle_n:]) ** 2)))
+           for name, cols in runs.items()}
+    return {"source": {"kind": "closed-loop trials", "plant": plant.info.name, "seed": seed,
+                       "steps": steps}, **out, "rms_um": rms,
+            "rms_ratio": rms["c"] / rms["python"] if rms["python"] else math.nan}
 
 
 def check(result: dict, what: str) -> None:

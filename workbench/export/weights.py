@@ -19,8 +19,8 @@ from workbench.export.folder import staged
 
 BOUND = 1e-9  # relative: the same double arithmetic in another order
 
-NARMAX_DOC = """NARMAX model (workbench). Normalise: un = (u - u_mean)/u_std, yn = (y - y_mean)/y_std.
-Exogenous columns x_exo(k) for form 'hysteretic': [un(k-nk), d(k-nk) ... d(k-nk-nb+1),
+NARMAX_DOC = """NARMAX model (workbench). Normalise: un = (u - u_mean)/u_std,
+yn = (y - y_mean)/y_std. Exogenous columns x_exo(k) for form 'hysteretic': [un(k-nk), d(k-nk) ... d(k-nk-nb+1),
 |d(k-nk)| ... |d(k-nk-nb+1)|] with d(k) = (un(k) - un(k-1))*u_std/du_std; 'increment': the same
 without the |d| columns; 'paper': [un(k-nk) ... un(k-nk-nb)]. Commands before the record
 repeat its first. State: hist (na, newest first), the creep-free outputs y_nc, and z (nc),
