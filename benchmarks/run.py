@@ -15,6 +15,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 import bench_control  # noqa: E402
 import bench_datasets  # noqa: E402
+import bench_export  # noqa: E402
 import bench_identification  # noqa: E402
 import bench_logs  # noqa: E402
 import bench_memory  # noqa: E402
@@ -30,7 +31,7 @@ def main() -> int:
     args = parser.parse_args()
     suites = [bench_simulation, bench_logs, bench_datasets, bench_viz, bench_rig]
     suites += [] if args.quick else [bench_memory, bench_identification, bench_control,
-                                    bench_paper_controllers]
+                                    bench_paper_controllers, bench_export]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}")
     print(f"{'benchmark':<38} {'value':>14}  {'budget':<13} {'ratio':>8}  baseline")
