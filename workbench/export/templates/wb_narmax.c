@@ -84,8 +84,8 @@ static wb_real du_at(int i, int l, int nu)
 
 /* workbench.control.nmpc_kernels.predict, the exogenous columns of ŷ(k+j) and their
  * derivatives in U: linear in U except |Δu| (the derivative's sign, no curvature) */
-static void exogenous(int j, int nl, int nu, int want, const wb_real *uf, wb_real *x,
-                      wb_real (*dx)[WB_DECISIONS])
+static void exogenous(int j, int nl, int nu, int want, const wb_real *restrict uf,
+                      wb_real *restrict x, wb_real (*restrict dx)[WB_DECISIONS])
 {
     const int P = WB_P;
     int i, l, m;
@@ -129,8 +129,8 @@ static void exogenous(int j, int nl, int nu, int want, const wb_real *uf, wb_rea
 
 /* workbench.control.nmpc_kernels.predict: the hidden unit hj's activation a, its gradient da
  * in U (want ≥ 1); `rest` evaluates the static columns alone (y_nc(k−1), u(k−nk)) */
-static wb_real activation(int hj, int rest, int nl, int want, const wb_real *hist,
-                          const wb_real *x, wb_narmax_work *w)
+static wb_real activation(int hj, int rest, int nl, int want, const wb_real *restrict hist,
+                          const wb_real *restrict x, wb_narmax_work *restrict w)
 {
     const int D = WB_D, na = WB_NA;
     int l, m, q;
@@ -170,8 +170,9 @@ static wb_real activation(int hj, int rest, int nl, int want, const wb_real *his
 
 /* workbench.control.nmpc_kernels.predict: the net at ŷ(k+j) minus the same at the rest
  * point, with its gradient dn and curvature d2n in U */
-static wb_real net_at(int nl, int nu, int want, const wb_real *hist, const wb_real *x,
-                      wb_real *vq, wb_narmax_work *w)
+static wb_real net_at(int nl, int nu, int want, const wb_real *restrict hist,
+                      const wb_real *restrict x, wb_real *restrict vq,
+                      wb_narmax_work *restrict w)
 {
     const int H = WB_H, D = WB_D, na = WB_NA, W2 = WB_H * WB_D + WB_H;
     int rest, hj, l, m2, q;
@@ -225,8 +226,9 @@ static wb_real net_at(int nl, int nu, int want, const wb_real *hist, const wb_re
 
 /* workbench.control.nmpc_kernels.predict: y_nc(k+j)'s derivatives from the net's, filtered
  * through the creep stages into dŷ(k+j)/dU and d²ŷ(k+j)/dU² */
-static void derivatives(int j, int nl, int want, wb_real (*dY)[WB_DECISIONS],
-                        wb_real (*d2Y)[WB_DECISIONS][WB_DECISIONS], wb_narmax_work *w)
+static void derivatives(int j, int nl, int want, wb_real (*restrict dY)[WB_DECISIONS],
+                        wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
+                        wb_narmax_work *restrict w)
 {
     const int pm = WB_NTHETA - WB_NC;
     int l, m2, q;
@@ -258,7 +260,7 @@ static void derivatives(int j, int nl, int want, wb_real (*dY)[WB_DECISIONS],
 }
 
 /* workbench.control.nmpc_kernels.predict: the lags (and their derivatives) one sample on */
-static void shift(wb_real ync, int nl, int want, wb_narmax_work *w)
+static void shift(wb_real ync, int nl, int want, wb_narmax_work *restrict w)
 {
     int i, l, m2;
     for (i = WB_NA - 1; i > 0; --i) {
@@ -283,8 +285,9 @@ static void shift(wb_real ync, int nl, int want, wb_narmax_work *w)
     }
 }
 
-static void zero_derivatives(int nu, int n2, int want, wb_real (*dY)[WB_DECISIONS],
-                             wb_real (*d2Y)[WB_DECISIONS][WB_DECISIONS], wb_narmax_work *w)
+static void zero_derivatives(int nu, int n2, int want, wb_real (*restrict dY)[WB_DECISIONS],
+                             wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
+                             wb_narmax_work *restrict w)
 {
     int i, j, l, m;
     for (i = 0; i < WB_NA_N; ++i)
@@ -309,9 +312,11 @@ static void zero_derivatives(int nu, int n2, int want, wb_real (*dY)[WB_DECISION
 }
 
 /* workbench.control.nmpc_kernels.predict (eq. 12 and the derivatives of eq. 13) */
-void wb_narmax_predict(const wb_narmax_state *s, const wb_real *U, int nu, int n2, int want,
-                       wb_real *yhat, wb_real (*dY)[WB_DECISIONS],
-                       wb_real (*d2Y)[WB_DECISIONS][WB_DECISIONS], wb_narmax_work *w)
+void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restrict U, int nu,
+                       int n2, int want, wb_real *restrict yhat,
+                       wb_real (*restrict dY)[WB_DECISIONS],
+                       wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
+                       wb_narmax_work *restrict w)
 {
     const int P = WB_P, pm = WB_NTHETA - WB_NC;
     int i, j, q, nl;

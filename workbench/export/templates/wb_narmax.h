@@ -85,10 +85,12 @@ void wb_narmax_commanded(wb_narmax_state *s, wb_real command_v);
 
 /* ŷ(k … k+n2−1), normalised, for the decisions U = [Δu(k) … Δu(k+nu−1)] held after nu (eq. 12),
  * with dŷ/dU (want ≥ 1) and d²ŷ/dU² (want = 2) (`nmpc_kernels.predict`). n2 ≤ WB_HORIZON,
- * nu ≤ WB_DECISIONS; `s` is not changed. */
-void wb_narmax_predict(const wb_narmax_state *s, const wb_real *U, int nu, int n2, int want,
-                       wb_real *yhat, wb_real (*dY)[WB_DECISIONS],
-                       wb_real (*d2Y)[WB_DECISIONS][WB_DECISIONS], wb_narmax_work *w);
+ * nu ≤ WB_DECISIONS; `s` is not changed; the arrays must not overlap (restrict). */
+void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restrict U, int nu,
+                       int n2, int want, wb_real *restrict yhat,
+                       wb_real (*restrict dY)[WB_DECISIONS],
+                       wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
+                       wb_narmax_work *restrict w);
 
 /* Start a free run from the first WB_NA measured samples (oldest first), as
  * `NarmaxModel.simulate` does with y_init: creep states inverted from them, the commands

@@ -101,10 +101,11 @@ static void solve(wb_nmpc *c)
         wb_chol_solve(WB_NMPC_NU, WB_NMPC_NU, &c->L[0][0], c->Ut, c->mu);  /* step 3 */
         for (l = 0; l < WB_NMPC_NU; ++l)
             c->Ut[l] = c->U[l] + c->mu[l];
-        /* the trial point, with derivatives when another iteration may follow: most trials
-         * are accepted, and then they need not be recomputed */
+        /* the trial point's prediction; its derivatives only once it is accepted and another
+         * iteration follows (numba computes them with the prediction whenever another
+         * iteration may follow: the same values, which a rejected or final trial wastes) */
         more = it + 1 < WB_NMPC_MAX_ITER ? 2 : 0;
-        wb_narmax_predict(&c->s, c->Ut, WB_NMPC_NU, WB_NMPC_N2, more, c->yt, dYt, d2Yt, &c->w);
+        wb_narmax_predict(&c->s, c->Ut, WB_NMPC_NU, WB_NMPC_N2, 0, c->yt, dYt, d2Yt, &c->w);
         Jt = cost(c->R, c->yt, c->Ut);  /* step 4: gain ratio */
         mm = WB_K(0.0);
         mg = WB_K(0.0);
@@ -127,7 +128,9 @@ static void solve(wb_nmpc *c)
             J = Jt;
             for (j = 0; j < WB_NMPC_N2; ++j)
                 c->yhat[j] = c->yt[j];
-            if (more) {
+            if (more && !(change < EPS * J)) {
+                wb_narmax_predict(&c->s, c->U, WB_NMPC_NU, WB_NMPC_N2, more, c->yt, dYt, d2Yt,
+                                  &c->w);
                 sw = dY; dY = dYt; dYt = sw;
                 sw2 = d2Y; d2Y = d2Yt; d2Yt = sw2;
                 need = 1;
