@@ -3,7 +3,9 @@
 compiled with the export, `host/wb_host.c`), against the numba step in the same run; the same
 C step through the cffi binding, as `trial --backend c` calls it; `workbench export` of that
 NMPC (generate, compile, verify 10,000 steps) ≤ 10 s. Times are wall clock on a shared
-machine; the CPU time of the C replay is printed beside them."""
+machine: each replay is deterministic, so it is repeated and every step's time is the
+minimum over the repetitions (what the step costs when nothing preempts it); the CPU time of
+one C replay is printed beside them."""
 
 from __future__ import annotations
 
@@ -60,17 +62,17 @@ def _cffi_us(twin, rec) -> np.ndarray:
     return out * 1e6
 
 
-def c_nmpc_step() -> list[dict]:
+def c_nmpc_step(repeats: int = 5) -> list[dict]:
     """The C step inside C, the C step through cffi, the numba step: same controller, same
     recorded inputs (the first 500 steps — the settling ramp — left out of the percentiles)."""
     model, plant, ctl, rec = _setup()
     twin = c_controller(ctl)
     cpu0 = time.process_time()
-    _, ns = V.c_commands(twin._binding, rec)
-    cpu_us = (time.process_time() - cpu0) / rec.steps * 1e6
-    inside = ns[500:] / 1e3
-    numba = _numba_us(ctl, rec)[500:]
-    via = _cffi_us(twin, rec)[500:]
+    runs = [V.c_commands(twin._binding, rec)[1] for _ in range(repeats)]
+    cpu_us = (time.process_time() - cpu0) / rec.steps / repeats * 1e6
+    inside = np.min(runs, axis=0)[500:] / 1e3
+    numba = np.min([_numba_us(ctl, rec) for _ in range(3)], axis=0)[500:]
+    via = np.min([_cffi_us(twin, rec) for _ in range(3)], axis=0)[500:]
     p50, p99 = float(np.percentile(inside, 50)), float(np.percentile(inside, 99))
     n50, n99 = float(np.percentile(numba, 50)), float(np.percentile(numba, 99))
     f50, f99 = float(np.percentile(via, 50)), float(np.percentile(via, 99))
