@@ -186,7 +186,7 @@ def _export_controller(cfg: ExportConfig, name: str, model, plant) -> dict:
         return V.verify_closed_loop(ctl, binding, gen, plant, reference, settle_n=settle_n,
                                     seed=VERIFY_SEED, steps=cfg.steps, precision=cfg.precision)
     info = plant.info
-    track = reference[settle_n:]
+    track = rec.reference if rec is not None else reference[settle_n:]
     rest = rec.rest if rec is not None else (float(reference[0]), info.rest_v)
     rec_values = {"rate_hz": info.rate_hz, "rest_u": rest[1], "rest_y": rest[0],
                   "ref_lo": float(np.min(track)), "ref_hi": float(np.max(track)),
@@ -211,7 +211,8 @@ def _export_controller(cfg: ExportConfig, name: str, model, plant) -> dict:
 def verification_reference(plant, model, steps: int) -> tuple[np.ndarray, int, float]:
     """The default verification trial's reference: a 10 Hz sine (at most rate/20) filling
     the model's training range (without a model: a quarter of the command range times the
-    stage's static gain), after the trial's 0.2 s settling ramp. Also the static gain."""
+    stage's static gain), after the trial's 0.2 s settling ramp. Also the static gain. A real
+    stage is not touched (zeros: its record comes from --log)."""
     from workbench.control.tuning import static_gain
     from workbench.excitation import Range
     from workbench.references import ReferenceSpec, render
@@ -219,8 +220,10 @@ def verification_reference(plant, model, steps: int) -> tuple[np.ndarray, int, f
 
     info = plant.info
     rate = info.rate_hz
-    start = plant.reset(VERIFY_SEED).displacement_um
     settle_n = min(round(0.2 * rate), steps // 5)
+    if not info.simulated:  # never move a real stage to export: the record is a --log
+        return np.zeros(steps + 64), settle_n, 1.0
+    start = plant.reset(VERIFY_SEED).displacement_um
     f = min(10.0, rate / 20)
     ranges = (getattr(model, "artifact", None) or {}).get("dataset", {}).get("ranges", {})
     gain = 1.0 if model is not None else static_gain(plant, VERIFY_SEED)
