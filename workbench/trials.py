@@ -25,20 +25,10 @@ from workbench.composition.plants import MODEL, build_plant
 from workbench.composition.request import TrialRequest
 from workbench.errors import ConfigError
 from workbench.logs import SessionWriter, prepare_output
-from workbench.loop import COMPUTE, Divergence, LoopResult, closed_loop, phase_spans, \
-    raised_cosine
+from workbench.loop import COMPUTE, Divergence, LoopResult, closed_loop, phase_spans, settling
 from workbench.metrics import TrackingAccumulator
 from workbench.provenance import stamp
 from workbench.signals import DISPLACEMENT, REFERENCE, SAMPLE_TOPIC, T_NS
-
-RAMP_S = 0.05  # settling: raised-cosine ramp of the reference to its first value
-
-
-def settling(rest_y: float, first: float, settle_s: float, rate_hz: float) -> np.ndarray:
-    """The settling phase's reference [um]: a raised-cosine ramp from rest, then a hold."""
-    total = round(settle_s * rate_hz)
-    return raised_cosine(rest_y, first, total, min(round(RAMP_S * rate_hz), total))
-
 
 @dataclass
 class TrialSummary:
@@ -147,6 +137,12 @@ def _build(request: TrialRequest, plant, model, resolve) -> _Built:
                        tune_seed=None if request.seed is None else request.seed + 1,
                        load=lambda p: _load(resolve(p)))
     controller = build_controller(request.controller, ctx)
+    if request.backend == "c":
+        from workbench.export.backend import c_controller
+
+        controller = c_controller(controller)
+    elif request.backend != "numba":
+        raise ConfigError(f"--backend {request.backend!r}: numba or c")
     return _Built(plant, controller, settle, track, model, ctx.tuning)
 
 

@@ -68,6 +68,9 @@ def add(sub, parents) -> None:
                    help="stop safely when |r − y| stays above this for 5 ms (default: the "
                         "reference's span + 1 um)")
     p.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
+    p.add_argument("--backend", choices=("numba", "c"), default="numba",
+                   help="c: the controller (nmpc, dlmpc, pid) exported to C and compiled now "
+                        "(docs/export.md); default: %(default)s")
     add_viewer_option(p)
     p.declare(reads=("model", "reference"), writes=("out",), set_models=MODEL_OPTIONS)
     p.set_defaults(run=run)
@@ -134,7 +137,8 @@ def run(args) -> int:
         reference=reference_from(args), duration_s=args.duration,
         model=ws.input(args.model) if args.model else None,
         options=controller_options(args, ws), settle_s=args.settle, seed=trial_seed,
-        realtime=args.realtime, force=args.force, divergence_um=args.divergence)
+        realtime=args.realtime, force=args.force, divergence_um=args.divergence,
+        backend=args.backend)
     bar = Progress(f"trial {args.controller}")
     live = LiveView(args, name=f"trial {args.controller} on {args.plant} → {args.out}",
                     session={"kind": "trial", "plant": {"spec": args.plant, "name": args.plant},

@@ -58,6 +58,9 @@ class TrialRequest:
         The divergence bound [um] (default: the reference's span plus the controller's slack).
     replayed : Replayed, optional
         A logged trial's reference instead of ``reference``.
+    backend : str
+        ``numba`` (the Python runtime) or ``c`` (the controller exported to C, compiled and
+        verified before the run: `workbench.export.backend`).
     """
 
     plant: PlantSpec
@@ -73,3 +76,4 @@ class TrialRequest:
     force: bool = False
     divergence_um: float | None = None
     replayed: Replayed | None = None
+    backend: str = "numba"

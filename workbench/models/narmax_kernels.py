@@ -33,6 +33,32 @@ def _net(theta, H, D, x, h, g):
     return out
 
 
+@numba.njit(cache=True, inline="always")
+def _forward(theta, H, D, na, A, skip, eq, static, oscale, ca, hist, z, x, xr, h, g, hr, gr):
+    """One sample of the recursion (`001_…` eq. 3–6 with the creep bank): ``x[na:]`` holds the
+    exogenous columns; fills ``x[:na]`` from the lags, h, g (and hr, gr at the rest point),
+    updates the creep states ``z``; returns (y_nc, y), normalised. The lags are shifted by the
+    caller, after it has used them (`simulate` differentiates through them first)."""
+    nc = ca.size
+    pm = theta.size - nc
+    for i in range(na):
+        v = 0.0
+        for q in range(na):
+            v += A[i, q] * hist[q]
+        x[i] = v
+    out = _net(theta, H, D, x, h, g)
+    if eq:
+        for m in static:
+            xr[m] = x[m]
+        out -= _net(theta, H, D, xr, hr, gr)
+    ync = oscale * out + (skip * hist[0] if na > 0 else 0.0)
+    yk = ync
+    for q in range(nc):
+        z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
+        yk += theta[pm + q] * z[q]
+    return ync, yk
+
+
 @numba.njit(cache=True)
 def simulate(theta, H, D, na, A, skip, eq, static, oscale, ca, X, Yinit, Zinit, starts, L,
              want_jac, yhat, J):
@@ -73,23 +99,10 @@ def simulate(theta, H, D, na, A, skip, eq, static, oscale, ca, X, Yinit, Zinit, 
             for q in range(nc):
                 S[i, pm + q] = -Zinit[s0 + na - 1 - i, q]
         for k in range(s0 + na, s0 + L):
-            for i in range(na):
-                v = 0.0
-                for q in range(na):
-                    v += A[i, q] * hist[q]
-                x[i] = v
             for m in range(D - na):
                 x[na + m] = X[k, m]
-            out = _net(theta, H, D, x, h, g)
-            if eq:
-                for m in static:
-                    xr[m] = x[m]
-                out -= _net(theta, H, D, xr, hr, gr)
-            ync = oscale * out + (skip * hist[0] if na > 0 else 0.0)
-            yk = ync
-            for q in range(nc):
-                z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync
-                yk += theta[pm + q] * z[q]
+            ync, yk = _forward(theta, H, D, na, A, skip, eq, static, oscale, ca, hist, z, x, xr,
+                               h, g, hr, gr)
             yhat[row] = yk
             if want_jac:
                 s[:] = 0.0
@@ -173,3 +186,19 @@ def creep_start(Y, taus_samples, at_rest: bool):
     if at_rest or Y.size == 0:
         return np.full(len(taus_samples), Y[0] if Y.size else 0.0)
     return np.array([Y[:max(1, min(Y.size, int(t)))].mean() for t in taus_samples])
+
+
+@numba.njit(cache=True)
+def step(theta, H, D, na, A, skip, eq, static, oscale, ca, x_exo, hist, z, x, xr, h, g, hr, gr):
+    """One prediction from a state, as `simulate` makes it (the same `_forward`): updates
+    ``hist`` (creep-free outputs, newest first) and ``z`` in place and returns the normalised
+    y(k). Scratch: x, xr (D; xr zero at first), h, g, hr, gr (H). For the ONNX export's check."""
+    for m in range(D - na):
+        x[na + m] = x_exo[m]
+    ync, y = _forward(theta, H, D, na, A, skip, eq, static, oscale, ca, hist, z, x, xr, h, g,
+                      hr, gr)
+    for i in range(na - 1, 0, -1):
+        hist[i] = hist[i - 1]
+    if na > 0:
+        hist[0] = ync
+    return y
