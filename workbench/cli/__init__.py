@@ -12,13 +12,13 @@ import sys
 import warnings
 
 from workbench import __version__
-from workbench.cli import (acquire, compare, datasets, evaluate, imports, logs, metrics, plants,
-                           replay, rig, run, train, trial, view)
+from workbench.cli import (acquire, benchmark, compare, datasets, evaluate, imports, logs,
+                           metrics, plants, replay, rig, run, train, trial, view)
 from workbench.cli.common import workspace_parent
 from workbench.errors import WorkbenchError
 
 VERBS = (acquire, imports, datasets, train, evaluate, trial, replay, compare, metrics, view, logs,
-         plants, rig, run)
+         plants, rig, run, benchmark)
 
 
 def build_parser() -> argparse.ArgumentParser:
