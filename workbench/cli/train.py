@@ -14,6 +14,10 @@ FAMILY_HELP = """families:
           simulation-error training; default form 'hysteretic' with an output creep bank
           (--form paper --creep none is the paper's network exactly)
   arx     linear ARX baseline (least squares)
+  ss      state-space neural model, subspace-encoder method (Beintema, Tóth & Schoukens 2021,
+          2023): encoder of the past --na outputs and --nb inputs -> state (--nx), tanh MLP
+          state transition with a linear bypass, output map; truncated simulation loss over
+          --sections-step sections; stops on the validation free run or --time-budget
   multistep  000_ eq. 2, 4: one pass predicts y(k+1..k+np) from presumed future commands
   cascade hysteresis submodel (fixed-frequency --hysteresis-dataset) feeding a dynamic
           submodel (varied-frequency --dataset), 001_ 2
@@ -26,6 +30,7 @@ FAMILY_HELP = """families:
 examples:
   workbench train narmax --dataset p753id@v1 --out models/narmax
   workbench train arx --dataset p753id@v1 --out models/arx --na 3 --nb 2
+  workbench train ss --dataset bw@v1 --out models/ss
   workbench train gru --inverse --dataset pk@v1 --out models/gru"""
 
 
@@ -33,7 +38,7 @@ def add(sub, parents) -> None:
     p = sub.add_parser("train", help="identify a model family on a dataset version",
                        description=__doc__, epilog=FAMILY_HELP, parents=parents,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("family", choices=["narmax", "multistep", "cascade", "gru", "inverse",
+    p.add_argument("family", choices=["narmax", "ss", "multistep", "cascade", "gru", "inverse",
                                       "feedforward", "arx"])
     p.add_argument("--dataset", required=True, metavar="NAME[@vN]")
     p.add_argument("--out", type=Path, required=True, metavar="models/NAME")
@@ -44,6 +49,7 @@ def add(sub, parents) -> None:
     g.add_argument("--na", type=int, help="output lags")
     g.add_argument("--nb", type=int, help="input lags (nb + 1 input terms)")
     g.add_argument("--nk", type=int, help="input delay")
+    g.add_argument("--nx", type=int, help="ss: state dimension (default 4)")
     g.add_argument("--hidden", type=int, help="hidden neurons / GRU units")
     g.add_argument("--form", choices=["hysteretic", "increment", "paper"],
                    help="NARMAX regressor form")
@@ -68,6 +74,11 @@ def add(sub, parents) -> None:
     t.add_argument("--window", type=int, help="GRU / Adam window length in samples")
     t.add_argument("--burn-in", type=int, help="GRU burn-in samples per window")
     t.add_argument("--batch", type=int)
+    t.add_argument("--sections", type=int,
+                   help="ss: steps per truncated-simulation section T (default 80)")
+    t.add_argument("--time-budget", type=positive_float, metavar="S",
+                   help="ss: wall-clock training budget in s; the best model so far is kept "
+                        "(default 420)")
     add_viewer_option(p)
     p.set_defaults(run=run)
 
@@ -76,10 +87,12 @@ def options(args) -> dict:
     out = {}
     for name in ("na", "nb", "nk", "hidden", "form", "inverse", "algorithm", "loss", "max_iter",
                  "patience", "lr", "l2", "window", "burn_in", "batch", "horizon", "ny", "nu",
-                 "hysteresis_dataset"):
+                 "hysteresis_dataset", "nx", "sections"):
         value = getattr(args, name)
         if value is not None:
             out[name] = value
+    if args.time_budget is not None:
+        out["time_budget_s"] = args.time_budget
     if args.creep is not None:
         out["creep_taus_s"] = () if args.creep == "none" else tuple(
             float(t) for t in args.creep.split(","))

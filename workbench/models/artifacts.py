@@ -29,6 +29,7 @@ from workbench.models.features import Scales
 from workbench.models.gru import GruConfig, GruModel, GruScales
 from workbench.models.lagged import LaggedConfig, LaggedModel
 from workbench.models.narmax import NarmaxConfig, NarmaxModel
+from workbench.models.ss import SsConfig, SsModel, SsScales
 from workbench.provenance import software
 
 FORMAT = "workbench-model/1"
@@ -69,8 +70,12 @@ def _inverse(doc, w):
                               w["x_std"])
 
 
+def _ss(doc, w):
+    return SsModel(SsConfig(**doc["config"]), SsScales(**doc["scales"]), doc["rate_hz"], w)
+
+
 FAMILIES = {"narmax": _narmax, "arx": _arx, "gru": _gru, "multistep": _lagged,
-            "feedforward": _lagged, "cascade": _cascade, "inverse": _inverse}
+            "feedforward": _lagged, "cascade": _cascade, "inverse": _inverse, "ss": _ss}
 
 
 def _weights(model) -> dict[str, np.ndarray]:
@@ -81,6 +86,8 @@ def _weights(model) -> dict[str, np.ndarray]:
             return {"a": model.a, "b": model.b, "c": np.array([model.c])}
         case GruModel():
             return model.weights
+        case SsModel():
+            return dict(model.weights)
         case LaggedModel():
             return {k: getattr(model, k) for k in ("W1", "b1", "W2", "b2", "x_mean", "x_std",
                                                    "t_std")}

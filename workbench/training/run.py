@@ -21,6 +21,7 @@ from workbench.models import artifacts
 from workbench.models.arx import ArxConfig, ArxModel
 from workbench.models.gru import GruConfig
 from workbench.models.narmax import NarmaxConfig
+from workbench.models.ss import SsConfig
 from workbench.training.adam import AdamConfig
 from workbench.models.lagged import feedforward_config, multistep_config
 from workbench.training.composite_fit import InverseFitConfig, fit_cascade, fit_inverse_motion
@@ -29,6 +30,7 @@ from workbench.training.lagged_fit import LaggedFitConfig, fit_lagged
 from workbench.training.narmax_adam import fit_narmax_adam
 from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 from workbench.training.records import Records
+from workbench.training.ss_fit import SsFitConfig, fit_ss
 from workbench.workspace import Workspace
 
 Progress = Callable[[str, int, float, float], None]
@@ -171,7 +173,21 @@ def _fit_inverse(ds, train, val, parsed, progress):
     return fit_inverse_motion(config, fit, inv, train, val, progress=progress)
 
 
-FAMILIES = {"narmax": (_parse_narmax, _fit_narmax), "arx": (_parse_arx, _fit_arx),
+def _parse_ss(options, seed):
+    if "loss" in options:
+        raise ConfigError("train ss: --loss does not apply: the subspace-encoder method trains "
+                          "on the truncated simulation loss; --sections sets its horizon")
+    config = _take(SsConfig, options, "ss")
+    return config, dataclasses.replace(_take(SsFitConfig, options, "ss"), seed=seed)
+
+
+def _fit_ss(ds, train, val, parsed, progress):
+    config, fit = parsed
+    return fit_ss(config, fit, train, val,
+                  progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
+
+
+FAMILIES = {"narmax": (_parse_narmax, _fit_narmax), "ss": (_parse_ss, _fit_ss), "arx": (_parse_arx, _fit_arx),
             "gru": (_parse_gru, _fit_gru), "multistep": (_parse_lagged("multistep"), _fit_lagged),
             "feedforward": (_parse_lagged("feedforward"), _fit_lagged),
             "cascade": (_parse_cascade, _fit_cascade), "inverse": (_parse_inverse, _fit_inverse)}

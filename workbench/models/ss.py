@@ -1,0 +1,218 @@
+"""State-space neural model of the subspace-encoder method (SUBNET: Beintema, Tóth & Schoukens,
+"Nonlinear state-space identification using deep encoder networks", L4DC 2021; "Deep subspace
+encoders for nonlinear system identification", Automatica 2023).
+
+In normalised units (ū = (u − u_mean)/u_std, ȳ likewise)::
+
+    x_k     = ψ(ū_{k−nb} … ū_{k−1}, ȳ_{k−na} … ȳ_{k−1})     encoder: the state from the past
+    x_{k+1} = f(x_k, ū_k)                                    state transition
+    ȳ_k     = h(x_k)                                         output map
+
+each of ψ, f, h a one-hidden-layer tanh MLP plus a linear bypass (``L z + W₂ tanh(W₁ z + b₁) + b₂``),
+as in the papers' networks. This module is the torch-free runtime (numpy and numba only):
+loading and running an ``ss`` model never imports torch. Training lives in
+`workbench.training.ss_fit`.
+
+A free run uses the record's first ``span = max(na, nb)`` measured samples as the encoder's
+past window, then only the inputs; those samples are returned as measured and not scored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numba
+import numpy as np
+
+from workbench.errors import ConfigError
+
+NETS = ("enc", "f", "h")
+LAYERS = ("W1", "b1", "W2", "b2", "L")  # L: the linear bypass (no bias: b2 carries it)
+
+
+@dataclass(frozen=True)
+class SsConfig:
+    """Structure: state size, encoder window, hidden neurons of ψ, f and h."""
+
+    nx: int = 4
+    na: int = 10
+    nb: int = 10
+    hidden: int = 64  # f's hidden layer
+    encoder_hidden: int = 64
+    output_hidden: int = 16
+    input: str = "command"
+    output: str = "displacement"
+
+    def __post_init__(self) -> None:
+        for name in ("nx", "na", "nb", "hidden", "encoder_hidden", "output_hidden"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ConfigError(f"ss: {name.replace('_', '-')} must be an integer ≥ 1, got "
+                                  f"{getattr(self, name)!r}")
+        if max(self.na, self.nb) > 512:
+            raise ConfigError(f"ss: an encoder window of {max(self.na, self.nb)} samples is "
+                              "beyond 512; choose --na/--nb of tens of samples")
+
+    @property
+    def roles(self) -> tuple[str, str]:
+        return self.input, self.output
+
+    @property
+    def span(self) -> int:
+        """Samples the encoder reads before the first simulated one."""
+        return max(self.na, self.nb)
+
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        """Every weight's shape, by ``net.layer`` name."""
+        n_enc = self.na + self.nb
+        dims = {"enc": (n_enc, self.encoder_hidden, self.nx), "f": (self.nx + 1, self.hidden,
+                                                                     self.nx),
+                "h": (self.nx, self.output_hidden, 1)}
+        out = {}
+        for net, (n_in, n_h, n_out) in dims.items():
+            out.update({f"{net}.W1": (n_h, n_in), f"{net}.b1": (n_h,), f"{net}.W2": (n_out, n_h),
+                        f"{net}.b2": (n_out,), f"{net}.L": (n_out, n_in)})
+        return out
+
+
+@dataclass(frozen=True)
+class SsScales:
+    u_mean: float
+    u_std: float
+    y_mean: float
+    y_std: float
+
+    @classmethod
+    def fit(cls, u: np.ndarray, y: np.ndarray) -> SsScales:
+        values = (float(u.mean()), float(u.std()), float(y.mean()), float(y.std()))
+        if not (values[1] > 0 and values[3] > 0):
+            raise ConfigError("the training data's input or output does not vary; a "
+                              "state-space model cannot be identified from it")
+        return cls(*values)
+
+
+@numba.njit(cache=True)
+def _mlp(W1, b1, W2, b2, L, z, hid, out):
+    """out = L z + W2 tanh(W1 z + b1) + b2, into preallocated ``hid`` and ``out``."""
+    for i in range(W1.shape[0]):
+        a = b1[i]
+        for j in range(z.size):
+            a += W1[i, j] * z[j]
+        hid[i] = np.tanh(a)
+    for i in range(W2.shape[0]):
+        a = b2[i]
+        for j in range(hid.size):
+            a += W2[i, j] * hid[j]
+        for j in range(z.size):
+            a += L[i, j] * z[j]
+        out[i] = a
+
+
+@numba.njit(cache=True)
+def _simulate(fW1, fb1, fW2, fb2, fL, hW1, hb1, hW2, hb2, hL, x0, u):
+    """Free run from the state x0 over normalised inputs u (n,) -> normalised outputs (n,)."""
+    nx = x0.size
+    z = np.empty(nx + 1)
+    x = x0.copy()
+    hf = np.empty(fW1.shape[0])
+    hh = np.empty(hW1.shape[0])
+    yo = np.empty(1)
+    out = np.empty(u.size)
+    for k in range(u.size):
+        _mlp(hW1, hb1, hW2, hb2, hL, x, hh, yo)
+        out[k] = yo[0]
+        for j in range(nx):
+            z[j] = x[j]
+        z[nx] = u[k]
+        _mlp(fW1, fb1, fW2, fb2, fL, z, hf, x)
+    return out
+
+
+def _tanh_mlp(w: dict[str, np.ndarray], net: str, Z: np.ndarray) -> np.ndarray:
+    """Vectorised MLP. Shape: Z (m, n_in) -> (m, n_out)."""
+    hidden = np.tanh(Z @ w[f"{net}.W1"].T + w[f"{net}.b1"])
+    return Z @ w[f"{net}.L"].T + hidden @ w[f"{net}.W2"].T + w[f"{net}.b2"]
+
+
+@dataclass
+class SsModel:
+    """Shape conventions: inputs u (n,) and outputs y (n,) in the record's units."""
+
+    config: SsConfig
+    scales: SsScales
+    rate_hz: float
+    weights: dict[str, np.ndarray] = field(repr=False)
+    family: str = "ss"
+
+    def __post_init__(self) -> None:
+        shapes = self.config.shapes()
+        missing = sorted(set(shapes) - set(self.weights))
+        if missing:
+            raise ConfigError(f"ss model: weights missing: {', '.join(missing)}")
+        for name, shape in shapes.items():
+            w = np.ascontiguousarray(self.weights[name], dtype=np.float64)
+            if w.shape != shape:
+                raise ConfigError(f"ss model: weight {name} has shape {w.shape}, the config "
+                                  f"needs {shape}")
+            self.weights[name] = w
+
+    def _norm(self, u, y):
+        s = self.scales
+        return (np.asarray(u, dtype=np.float64) - s.u_mean) / s.u_std, \
+            (np.asarray(y, dtype=np.float64) - s.y_mean) / s.y_std
+
+    def _windows(self, un: np.ndarray, yn: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """Encoder inputs for states at the indices ``ends``. Shape: (m, nb + na)."""
+        c = self.config
+        iu = ends[:, None] - np.arange(c.nb, 0, -1)[None, :]
+        iy = ends[:, None] - np.arange(c.na, 0, -1)[None, :]
+        return np.concatenate([un[iu], yn[iy]], axis=1)
+
+    def encode(self, un: np.ndarray, yn: np.ndarray, k: int) -> np.ndarray:
+        """The state x_k from the normalised past window ending at k − 1. Shape: (nx,)."""
+        return _tanh_mlp(self.weights, "enc", self._windows(un, yn, np.array([k])))[0]
+
+    def _check(self, u, y):
+        n = self.config.span
+        if y is None or np.size(y) < n or np.size(u) <= n:
+            raise ConfigError(f"ss: the encoder needs the first {n} measured samples of the "
+                              f"record and at least one more (the record has {np.size(u)}); "
+                              "use a longer record or smaller --na/--nb")
+
+    def simulate(self, u: np.ndarray, *, y_init: np.ndarray | None = None) -> np.ndarray:
+        """Free run: the state from the first ``span`` samples of (u, y_init), then u alone.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Outputs in the record's unit; the first ``span`` are ``y_init``'s (measured).
+        """
+        self._check(u, y_init)
+        n = self.config.span
+        un, yn = self._norm(u, y_init[:n])
+        w = self.weights
+        x0 = self.encode(un, yn, n)
+        out = _simulate(*(w[f"f.{p}"] for p in LAYERS), *(w[f"h.{p}"] for p in LAYERS), x0,
+                        np.ascontiguousarray(un[n:]))
+        y = np.empty(np.size(u))
+        y[:n] = y_init[:n]
+        y[n:] = out * self.scales.y_std + self.scales.y_mean
+        return y
+
+    def predict(self, u: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
+        """One step ahead: ȳ_k = h(ψ(window ending at k − 1)) for every k ≥ span; earlier
+        samples are returned as measured. Shape: (n,)."""
+        self._check(u, y)
+        if steps_ahead != 1:
+            raise ConfigError("ss: only one-step prediction is offered (use simulate)")
+        n = self.config.span
+        un, yn = self._norm(u, y)
+        X = _tanh_mlp(self.weights, "enc", self._windows(un, yn, np.arange(n, np.size(u))))
+        out = np.array(y, dtype=np.float64, copy=True)
+        out[n:] = _tanh_mlp(self.weights, "h", X)[:, 0] * self.scales.y_std + self.scales.y_mean
+        return out
+
+    def describe(self) -> dict:
+        return {"family": self.family, "config": asdict(self.config),
+                "scales": asdict(self.scales), "rate_hz": self.rate_hz,
+                "inputs": [self.config.input], "output": self.config.output,
+                "shapes": {k: list(v) for k, v in self.config.shapes().items()}}

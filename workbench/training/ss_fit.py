@@ -1,0 +1,283 @@
+"""Fit a state-space model by the subspace-encoder method (Beintema, Tóth & Schoukens, L4DC 2021,
+eq. 6–8; Automatica 2023, §3): the truncated simulation loss over many short sections
+[k, k + T) of the training record, each started from the encoder's state estimate of its past
+window, minimised by Adam in torch; early stopping on the validation split's free run (the
+torch-free runtime's own simulation of every validation segment, from its first ``span``
+samples).
+
+The iteration budget follows the validation error rather than a fixed count: the learning rate
+is halved after ``patience`` evaluations without a 0.5 % better free-run RMSE, training stops
+after ``decays`` halvings, at ``max_iter`` or at the wall-clock ``time_budget_s``, whichever is
+first, and the best model seen is kept.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from workbench.errors import ConfigError
+from workbench.models.ss import LAYERS, NETS, SsConfig, SsModel, SsScales
+from workbench.training.records import Records
+
+
+@dataclass(frozen=True)
+class SsFitConfig:
+    sections: int = 80  # T: steps simulated per section (the truncated loss's horizon)
+    batch: int = 256  # sections per Adam step
+    lr: float = 2e-3
+    max_iter: int = 100_000
+    eval_every: int = 200
+    patience: int = 4  # evaluations without improvement before the learning rate is halved
+    decays: int = 4  # halvings before training stops
+    time_budget_s: float = 420.0  # wall clock; the best model so far is kept when it runs out
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("sections", "batch", "max_iter", "eval_every", "patience"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"ss: --{name.replace('_', '-')} must be ≥ 1, got "
+                                  f"{getattr(self, name)}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ConfigError(f"ss: --lr must be a positive number, got {self.lr}")
+        if not (math.isfinite(self.time_budget_s) and self.time_budget_s > 0):
+            raise ConfigError("ss: --time-budget must be a positive number of seconds, got "
+                              f"{self.time_budget_s}")
+
+
+class _Mlp(torch.nn.Module):
+    """L z + W2 tanh(W1 z + b1) + b2, the papers' network with a linear bypass."""
+
+    def __init__(self, n_in: int, n_hidden: int, n_out: int):
+        super().__init__()
+        self.inner = torch.nn.Linear(n_in, n_hidden)
+        self.outer = torch.nn.Linear(n_hidden, n_out)
+        self.bypass = torch.nn.Linear(n_in, n_out, bias=False)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.bypass(z) + self.outer(torch.tanh(self.inner(z)))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        get = lambda p: p.detach().to(torch.float64).numpy().copy()  # noqa: E731
+        return {"W1": get(self.inner.weight), "b1": get(self.inner.bias),
+                "W2": get(self.outer.weight), "b2": get(self.outer.bias),
+                "L": get(self.bypass.weight)}
+
+
+class TorchSs(torch.nn.Module):
+    """The trainable twin of `SsModel`."""
+
+    def __init__(self, config: SsConfig):
+        super().__init__()
+        c = config
+        self.config = c
+        self.enc = _Mlp(c.na + c.nb, c.encoder_hidden, c.nx)
+        self.f = _Mlp(c.nx + 1, c.hidden, c.nx)
+        self.h = _Mlp(c.nx, c.output_hidden, 1)
+
+    def forward(self, past: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Shape: past (B, nb + na), u (B, T) -> predicted outputs (B, T), normalised.
+
+        The same function as x ← f([x, u]) then ȳ = h(x), arranged for speed on a CPU, where
+        the per-operation overhead of small matrices dominates: the input's share of f's
+        hidden layer and bypass is computed for all T steps at once, so each sequential step is
+        two fused multiply-adds and a tanh; h, which feeds nothing back, runs once on all the
+        states afterwards."""
+        nx, f = self.config.nx, self.f
+        W1, L = f.inner.weight, f.bypass.weight
+        u3 = u.t().unsqueeze(-1)  # time first: one step's slice is contiguous (and unbind
+        pre_hidden = (u3 * W1[:, nx] + f.inner.bias).unbind(0)  # back-propagates as one stack)
+        pre_out = (u3 * L[:, nx] + f.outer.bias).unbind(0)  # T × (B, H) and T × (B, nx)
+        W1x, Lx, W2 = W1[:, :nx].t(), L[:, :nx].t(), f.outer.weight.t()
+        x = self.enc(past)
+        states = [x]
+        for t in range(u.shape[1] - 1):
+            hidden = torch.tanh(torch.addmm(pre_hidden[t], x, W1x))
+            x = torch.addmm(torch.addmm(pre_out[t], x, Lx), hidden, W2)
+            states.append(x)
+        return self.h(torch.stack(states, dim=1))[..., 0]
+
+    def weights(self) -> dict[str, np.ndarray]:
+        return {f"{net}.{k}": v for net in NETS for k, v in getattr(self, net).arrays().items()}
+
+
+def _sections(train: Records, scales: SsScales, span: int, T: int):
+    """The normalised record, joined, and every valid section start (past window and T steps
+    inside one segment)."""
+    us, ys, starts, offset = [], [], [], 0
+    for u, y in zip(train.inputs, train.outputs):
+        us.append((u - scales.u_mean) / scales.u_std)
+        ys.append((y - scales.y_mean) / scales.y_std)
+        if u.size >= span + T:
+            starts.append(offset + np.arange(span, u.size - T + 1))
+        offset += u.size
+    if not starts:
+        longest = max(u.size for u in train.inputs)
+        raise ConfigError(f"ss: the encoder window ({span} samples) and a section ({T} steps) "
+                          f"need {span + T} samples in one segment, but the longest training "
+                          f"segment has {longest}; use smaller --na/--nb/--sections or a "
+                          "longer record")
+    return (torch.as_tensor(np.concatenate(us), dtype=torch.float32),
+            torch.as_tensor(np.concatenate(ys), dtype=torch.float32),
+            torch.as_tensor(np.concatenate(starts)))
+
+
+def validation_rmse(model: SsModel, records: Records) -> float:
+    """Free-run RMSE over the records, each from its first ``span`` samples [output unit]."""
+    se, n = 0.0, 0
+    for u, y in zip(records.inputs, records.outputs):
+        if u.size <= model.config.span + 1:
+            continue
+        e = model.simulate(u, y_init=y)[model.config.span:] - y[model.config.span:]
+        se += float(e @ e) if np.all(np.isfinite(e)) else math.inf
+        n += e.size
+    return math.sqrt(se / n) if n else math.nan
+
+
+def _batch(U, Y, starts, config: SsConfig, T: int, B: int, gen: torch.Generator):
+    """B random sections: encoder windows (B, nb + na), inputs and targets (B, T)."""
+    k = starts[torch.randint(starts.numel(), (B,), generator=gen)]
+    iu = k[:, None] - torch.arange(config.nb, 0, -1)[None, :]
+    iy = k[:, None] - torch.arange(config.na, 0, -1)[None, :]
+    future = k[:, None] + torch.arange(T)[None, :]
+    return torch.cat([U[iu], Y[iy]], dim=1), U[future], Y[future]
+
+
+class _Schedule:
+    """Early stopping that follows the validation error: halve the learning rate after
+    ``patience`` evaluations without a 0.5 % gain, stop after ``decays`` halvings."""
+
+    def __init__(self, fit: SsFitConfig, opt: torch.optim.Optimizer):
+        self.fit, self.opt = fit, opt
+        self.best, self.stale, self.decays = math.inf, 0, 0
+
+    def update(self, score: float) -> str | None:
+        """Returns a reason to stop, or None."""
+        if score < self.best * (1 - 5e-3):
+            self.stale = 0
+        else:
+            self.stale += 1
+        self.best = min(self.best, score)
+        if self.stale >= self.fit.patience:
+            self.stale, self.decays = 0, self.decays + 1
+            if self.decays > self.fit.decays:
+                return f"validation plateau after {self.fit.decays} learning-rate halvings"
+            for group in self.opt.param_groups:
+                group["lr"] *= 0.5
+        return None
+
+
+def fit_ss(config: SsConfig, fit: SsFitConfig, train: Records, val: Records, *,
+           progress: Callable[[int, float, float], None] | None = None) -> tuple[SsModel, dict]:
+    """Train on ``train``, stop early on ``val``'s free run; returns the model and a report."""
+    T, span = fit.sections, config.span
+    u, y = train.joined()
+    scales = SsScales.fit(u, y)
+    U, Y, starts = _sections(train, scales, span, T)
+    val = val if val and max(v.size for v in val.inputs) > span + 1 else None
+    torch.manual_seed(fit.seed)
+    gen = torch.Generator().manual_seed(fit.seed)
+    threads = torch.get_num_threads()
+    # One thread: on these small matrices a second one costs more in synchronisation than it
+    # computes (measured 72 ms vs 422 ms CPU per step of 256 sections of 80 on 2 busy cores).
+    torch.set_num_threads(1)
+    try:
+        return _train(config, fit, scales, (U, Y, starts), train.rate_hz, val, gen, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def linear_start(net: TorchSs, U: torch.Tensor, Y: torch.Tensor, rows: torch.Tensor) -> dict:
+    """Start from the least-squares ARX(n, n) model, n = nx, realised in observer canonical
+    form, so the network is the best linear model before Adam's first step and the MLPs learn
+    what is nonlinear (the BLA initialisation of the subspace encoder; it cuts the iterations a
+    CPU budget has to spare). With ŷ_k = Σ_j a_j y_{k−j} + b_j u_{k−j}:
+
+        x_{k+1} = A x_k + B u_k,  ȳ_k = x_{k,1},  A = [a | I; 0], B = b,
+        x_{k,i} = Σ_{j≥i} a_j y_{k−1−j+i} + b_j u_{k−1−j+i}  (the encoder's linear bypass).
+
+    The MLPs' output layers are scaled to 1 % so they start near zero but not at a saddle.
+    An unstable linear fit is not used (the default initialisation stays)."""
+    c = net.config
+    n = c.nx
+    if n > min(c.na, c.nb):
+        return {"used": False, "why": f"nx = {n} exceeds the encoder window (na, nb)"}
+    k = rows.numpy()
+    Yn, Un = Y.double().numpy(), U.double().numpy()
+    lags = np.arange(1, n + 1)
+    X = np.concatenate([Yn[k[:, None] - lags], Un[k[:, None] - lags]], axis=1)
+    theta = np.linalg.lstsq(X, Yn[k], rcond=None)[0]
+    a, b = theta[:n], theta[n:]
+    A = np.zeros((n, n))
+    A[:, 0], A[:-1, 1:] = a, np.eye(n - 1)
+    radius = float(np.max(np.abs(np.linalg.eigvals(A))))
+    rmse = float(np.sqrt(np.mean((X @ theta - Yn[k]) ** 2)))
+    if not radius < 1.0:
+        return {"used": False, "why": f"the ARX fit is unstable (spectral radius {radius:.4g})"}
+    E = np.zeros((n, c.nb + c.na))
+    for i in range(1, n + 1):
+        for j in range(i, n + 1):
+            m = 1 + j - i  # lag of this term
+            E[i - 1, c.nb - m] += b[j - 1]
+            E[i - 1, c.nb + c.na - m] += a[j - 1]
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    with torch.no_grad():
+        for mlp, L in ((net.enc, E), (net.f, np.concatenate([A, b[:, None]], axis=1)),
+                       (net.h, C)):
+            mlp.bypass.weight.copy_(torch.as_tensor(L))
+            mlp.outer.weight.mul_(1e-2)
+            mlp.outer.bias.zero_()
+    return {"used": True, "one_step_rmse_normalised": rmse, "spectral_radius": radius}
+
+
+def _train(config, fit, scales, data, rate_hz, val, gen, progress):
+    U, Y, starts = data
+    T = fit.sections
+    net = TorchSs(config)
+    start = linear_start(net, U, Y, starts)
+    opt = torch.optim.Adam(net.parameters(), lr=fit.lr)
+    schedule = _Schedule(fit, opt)
+    model = lambda: SsModel(config, scales, rate_hz, net.weights())  # noqa: E731
+    best = {"val": math.inf, "weights": net.weights(), "iteration": 0}
+    curve, started, reason, running = [], time.perf_counter(), "max_iter", []
+    for it in range(1, fit.max_iter + 1):
+        past, uu, yy = _batch(U, Y, starts, config, T, fit.batch, gen)
+        loss = torch.mean((net(past, uu) - yy) ** 2)
+        if not torch.isfinite(loss):
+            reason = f"diverged at iteration {it}: kept the best model (lower --lr)"
+            break
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        running.append(float(loss.detach()))
+        if it % fit.eval_every and it != fit.max_iter:
+            continue
+        train_rmse = math.sqrt(np.mean(running)) * scales.y_std
+        running = []
+        candidate = model()
+        score = validation_rmse(candidate, val) if val else train_rmse
+        curve.append({"iteration": it, "train_rmse": train_rmse, "val": score,
+                      "lr": opt.param_groups[0]["lr"],
+                      "seconds": time.perf_counter() - started})
+        if progress is not None:
+            progress(it, train_rmse, score)
+        if score < best["val"]:
+            best = {"val": score, "weights": candidate.weights, "iteration": it}
+        stop = schedule.update(score)
+        if stop or time.perf_counter() - started > fit.time_budget_s:
+            reason = stop or f"time budget of {fit.time_budget_s:g} s"
+            break
+    if not math.isfinite(best["val"]):
+        raise ConfigError("ss: training produced no finite validation score; lower --lr or "
+                          "check the data")
+    report = {"best_val": best["val"], "best_iteration": best["iteration"], "reason": reason,
+              "iterations": it, "curve": curve, "validation": "free run" if val else
+              "training loss (no validation segment is long enough)",
+              "sections": T, "batch": fit.batch, "linear_start": start, "diverged": None}
+    return SsModel(config, scales, rate_hz, best["weights"]), report
