@@ -177,6 +177,11 @@ class SsModel:
             raise ConfigError(f"ss: the encoder needs the first {n} measured samples of the "
                               f"record and at least one more (the record has {np.size(u)}); "
                               "use a longer record or smaller --na/--nb")
+        for name, values in (("input", np.asarray(u)), ("output", np.asarray(y)[:n])):
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                raise ConfigError(f"ss: {name} sample {bad[0]} is not finite ({values[bad[0]]}); "
+                                  "remove or repair that row of the record")
 
     def simulate(self, u: np.ndarray, *, y_init: np.ndarray | None = None) -> np.ndarray:
         """Free run: the state from the first ``span`` samples of (u, y_init), then u alone.

@@ -1,14 +1,22 @@
-"""Fit a state-space model by the subspace-encoder method (Beintema, Tóth & Schoukens, L4DC 2021,
-eq. 6–8; Automatica 2023, §3): the truncated simulation loss over many short sections
-[k, k + T) of the training record, each started from the encoder's state estimate of its past
-window, minimised by Adam in torch; early stopping on the validation split's free run (the
-torch-free runtime's own simulation of every validation segment, from its first ``span``
-samples).
+"""Fit a state-space model by the subspace-encoder method (Beintema, Tóth & Schoukens, L4DC 2021;
+Automatica 2023, §3): the truncated simulation loss — the mean squared output error over many
+short sections [k, k + T) of the training record, each simulated from the encoder's estimate of
+its state from the past window — with normalised signals, early stopping on the validation
+split's free run (the torch-free runtime's own simulation of every validation segment from its
+first ``span`` samples), trained in torch.
 
-The iteration budget follows the validation error rather than a fixed count: the learning rate
-is halved after ``patience`` evaluations without a 0.5 % better free-run RMSE, training stops
-after ``decays`` halvings, at ``max_iter`` or at the wall-clock ``time_budget_s``, whichever is
-first, and the best model seen is kept.
+Two choices differ from the papers, both for a 10-minute budget on two CPU cores, and both
+measured on the regenerated Bouc–Wen benchmark (docs/models.md):
+
+- the optimiser is L-BFGS with a strong-Wolfe line search on the full, deterministic batch of
+  sections every ``stride`` samples (``--algorithm adam`` gives the papers' mini-batch Adam,
+  which stalled near the best linear model's error in the same time);
+- the network starts as the least-squares ARX model realised in state space with whitened
+  states (`linear_start`), the best-linear-approximation start of the SUBNET follow-up work.
+
+The iteration budget follows the validation error, not a fixed count: training stops after
+``patience`` validations without a 0.5 % better free-run RMSE, at ``max_iter`` loss evaluations
+or at the wall-clock ``time_budget_s``, whichever comes first, and keeps the best model seen.
 """
 
 from __future__ import annotations
@@ -28,22 +36,25 @@ from workbench.training.records import Records
 
 @dataclass(frozen=True)
 class SsFitConfig:
+    algorithm: str = "lbfgs"  # or "adam", the papers' optimiser (slower to converge on a CPU)
     sections: int = 80  # T: steps simulated per section (the truncated loss's horizon)
-    batch: int = 256  # sections per Adam step
-    lr: float = 2e-3
-    max_iter: int = 100_000
-    eval_every: int = 200
-    patience: int = 4  # evaluations without improvement before the learning rate is halved
-    decays: int = 4  # halvings before training stops
+    stride: int = 80  # lbfgs: a section starts every `stride` samples (one full batch)
+    batch: int = 256  # adam: random sections per step
+    lr: float | None = None  # default 1 (lbfgs, scaled by its line search) or 2e-3 (adam)
+    max_iter: int = 100_000  # loss evaluations (lbfgs) or steps (adam)
+    eval_every: int = 20  # lbfgs iterations (adam: ×10 steps) between validations
+    patience: int = 6  # validations without a 0.5 % better free run before stopping
     time_budget_s: float = 420.0  # wall clock; the best model so far is kept when it runs out
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("sections", "batch", "max_iter", "eval_every", "patience"):
+        if self.algorithm not in ("lbfgs", "adam"):
+            raise ConfigError(f"ss: --algorithm is lbfgs or adam, got {self.algorithm!r}")
+        for name in ("sections", "stride", "batch", "max_iter", "eval_every", "patience"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"ss: --{name.replace('_', '-')} must be ≥ 1, got "
                                   f"{getattr(self, name)}")
-        if not (math.isfinite(self.lr) and self.lr > 0):
+        if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
             raise ConfigError(f"ss: --lr must be a positive number, got {self.lr}")
         if not (math.isfinite(self.time_budget_s) and self.time_budget_s > 0):
             raise ConfigError("ss: --time-budget must be a positive number of seconds, got "
@@ -110,7 +121,11 @@ def _sections(train: Records, scales: SsScales, span: int, T: int):
     """The normalised record, joined, and every valid section start (past window and T steps
     inside one segment)."""
     us, ys, starts, offset = [], [], [], 0
-    for u, y in zip(train.inputs, train.outputs):
+    for i, (u, y) in enumerate(zip(train.inputs, train.outputs)):
+        bad = np.flatnonzero(~(np.isfinite(u) & np.isfinite(y)))
+        if bad.size:
+            raise ConfigError(f"ss: training segment {i}, sample {bad[0]} is not finite; "
+                              "repair the record and rebuild the dataset")
         us.append((u - scales.u_mean) / scales.u_std)
         ys.append((y - scales.y_mean) / scales.y_std)
         if u.size >= span + T:
@@ -139,37 +154,56 @@ def validation_rmse(model: SsModel, records: Records) -> float:
     return math.sqrt(se / n) if n else math.nan
 
 
-def _batch(U, Y, starts, config: SsConfig, T: int, B: int, gen: torch.Generator):
-    """B random sections: encoder windows (B, nb + na), inputs and targets (B, T)."""
-    k = starts[torch.randint(starts.numel(), (B,), generator=gen)]
+def _gather(U, Y, k, config: SsConfig, T: int):
+    """Sections starting at the indices k: encoder windows (m, nb + na), inputs and targets
+    (m, T)."""
     iu = k[:, None] - torch.arange(config.nb, 0, -1)[None, :]
     iy = k[:, None] - torch.arange(config.na, 0, -1)[None, :]
     future = k[:, None] + torch.arange(T)[None, :]
     return torch.cat([U[iu], Y[iy]], dim=1), U[future], Y[future]
 
 
-class _Schedule:
-    """Early stopping that follows the validation error: halve the learning rate after
-    ``patience`` evaluations without a 0.5 % gain, stop after ``decays`` halvings."""
+def _stepper(net: TorchSs, fit: SsFitConfig, data, gen: torch.Generator):
+    """A function running one stretch of optimisation between validations; it returns the mean
+    training loss (normalised MSE) and the loss evaluations it used.
 
-    def __init__(self, fit: SsFitConfig, opt: torch.optim.Optimizer):
-        self.fit, self.opt = fit, opt
-        self.best, self.stale, self.decays = math.inf, 0, 0
+    lbfgs: the full batch of sections every ``stride`` samples, deterministic, so L-BFGS with
+    a strong-Wolfe line search applies; adam: random mini-batches, as in the papers."""
+    U, Y, starts = data
+    cfg, T = net.config, fit.sections
+    if fit.algorithm == "lbfgs":
+        batch = _gather(U, Y, starts[::fit.stride], cfg, T)
+        opt = torch.optim.LBFGS(net.parameters(), lr=fit.lr or 1.0, max_iter=fit.eval_every,
+                                history_size=50, line_search_fn="strong_wolfe",
+                                tolerance_grad=1e-12, tolerance_change=1e-15)
+        count = [0]
 
-    def update(self, score: float) -> str | None:
-        """Returns a reason to stop, or None."""
-        if score < self.best * (1 - 5e-3):
-            self.stale = 0
-        else:
-            self.stale += 1
-        self.best = min(self.best, score)
-        if self.stale >= self.fit.patience:
-            self.stale, self.decays = 0, self.decays + 1
-            if self.decays > self.fit.decays:
-                return f"validation plateau after {self.fit.decays} learning-rate halvings"
-            for group in self.opt.param_groups:
-                group["lr"] *= 0.5
-        return None
+        def closure():
+            opt.zero_grad()
+            loss = torch.mean((net(*batch[:2]) - batch[2]) ** 2)
+            loss.backward()
+            count[0] += 1
+            return loss
+
+        def lbfgs_step():
+            before = count[0]
+            loss = float(opt.step(closure).detach())
+            return loss, count[0] - before
+        return lbfgs_step
+    opt = torch.optim.Adam(net.parameters(), lr=fit.lr or 2e-3)
+
+    def adam_step():
+        total = 0.0
+        for _ in range(10 * fit.eval_every):
+            k = starts[torch.randint(starts.numel(), (fit.batch,), generator=gen)]
+            past, u, y = _gather(U, Y, k, cfg, T)
+            loss = torch.mean((net(past, u) - y) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach())
+        return total / (10 * fit.eval_every), 10 * fit.eval_every
+    return adam_step
 
 
 def fit_ss(config: SsConfig, fit: SsFitConfig, train: Records, val: Records, *,
@@ -227,6 +261,7 @@ def linear_start(net: TorchSs, U: torch.Tensor, Y: torch.Tensor, rows: torch.Ten
             E[i - 1, c.nb + c.na - m] += a[j - 1]
     C = np.zeros((1, n))
     C[0, 0] = 1.0
+    A, b, C, E = _whiten(A, b, C, E, X, n)
     with torch.no_grad():
         for mlp, L in ((net.enc, E), (net.f, np.concatenate([A, b[:, None]], axis=1)),
                        (net.h, C)):
@@ -236,48 +271,58 @@ def linear_start(net: TorchSs, U: torch.Tensor, Y: torch.Tensor, rows: torch.Ten
     return {"used": True, "one_step_rmse_normalised": rmse, "spectral_radius": radius}
 
 
+def _whiten(A, b, C, E, X, n):
+    """Change the state basis so the linear model's states are uncorrelated with unit variance
+    on the training data: observer-form states are nearly collinear at a high sample rate (each
+    is almost the output), which leaves the tanh layers badly conditioned. Shapes are kept.
+    X holds the one-step regressors [y lags, u lags], (m, 2n)."""
+    y_lags, u_lags = X[:, :n], X[:, n:]
+    states = np.stack([np.sum(y_lags[:, :n - i] * A[i:, 0][None, :], axis=1)
+                       + np.sum(u_lags[:, :n - i] * b[i:][None, :], axis=1)
+                       for i in range(n)], axis=1)
+    cov = np.cov(states, rowvar=False) + 1e-12 * np.eye(n)
+    vals, vecs = np.linalg.eigh(cov)
+    S = vecs @ np.diag(vals ** -0.5) @ vecs.T
+    Si = np.linalg.inv(S)
+    return S @ A @ Si, S @ b, C @ Si, S @ E
+
+
 def _train(config, fit, scales, data, rate_hz, val, gen, progress):
     U, Y, starts = data
-    T = fit.sections
     net = TorchSs(config)
     start = linear_start(net, U, Y, starts)
-    opt = torch.optim.Adam(net.parameters(), lr=fit.lr)
-    schedule = _Schedule(fit, opt)
-    model = lambda: SsModel(config, scales, rate_hz, net.weights())  # noqa: E731
+    step = _stepper(net, fit, data, gen)
     best = {"val": math.inf, "weights": net.weights(), "iteration": 0}
-    curve, started, reason, running = [], time.perf_counter(), "max_iter", []
-    for it in range(1, fit.max_iter + 1):
-        past, uu, yy = _batch(U, Y, starts, config, T, fit.batch, gen)
-        loss = torch.mean((net(past, uu) - yy) ** 2)
-        if not torch.isfinite(loss):
-            reason = f"diverged at iteration {it}: kept the best model (lower --lr)"
-            break
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        running.append(float(loss.detach()))
-        if it % fit.eval_every and it != fit.max_iter:
-            continue
-        train_rmse = math.sqrt(np.mean(running)) * scales.y_std
-        running = []
-        candidate = model()
+    curve, started, evals, stale = [], time.perf_counter(), 0, 0
+    reason = f"max_iter ({fit.max_iter} loss evaluations)"
+    while evals < fit.max_iter:
+        loss, used = step()
+        evals += used
+        candidate = SsModel(config, scales, rate_hz, net.weights())
+        train_rmse = math.sqrt(loss) * scales.y_std if math.isfinite(loss) else math.inf
         score = validation_rmse(candidate, val) if val else train_rmse
-        curve.append({"iteration": it, "train_rmse": train_rmse, "val": score,
-                      "lr": opt.param_groups[0]["lr"],
+        curve.append({"iteration": evals, "train_rmse": train_rmse, "val": score,
                       "seconds": time.perf_counter() - started})
         if progress is not None:
-            progress(it, train_rmse, score)
+            progress(evals, train_rmse, score)
+        if not math.isfinite(loss):
+            reason = f"diverged after {evals} evaluations: kept the best model (lower --lr)"
+            break
+        stale = 0 if score < best["val"] * (1 - 5e-3) else stale + 1
         if score < best["val"]:
-            best = {"val": score, "weights": candidate.weights, "iteration": it}
-        stop = schedule.update(score)
-        if stop or time.perf_counter() - started > fit.time_budget_s:
-            reason = stop or f"time budget of {fit.time_budget_s:g} s"
+            best = {"val": score, "weights": candidate.weights, "iteration": evals}
+        if stale >= fit.patience:
+            reason = f"validation plateau ({fit.patience} checks without a 0.5 % gain)"
+            break
+        if time.perf_counter() - started > fit.time_budget_s:
+            reason = f"time budget of {fit.time_budget_s:g} s"
             break
     if not math.isfinite(best["val"]):
         raise ConfigError("ss: training produced no finite validation score; lower --lr or "
                           "check the data")
     report = {"best_val": best["val"], "best_iteration": best["iteration"], "reason": reason,
-              "iterations": it, "curve": curve, "validation": "free run" if val else
+              "iterations": evals, "curve": curve, "algorithm": fit.algorithm,
+              "validation": "free run" if val else
               "training loss (no validation segment is long enough)",
-              "sections": T, "batch": fit.batch, "linear_start": start, "diverged": None}
+              "sections": fit.sections, "linear_start": start, "diverged": None}
     return SsModel(config, scales, rate_hz, best["weights"]), report

@@ -1,0 +1,161 @@
+"""The state-space family (subspace encoder): the torch-free runtime equals its torch twin, a
+short fit identifies a nonlinear system far better than its linear start, bad input is refused
+with what to change, and the family trains, saves, loads and evaluates from the command line."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from conftest import ROOT, run_cli
+
+from workbench.errors import ConfigError
+from workbench.models import artifacts
+from workbench.models.ss import SsConfig, SsModel, SsScales
+from workbench.training.records import Records
+from workbench.training.ss_fit import SsFitConfig, TorchSs, fit_ss, linear_start, validation_rmse
+
+SMALL = SsConfig(nx=2, na=4, nb=4, hidden=8, encoder_hidden=8, output_hidden=4)
+
+
+def _system(n, seed):
+    """A Duffing-like second-order system with a saturating spring, sampled: its free run
+    needs the nonlinearity (a linear model leaves a clear error)."""
+    rng = np.random.default_rng(seed)
+    u = np.convolve(rng.standard_normal(n + 50), np.ones(6) / 6, mode="same")[:n] * 2.0
+    y, v, out = 0.0, 0.0, np.empty(n)
+    for k in range(n):
+        out[k] = y
+        a = u[k] - 0.3 * v - np.tanh(2.0 * y) * 1.5
+        v, y = v + 0.1 * a, y + 0.1 * v
+    return u, out + 1e-3 * rng.standard_normal(n)
+
+
+def _model(seed=0, config=SMALL):
+    torch.manual_seed(seed)
+    net = TorchSs(config).double()
+    return net, SsModel(config, SsScales(0.1, 2.0, -0.3, 0.5), 100.0, net.weights())
+
+
+def test_runtime_reproduces_the_torch_twin():
+    net, model = _model()
+    u, y = _system(300, 1)
+    free = model.simulate(u, y_init=y)
+    n = SMALL.span
+    un, yn = (u - 0.1) / 2.0, (y + 0.3) / 0.5
+    past = torch.as_tensor(np.concatenate([un[:n][-SMALL.nb:], yn[:n][-SMALL.na:]]))[None]
+    with torch.no_grad():
+        ref = net(past, torch.as_tensor(un[n:])[None])[0].numpy() * 0.5 - 0.3
+    np.testing.assert_allclose(free[n:], ref, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(free[:n], y[:n])  # the encoder's window, as measured
+    one = model.predict(u, y)
+    with torch.no_grad():
+        k = np.arange(n, u.size)
+        X = np.concatenate([un[k[:, None] - np.arange(SMALL.nb, 0, -1)],
+                            yn[k[:, None] - np.arange(SMALL.na, 0, -1)]], axis=1)
+        ref1 = net.h(net.enc(torch.as_tensor(X)))[:, 0].numpy() * 0.5 - 0.3
+    np.testing.assert_allclose(one[n:], ref1, rtol=1e-9, atol=1e-9)
+
+
+def test_linear_start_is_the_least_squares_arx_model():
+    """Before any step, the network's free run is the ARX(nx, nx) model's simulation."""
+    u, y = _system(2000, 2)
+    config = SsConfig(nx=2, na=4, nb=4, hidden=8, encoder_hidden=8, output_hidden=4)
+    net = TorchSs(config).double()
+    un, yn = torch.as_tensor(u), torch.as_tensor(y)
+    info = linear_start(net, un, yn, torch.arange(4, 2000))
+    assert info["used"]
+    with torch.no_grad():
+        for m in (net.enc, net.f, net.h):
+            m.outer.weight.zero_()
+    model = SsModel(config, SsScales(0.0, 1.0, 0.0, 1.0), 10.0, net.weights())
+    X = np.stack([y[1:-1], y[:-2], u[1:-1], u[:-2]], axis=1)
+    theta = np.linalg.lstsq(X, y[2:], rcond=None)[0]
+    arx = list(y[:4])
+    for k in range(4, 2000):
+        arx.append(theta @ [arx[k - 1], arx[k - 2], u[k - 1], u[k - 2]])
+    # the encoder starts the state from measured lags, the ARX recursion from its own
+    np.testing.assert_allclose(model.simulate(u, y_init=y)[50:], np.array(arx)[50:], atol=2e-3)
+
+
+def test_short_fit_beats_its_linear_start_on_a_nonlinear_system():
+    u, y = _system(3000, 3)
+    uv, yv = _system(1000, 4)
+    train, val = Records([u], [y], 10.0, [True]), Records([uv], [yv], 10.0, [True])
+    fit = SsFitConfig(sections=30, stride=30, eval_every=10, max_iter=400, time_budget_s=60)
+    model, report = fit_ss(SMALL, fit, train, val)
+    first = report["curve"][0]["val"]
+    assert report["linear_start"]["used"]
+    assert report["best_val"] < 0.5 * first, report["curve"]
+    assert report["best_val"] == pytest.approx(validation_rmse(model, val))
+    assert report["best_val"] < 0.1 * yv.std()
+
+
+def test_bad_input_is_refused_with_what_to_change():
+    _, model = _model()
+    u, y = _system(50, 5)
+    with pytest.raises(ConfigError, match="encoder needs the first 4 measured samples"):
+        model.simulate(u[:4], y_init=y[:4])
+    u[20] = np.nan
+    with pytest.raises(ConfigError, match="sample 20 .*not finite"):
+        model.simulate(u, y_init=y)
+    short = Records([u[:20]], [y[:20]], 10.0, [True])
+    with pytest.raises(ConfigError, match="--na/--nb/--sections"):
+        fit_ss(SMALL, SsFitConfig(), short, short)
+    with pytest.raises(ConfigError, match="--time-budget"):
+        SsFitConfig(time_budget_s=0)
+    with pytest.raises(ConfigError, match="nx"):
+        SsConfig(nx=0)
+
+
+def test_runtime_does_not_import_torch():
+    code = ("import sys, numpy as np\n"
+            "from workbench.models.ss import SsConfig, SsModel, SsScales\n"
+            "c = SsConfig(nx=2, na=3, nb=3, hidden=4, encoder_hidden=4, output_hidden=2)\n"
+            "w = {k: np.full(s, 0.01) for k, s in c.shapes().items()}\n"
+            "m = SsModel(c, SsScales(0, 1, 0, 1), 10.0, w)\n"
+            "y = m.simulate(np.ones(50), y_init=np.zeros(50))\n"
+            "assert np.all(np.isfinite(y)) and 'torch' not in sys.modules, sorted(sys.modules)\n")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
+                   env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+
+
+@pytest.fixture(scope="module")
+def ws(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ss")
+    run_cli("acquire", "--plant", "p753", "--rate", "2000", "--excitation", "multisine",
+            "--band", "1:100", "--duration", "4", "--seed", "1", "--out", "runs/id.mcap",
+            "--workspace", root)
+    run_cli("acquire", "--plant", "p753", "--rate", "2000", "--excitation", "multisine",
+            "--band", "1:100", "--duration", "1", "--seed", "2", "--out", "runs/test.mcap",
+            "--workspace", root)
+    run_cli("datasets", "create", "id", "--from", "runs/id.mcap", "--workspace", root)
+    return root
+
+
+def test_cli_trains_saves_loads_and_evaluates(ws):
+    run_cli("train", "ss", "--dataset", "id", "--out", "models/ss", "--nx", "3", "--na", "5",
+            "--nb", "5", "--hidden", "8", "--sections", "40", "--time-budget", "20",
+            "--max-iter", "200", "--workspace", ws, timeout=300)
+    model = artifacts.load(ws / "models" / "ss")
+    assert model.family == "ss" and model.config.nx == 3
+    out = json.loads(run_cli("evaluate", "models/ss", "--log", "runs/test.mcap", "--json",
+                             "--workspace", ws).stdout)
+    assert out["free_run"]["nrmse"] < 0.05
+    report = json.loads((ws / "models" / "ss" / "report.json").read_text())
+    assert report["history"] and report["linear_start"]["used"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--loss", "one-step"), "truncated simulation loss"),
+    (("--time-budget", "0"), "must be a positive number"),
+    (("--na", "4000"), "beyond 512"),
+])
+def test_cli_refuses_with_a_reason(ws, args, message):
+    proc = run_cli("train", "ss", "--dataset", "id", "--out", "models/bad", *args,
+                   "--workspace", ws, check=False)
+    assert proc.returncode == 2 and message in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 or "usage" in proc.stderr
+    assert not (ws / "models" / "bad").exists()
