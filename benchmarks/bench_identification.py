@@ -1,6 +1,7 @@
 """Identification budgets: LM training of a 5-neuron NARMAX on 100 k samples (<= 30 s), GRU
-training on 100 k samples to its early-stopping point (<= 5 min), and fast free-run inference
-(>= 1 M steps/s) against stepping the torch model."""
+training on 100 k samples to its early-stopping point (<= 5 min), the state-space family's
+training on the Bouc-Wen benchmark (<= 10 min), and fast free-run inference (>= 1 M steps/s)
+against stepping the torch model."""
 
 from __future__ import annotations
 
@@ -70,4 +71,52 @@ def gru() -> list[dict]:
              "ratio": 1.0}]
 
 
-BENCHMARKS = (narmax_lm, gru)
+
+def ss() -> list[dict]:
+    """The state-space family on the regenerated Bouc–Wen benchmark: training time with the
+    defaults and the free-run RMSE it reaches on the multisine test, then the torch-free free run
+    against stepping the torch twin one sample at a time (as a controller would)."""
+    from workbench import boucwen
+    from workbench.models.ss import SsConfig
+    from workbench.training.ss_fit import SsFitConfig, TorchSs, fit_ss, validation_rmse
+
+    records = boucwen.generate(0, sweep_samples=1000)
+    u, y = records.train[0], records.train[1] * 1e6
+    n = u.size * 4 // 5
+    train = Records([u[:n]], [y[:n]], 750.0, [True])
+    val = Records([u[n:]], [y[n:]], 750.0, [False])
+    t0, c0 = time.perf_counter(), time.process_time()
+    model, report = fit_ss(SsConfig(), SsFitConfig(), train, val)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    ut, yt = records.test_multisine[0], records.test_multisine[1] * 1e6
+    rmse = validation_rmse(model, Records([ut], [yt], 750.0, [True]))
+    long_u = np.tile(ut, 125)  # 1 M steps
+    model.simulate(long_u[:1000], y_init=yt)
+    t0 = time.perf_counter()
+    model.simulate(long_u, y_init=yt)
+    fast = long_u.size / (time.perf_counter() - t0)
+    net = TorchSs(model.config).double()
+    sd = {f"{k}.{p}": torch.as_tensor(model.weights[f"{k}.{q}"]) for k in ("enc", "f", "h")
+          for p, q in (("inner.weight", "W1"), ("inner.bias", "b1"), ("outer.weight", "W2"),
+                       ("outer.bias", "b2"), ("bypass.weight", "L"))}
+    net.load_state_dict(sd)
+    x = torch.zeros(1, model.config.nx, dtype=torch.float64)
+    steps = 2000
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        for k in range(steps):
+            net.h(x)
+            x = net.f(torch.cat([x, torch.tensor([[float(k % 7)]], dtype=torch.float64)], 1))
+    slow = steps / (time.perf_counter() - t0)
+    return [
+        {"name": "ss training, Bouc-Wen defaults (32 k samples)", "value": wall, "unit": "s",
+         "budget": "<= 600", "ok": wall <= 600,
+         "baseline": f"CPU {cpu:.0f} s; multisine test RMSE {rmse * 1e-6:.3g} m "
+                     f"({report['reason']})", "ratio": cpu / wall},
+        {"name": "ss torch-free free run", "value": fast / 1e6, "unit": "M steps/s",
+         "budget": ">= 1", "ok": fast >= 1e6, "baseline": f"torch stepping {slow / 1e3:.1f} k/s",
+         "ratio": fast / slow},
+    ]
+
+
+BENCHMARKS = (narmax_lm, gru, ss)

@@ -88,3 +88,29 @@ def test_benchmark_cli_refuses_to_overwrite(tmp_path, cli):
     proc = cli("benchmark", "boucwen", "--out", "bw", cwd=tmp_path, check=False)
     assert proc.returncode == 2 and "--force" in proc.stderr
     assert (tmp_path / "bw" / "train.csv").read_text() == "x\n"
+
+
+def test_import_reads_the_benchmarks_own_mat_files(short_records, tmp_path, cli):
+    """The benchmark ships each test signal as its own .mat file, one 1×N row variable named
+    like the file, without time: `import --with` joins them and `--rate 750` times them."""
+    from scipy.io import savemat
+
+    u, y = short_records.test_multisine
+    savemat(tmp_path / "uval_multisine.mat", {"uval_multisine": u[None, :]})
+    savemat(tmp_path / "yval_multisine.mat", {"yval_multisine": y[None, :]})
+    cli("import", "uval_multisine.mat", "--with", "yval_multisine.mat", "--rate", "750",
+        "--out", "runs/ms.mcap", "--command", "uval_multisine", "--displacement",
+        "yval_multisine", "--unit", "uval_multisine=N", "--unit", "yval_multisine=m",
+        cwd=tmp_path, check=True)
+    from workbench.logs import read_log
+
+    log = read_log(tmp_path / "runs" / "ms.mcap")
+    frame = log.frame()
+    np.testing.assert_allclose(frame["displacement"].to_numpy(), y)
+    np.testing.assert_allclose(frame["command"].to_numpy(), u)
+    assert log.session["units"]["displacement"] == "m"
+    assert len(log.session["source"]["also"]) == 1
+    proc = cli("import", "uval_multisine.mat", "--with", "uval_multisine.mat", "--rate", "750",
+               "--out", "runs/x.mcap", "--command", "uval_multisine", "--displacement",
+               "uval_multisine", cwd=tmp_path, check=False)
+    assert proc.returncode == 2 and "also in an earlier file" in proc.stderr

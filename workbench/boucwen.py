@@ -246,6 +246,20 @@ def generate(seed: int = 0, *, train_periods: int = 5, sweep_samples: int = SWEE
 FILES = ("train", "test_multisine", "test_sweep")
 
 
+def targets(out_dir, *, fmt: str = "csv", force: bool = False) -> list:
+    """The files `write` would write; refuses (before any work) a format it does not know, or
+    files that exist without ``force``."""
+    from pathlib import Path
+
+    if fmt not in ("csv", "parquet"):
+        raise ConfigError(f"--format is csv or parquet, got {fmt!r}")
+    paths = [Path(out_dir) / f"{name}.{fmt}" for name in FILES]
+    existing = [str(p) for p in paths if p.exists()]
+    if existing and not force:
+        raise ConfigError(f"{', '.join(existing)} exist; choose another --out or pass --force")
+    return paths
+
+
 def write(records: Records, out_dir, *, fmt: str = "csv", force: bool = False) -> list:
     """Write ``out_dir/{train,test_multisine,test_sweep}.{csv|parquet}`` with the columns
     ``t_s, force_n, displacement_um`` (what ``workbench import`` reads with --time t_s
@@ -253,18 +267,11 @@ def write(records: Records, out_dir, *, fmt: str = "csv", force: bool = False) -
     name and renamed, so a crash leaves no half-written record; existing files are kept
     unless ``force``. Returns the paths written."""
     import os
-    from pathlib import Path
 
     import polars as pl
 
-    if fmt not in ("csv", "parquet"):
-        raise ConfigError(f"--format is csv or parquet, got {fmt!r}")
-    out_dir = Path(out_dir)
-    paths = [out_dir / f"{name}.{fmt}" for name in FILES]
-    existing = [str(p) for p in paths if p.exists()]
-    if existing and not force:
-        raise ConfigError(f"{', '.join(existing)} exist; choose another --out or pass --force")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = targets(out_dir, fmt=fmt, force=force)
+    paths[0].parent.mkdir(parents=True, exist_ok=True)
     for name, path in zip(FILES, paths):
         u, y = getattr(records, name)
         frame = pl.DataFrame({"t_s": np.arange(u.size) / FS_HZ, "force_n": u,

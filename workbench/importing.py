@@ -42,6 +42,7 @@ class ImportConfig:
     rate_hz: float | None = None
     units: dict[str, str] = field(default_factory=dict)  # source column -> unit
     force: bool = False
+    also: tuple[Path, ...] = ()  # more files whose columns join the source's (same rows)
 
 
 def read_table(path: Path) -> dict[str, np.ndarray]:
@@ -103,6 +104,20 @@ def _flatten(name: str, value: Any, out: dict[str, np.ndarray]) -> None:
                 out[f"{name}[{j}]"] = tall[:, j].astype(np.float64)
 
 
+def _joined(source: Path, also: tuple[Path, ...]) -> dict[str, np.ndarray]:
+    """The source's columns and those of ``also``: records stored one signal per file, as the
+    Bouc–Wen benchmark ships them (uval_multisine.mat holds the input, yval_multisine.mat the
+    output, one variable each, no time)."""
+    table = read_table(source)
+    for path in also:
+        for name, values in read_table(path).items():
+            if name in table:
+                raise ConfigError(f"{path}: column {name!r} is also in an earlier file; "
+                                  "rename one of them")
+            table[name] = values
+    return table
+
+
 def unit_of(column: str, given: dict[str, str]) -> str:
     if column in given:
         return given[column]
@@ -147,7 +162,7 @@ def import_record(config: ImportConfig) -> dict[str, Any]:
         raise ConfigError("give either --time COL (a time column) or --rate HZ (uniform samples)")
     if config.time_unit not in TIME_UNITS:
         raise ConfigError(f"--time-unit must be one of {', '.join(TIME_UNITS)}")
-    table = read_table(config.source)
+    table = _joined(config.source, config.also)
     data = {role: _column(table, col, config.source) for role, col in config.columns.items()}
     lengths = {role: v.size for role, v in data.items()}
     n = lengths["command"]
@@ -182,6 +197,8 @@ def import_record(config: ImportConfig) -> dict[str, Any]:
         "plant": {"spec": "import", "kind": "external", "name": config.source.name,
                   "simulated": False},
         "source": {"path": str(config.source.resolve()), "sha256": sha256_file(config.source),
+                   "also": [{"path": str(p.resolve()), "sha256": sha256_file(p)}
+                            for p in config.also],
                    "bytes": config.source.stat().st_size, "format": config.source.suffix.lstrip("."),
                    "columns": dict(config.columns), "time": config.time,
                    "time_unit": config.time_unit if config.time else None},

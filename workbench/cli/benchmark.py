@@ -37,9 +37,10 @@ def add(sub, parents) -> None:
 def run(args) -> int:
     from workbench import boucwen
 
+    out = workspace(args).output(args.out)
+    boucwen.targets(out, fmt=args.format, force=args.force)  # refuse before minutes of work
     records = boucwen.generate(args.seed, noisy_tests=args.noisy_tests)
-    paths = boucwen.write(records, workspace(args).output(args.out), fmt=args.format,
-                          force=args.force)
+    paths = boucwen.write(records, out, fmt=args.format, force=args.force)
     summary = {"benchmark": "boucwen", "seed": args.seed, "files": [str(p) for p in paths],
                "samples": {name: int(getattr(records, name)[0].size) for name in boucwen.FILES},
                "rate_hz": boucwen.FS_HZ}

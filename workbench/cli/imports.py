@@ -16,6 +16,9 @@ EPILOG = """examples:
       --unit u=V --unit y=um
   workbench import run.mat --out runs/sim.mcap --time ans.time --command 'ans.signals.values[0]' \\
       --displacement 'ans.signals.values[1]'
+  workbench import uval_multisine.mat --with yval_multisine.mat --rate 750 --out runs/bw.mcap \\
+      --command uval_multisine --displacement yval_multisine --unit uval_multisine=N \\
+      --unit yval_multisine=m          # the Bouc-Wen benchmark's own files, one signal each
 
 Units come from --unit COL=UNIT, else from a suffix of the column name (_v, _n, _um, _mm, _nm,
 _m, …). MATLAB structures are addressed with dots and [i] (Simulink 'Structure with time',
@@ -40,6 +43,9 @@ def add(sub, parents) -> None:
                    help="unit of --time (default: %(default)s)")
     p.add_argument("--unit", action="append", default=[], metavar="COL=UNIT",
                    help="unit of a column (repeatable)")
+    p.add_argument("--with", dest="also", action="append", type=Path, default=[], metavar="FILE",
+                   help="another file whose columns join FILE's, row for row (repeatable): "
+                        "records stored one signal per file")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(run=run)
@@ -57,7 +63,8 @@ def run(args) -> int:
     units = {k: str(v) for k, v in parse_assignments(args.unit, option="--unit").items()}
     summary = import_record(ImportConfig(
         source=ws.input(args.source), out=ws.output(args.out), columns=columns, time=args.time,
-        time_unit=args.time_unit, rate_hz=args.rate, units=units, force=args.force))
+        time_unit=args.time_unit, rate_hz=args.rate, units=units, force=args.force,
+        also=tuple(ws.input(p) for p in args.also)))
     if args.json:
         print_json(summary)
         return 0

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from workbench.cli.common import (add_viewer_option, positive_float, print_json, progress, seed,
                                   workspace)
+from workbench.errors import ConfigError
 
 FAMILY_HELP = """families:
   narmax  NARMAX MLP (001_ eq. 3-6): tanh hidden layer, linear output; LM one-step then
@@ -50,6 +51,9 @@ def add(sub, parents) -> None:
     g.add_argument("--nb", type=int, help="input lags (nb + 1 input terms)")
     g.add_argument("--nk", type=int, help="input delay")
     g.add_argument("--nx", type=int, help="ss: state dimension (default 4)")
+    g.add_argument("--encoder-hidden", type=int, help="ss: encoder hidden neurons (default 32)")
+    g.add_argument("--output-hidden", type=int,
+                   help="ss: output map hidden neurons (default 16; 0 is a linear map)")
     g.add_argument("--hidden", type=int, help="hidden neurons / GRU units")
     g.add_argument("--form", choices=["hysteretic", "increment", "paper"],
                    help="NARMAX regressor form")
@@ -63,9 +67,12 @@ def add(sub, parents) -> None:
     g.add_argument("--hysteresis-dataset", metavar="NAME[@vN]",
                    help="cascade: fixed-frequency data for the hysteresis submodel")
     t = p.add_argument_group("training")
-    t.add_argument("--algorithm", choices=["lm", "adam"], help="NARMAX solver (default lm)")
+    t.add_argument("--algorithm", choices=["lm", "adam", "lbfgs"],
+                   help="NARMAX: lm (default) or adam; ss: lbfgs (default) or adam")
     t.add_argument("--loss", choices=["simulation", "one-step"],
-                   help="NARMAX: simulation error after the one-step start (default) or only one-step")
+                   help="training criterion where the family has a choice (narmax, cascade, "
+                        "inverse: simulation after a one-step start, the default, or one-step "
+                        "only); the others name the one they train on, or refuse with why")
     t.add_argument("--windows", metavar="N,N,…", help="NARMAX simulation windows in samples")
     t.add_argument("--max-iter", type=int)
     t.add_argument("--patience", type=int)
@@ -75,10 +82,19 @@ def add(sub, parents) -> None:
     t.add_argument("--burn-in", type=int, help="GRU burn-in samples per window")
     t.add_argument("--batch", type=int)
     t.add_argument("--sections", type=int,
-                   help="ss: steps per truncated-simulation section T (default 80)")
+                   help="ss: steps per truncated-simulation section T (default 40)")
+    t.add_argument("--stride", type=int,
+                   help="ss (lbfgs): a section starts every N samples (default 40)")
     t.add_argument("--time-budget", type=positive_float, metavar="S",
                    help="ss: wall-clock training budget in s; the best model so far is kept "
                         "(default 420)")
+    s = p.add_argument_group("model selection")
+    s.add_argument("--search", type=int, metavar="N",
+                   help="train N candidates (the defaults, then random points of the family's "
+                        "grid of size, lags and regularisation), keep the best validation free "
+                        "run, report every candidate; needs --search-budget")
+    s.add_argument("--search-budget", type=positive_float, metavar="S",
+                   help="wall-clock bound on the whole search in s")
     add_viewer_option(p)
     p.set_defaults(run=run)
 
@@ -87,7 +103,8 @@ def options(args) -> dict:
     out = {}
     for name in ("na", "nb", "nk", "hidden", "form", "inverse", "algorithm", "loss", "max_iter",
                  "patience", "lr", "l2", "window", "burn_in", "batch", "horizon", "ny", "nu",
-                 "hysteresis_dataset", "nx", "sections"):
+                 "hysteresis_dataset", "nx", "sections", "encoder_hidden", "output_hidden",
+                 "stride"):
         value = getattr(args, name)
         if value is not None:
             out[name] = value
@@ -99,6 +116,19 @@ def options(args) -> dict:
     if args.windows is not None:
         out["windows"] = tuple(int(w) for w in args.windows.split(",") if w)
     return out
+
+
+def _print_search(search) -> None:
+    if not search:
+        return
+    print(f"  search: {len(search['candidates'])} candidates in {search['seconds']:.0f} s "
+          f"(budget {search['budget_s']:g} s); validation free-run RMSE:")
+    for i, c in enumerate(search["candidates"]):
+        opts = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in c["options"].items()) or \
+            "(defaults)"
+        score = f"{c['val_free_run_rmse']:.4g}" if "val_free_run_rmse" in c else c["status"]
+        mark = " <- kept" if i == search["best"] else ""
+        print(f"    {i}: {score:<12} {opts}{mark}")
 
 
 def run(args) -> int:
@@ -124,9 +154,15 @@ def run(args) -> int:
         if sink is not None:
             sink(stage, it, train_rmse, val)
 
+    search = None
+    if args.search is not None or args.search_budget is not None:
+        from workbench.training.search import SearchConfig
+        if args.search is None:
+            raise ConfigError("--search-budget needs --search N (the number of candidates)")
+        search = SearchConfig(args.search, args.search_budget, args.seed)
     try:
         result = train(TrainConfig(args.family, args.dataset, args.out, options(args), args.seed,
-                                   args.force), workspace(args), progress=report)
+                                   args.force), workspace(args), progress=report, search=search)
     finally:
         bar.close()
         if rec is not None:
@@ -144,6 +180,7 @@ def run(args) -> int:
         if "best_val" in rep:
             print(f"  validation RMSE {rep['best_val']:.4g} at iteration {rep['best_iteration']} "
                   f"({rep['reason']})")
+        _print_search(rep.get("search"))
         print(f"  evaluate: workbench evaluate {args.out} --log FILE.mcap")
     if rep.get("diverged"):
         print(f"error: {rep['diverged']}", file=sys.stderr)

@@ -30,6 +30,7 @@ from workbench.training.lagged_fit import LaggedFitConfig, fit_lagged
 from workbench.training.narmax_adam import fit_narmax_adam
 from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 from workbench.training.records import Records
+from workbench.training.search import SearchConfig, candidates, run_search
 from workbench.training.ss_fit import SsFitConfig, fit_ss
 from workbench.workspace import Workspace
 
@@ -56,12 +57,28 @@ def _take(cls, options: dict[str, Any], family: str):
         raise ConfigError(f"train {family}: {exc}") from exc
 
 
+LOSSES = ("simulation", "one-step")
+
+
+def _loss(options, family: str, allowed: tuple[str, ...], why: str) -> str:
+    """Pop ``--loss`` and check it is one this family trains on; ``why`` says what it trains
+    on instead. Returns the loss (the first allowed one by default)."""
+    loss = options.pop("loss", None)
+    if loss is None:
+        return allowed[0] if allowed else ""
+    if loss not in LOSSES:
+        raise ConfigError(f"--loss is {' or '.join(LOSSES)}, got {loss!r}")
+    if loss not in allowed:
+        raise ConfigError(f"train {family}: --loss {loss} does not apply: {why}")
+    return loss
+
+
 def _parse_narmax(options, seed):
     config = _take(NarmaxConfig, options, "narmax")
     algorithm = options.pop("algorithm", "lm")
-    loss = options.pop("loss", "simulation")
-    if algorithm not in ("lm", "adam") or loss not in ("simulation", "one-step"):
-        raise ConfigError("--algorithm is lm or adam; --loss is simulation or one-step")
+    loss = _loss(options, "narmax", LOSSES, "")
+    if algorithm not in ("lm", "adam"):
+        raise ConfigError(f"train narmax: --algorithm is lm or adam, got {algorithm!r}")
     fit = _take(NarmaxFitConfig, options, "narmax")
     fit = dataclasses.replace(fit, seed=seed, windows=fit.windows if loss == "simulation" else ())
     window = options.pop("window", 200) if loss == "simulation" else config.na + 1
@@ -82,6 +99,8 @@ def _fit_narmax(ds, train, val, parsed, progress):
 
 
 def _parse_arx(options, seed):
+    _loss(options, "arx", ("one-step",), "ARX is fitted by least squares on the one-step error; "
+          "for simulation-error training use narmax --form increment or ss")
     return _take(ArxConfig, options, "arx")
 
 
@@ -92,6 +111,8 @@ def _fit_arx(ds, train, val, config, progress):
 
 
 def _parse_gru(options, seed):
+    _loss(options, "gru", ("simulation",), "a GRU feeds back no output, so its one-step "
+          "prediction is its simulation; it trains on simulation error over burn-in windows")
     config = _take(GruConfig, options, "gru")
     max_iter = options.pop("max_iter", None)
     adam = _take(AdamConfig, options, "gru")
@@ -108,6 +129,9 @@ def _fit_gru(ds, train, val, parsed, progress):
 
 def _parse_lagged(kind):
     def parse(options, seed):
+        _loss(options, kind, (), "multistep trains on its np-step prediction error from measured "
+              "history (000_ eq. 6)" if kind == "multistep" else "feedforward trains on the "
+              "command error from measured histories (000_ Fig. 3)")
         hidden = options.pop("hidden", 10)
         if kind == "multistep":
             config = multistep_config(na=options.pop("na", 3), nb=options.pop("nb", 2),
@@ -141,7 +165,9 @@ def _parse_cascade(options, seed):
     hys = NarmaxConfig(na=options.pop("na", 3), nb=options.pop("nb", 2), hidden=hidden)
     dyn = NarmaxConfig(na=options.pop("dyn_na", 2), nb=options.pop("dyn_nb", 1), nk=1,
                        hidden=hidden, form="increment", creep_taus_s=())
+    loss = _loss(options, "cascade", LOSSES, "")
     fit = dataclasses.replace(_take(NarmaxFitConfig, options, "cascade"), seed=seed)
+    fit = dataclasses.replace(fit, windows=fit.windows if loss == "simulation" else ())
     return hys, dyn, fit, hys_ds
 
 
@@ -160,7 +186,9 @@ def _parse_inverse(options, seed):
                           hidden=options.pop("hidden", 10), creep_taus_s=(),
                           input="displacement", output="end_effector")
     max_iter = options.pop("max_iter", None)  # caps F's LM stages and F⁻¹'s Adam alike
+    loss = _loss(options, "inverse", LOSSES, "")  # F's criterion, as for narmax
     fit = dataclasses.replace(_take(NarmaxFitConfig, options, "inverse"), seed=seed)
+    fit = dataclasses.replace(fit, windows=fit.windows if loss == "simulation" else ())
     inv = InverseFitConfig(hidden=options.pop("inverse_hidden", 10))
     if max_iter is not None:
         fit = dataclasses.replace(fit, max_iter=max_iter)
@@ -174,9 +202,8 @@ def _fit_inverse(ds, train, val, parsed, progress):
 
 
 def _parse_ss(options, seed):
-    if "loss" in options:
-        raise ConfigError("train ss: --loss does not apply: the subspace-encoder method trains "
-                          "on the truncated simulation loss; --sections sets its horizon")
+    _loss(options, "ss", ("simulation",), "the subspace-encoder method trains on the truncated "
+          "simulation loss; --sections sets its horizon (1 is one step ahead)")
     config = _take(SsConfig, options, "ss")
     return config, dataclasses.replace(_take(SsFitConfig, options, "ss"), seed=seed)
 
@@ -193,27 +220,44 @@ FAMILIES = {"narmax": (_parse_narmax, _fit_narmax), "ss": (_parse_ss, _fit_ss), 
             "cascade": (_parse_cascade, _fit_cascade), "inverse": (_parse_inverse, _fit_inverse)}
 
 
-def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | None = None) -> dict:
+def _records(family: str, ds: DatasetVersion, options: dict, seed: int):
+    parse, _ = FAMILIES[family]
+    parsed = parse(dict(options), seed)
+    model_config = parsed[0] if isinstance(parsed, tuple) else parsed
+    inp, out_col = getattr(model_config, "roles", ("command", "displacement"))
+    return (Records.from_split(ds, "train", input=inp, output=out_col),
+            Records.from_split(ds, "val", input=inp, output=out_col))
+
+
+def _fit_once(config: TrainConfig, ds, options: dict, records, record, workspace):
+    """Parse ``options`` for the family, train, return (model, report)."""
+    parse, fit = FAMILIES[config.family]
+    options = dict(options)
+    parsed = parse(options, config.seed)
+    if options:
+        raise ConfigError(f"train {config.family}: options not used by this family: "
+                          f"{', '.join('--' + k.replace('_', '-') for k in sorted(options))}")
+    torch.manual_seed(config.seed)
+    extra = {"workspace": workspace} if config.family == "cascade" else {}
+    return fit(ds, *records, parsed, record, **extra)
+
+
+def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | None = None,
+          search: SearchConfig | None = None) -> dict:
+    """Train ``config.family`` on the dataset (or, with ``search``, the best of a bounded
+    search over its size, lags and regularisation) and write the artifact to ``config.out``."""
     if config.family not in FAMILIES:
         raise ConfigError(f"unknown model family {config.family!r}; choose "
                           f"{', '.join(FAMILIES)}")
     out = workspace.output(config.out)
     if out.exists() and not config.force:
         raise ConfigError(f"{out} exists; choose another --out or pass --force to replace it")
-    parse, fit = FAMILIES[config.family]
-    options = dict(config.options)
-    parsed = parse(options, config.seed)
-    if options:
-        raise ConfigError(f"train {config.family}: options not used by this family: "
-                          f"{', '.join('--' + k.replace('_', '-') for k in sorted(options))}")
+    if search is not None:
+        candidates(config.family, config.options, search)  # refuse a bad search before loading
+    FAMILIES[config.family][0](dict(config.options), config.seed)  # refuse bad options early
     ds = DatasetVersion.open(config.dataset, workspace)
-    model_config = parsed[0] if isinstance(parsed, tuple) else parsed
-    inp, out_col = getattr(model_config, "roles", ("command", "displacement"))
-    train_records = Records.from_split(ds, "train", input=inp, output=out_col)
-    val_records = Records.from_split(ds, "val", input=inp, output=out_col)
-    torch.manual_seed(config.seed)
+    records = _records(config.family, ds, config.options, config.seed)
     started = time.perf_counter()
-    extra = {"workspace": workspace} if config.family == "cascade" else {}
     history: list[list] = []  # [stage, iteration, train, validation]: the loss curves
 
     def record(stage, it, train_loss, val_loss):
@@ -221,8 +265,19 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
         if progress is not None:
             progress(stage, it, train_loss, val_loss)
 
-    model, report = fit(ds, train_records, val_records, parsed, record, **extra)
-    report = {**report, "history": history, "seconds": time.perf_counter() - started,
+    if search is None:
+        model, report = _fit_once(config, ds, config.options, records, record, workspace)
+    else:
+        def one(options, budget_s):
+            if config.family == "ss":
+                options = {"time_budget_s": budget_s, **options}
+            history.clear()
+            model, report = _fit_once(config, ds, options, records, record, workspace)
+            return model, {**report, "history": list(history)}  # this candidate's curves
+        model, report = run_search(config.family, config.options, search, one, records[1])
+    train_records, val_records = records
+    report = {**report, "history": report.get("history", history),
+              "seconds": time.perf_counter() - started,
               "seed": config.seed,
               "train_samples": train_records.samples, "val_samples": val_records.samples}
     dataset = {"id": ds.id, "fingerprint": ds.manifest["fingerprint"], "rate_hz": ds.rate_hz,

@@ -37,8 +37,8 @@ from workbench.training.records import Records
 @dataclass(frozen=True)
 class SsFitConfig:
     algorithm: str = "lbfgs"  # or "adam", the papers' optimiser (slower to converge on a CPU)
-    sections: int = 80  # T: steps simulated per section (the truncated loss's horizon)
-    stride: int = 80  # lbfgs: a section starts every `stride` samples (one full batch)
+    sections: int = 40  # T: steps simulated per section (the truncated loss's horizon)
+    stride: int = 40  # lbfgs: a section starts every `stride` samples (one full batch)
     batch: int = 256  # adam: random sections per step
     lr: float | None = None  # default 1 (lbfgs, scaled by its line search) or 2e-3 (adam)
     max_iter: int = 100_000  # loss evaluations (lbfgs) or steps (adam)
