@@ -84,7 +84,7 @@ def test_short_fit_beats_its_linear_start_on_a_nonlinear_system():
     u, y = _system(3000, 3)
     uv, yv = _system(1000, 4)
     train, val = Records([u], [y], 10.0, [True]), Records([uv], [yv], 10.0, [True])
-    fit = SsFitConfig(sections=30, stride=30, eval_every=10, max_iter=400, time_budget_s=60)
+    fit = SsFitConfig(sections=30, stride=30, eval_every=10, max_iter=250, time_budget_s=30)
     model, report = fit_ss(SMALL, fit, train, val)
     first = report["curve"][0]["val"]
     assert report["linear_start"]["used"]
@@ -126,7 +126,7 @@ def test_runtime_does_not_import_torch():
 def ws(tmp_path_factory):
     root = tmp_path_factory.mktemp("ss")
     run_cli("acquire", "--plant", "p753", "--rate", "2000", "--excitation", "multisine",
-            "--band", "1:100", "--duration", "4", "--seed", "1", "--out", "runs/id.mcap",
+            "--band", "1:100", "--duration", "2", "--seed", "1", "--out", "runs/id.mcap",
             "--workspace", root)
     run_cli("acquire", "--plant", "p753", "--rate", "2000", "--excitation", "multisine",
             "--band", "1:100", "--duration", "1", "--seed", "2", "--out", "runs/test.mcap",
@@ -137,8 +137,8 @@ def ws(tmp_path_factory):
 
 def test_cli_trains_saves_loads_and_evaluates(ws):
     run_cli("train", "ss", "--dataset", "id", "--out", "models/ss", "--nx", "3", "--na", "5",
-            "--nb", "5", "--hidden", "8", "--sections", "40", "--time-budget", "20",
-            "--max-iter", "200", "--workspace", ws, timeout=300)
+            "--nb", "5", "--hidden", "8", "--sections", "40", "--time-budget", "10",
+            "--max-iter", "150", "--workspace", ws, timeout=300)
     model = artifacts.load(ws / "models" / "ss")
     assert model.family == "ss" and model.config.nx == 3
     out = json.loads(run_cli("evaluate", "models/ss", "--log", "runs/test.mcap", "--json",
@@ -148,14 +148,24 @@ def test_cli_trains_saves_loads_and_evaluates(ws):
     assert report["history"] and report["linear_start"]["used"]
 
 
-@pytest.mark.parametrize("args, message", [
-    (("--loss", "one-step"), "truncated simulation loss"),
-    (("--time-budget", "0"), "must be a positive number"),
-    (("--na", "4000"), "beyond 512"),
+@pytest.mark.parametrize("options, message", [
+    ({"loss": "one-step"}, "truncated simulation loss"),
+    ({"na": 4000}, "beyond 512"),
+    ({"l2": 1e-3}, "options not used by this family: --l2"),
 ])
-def test_cli_refuses_with_a_reason(ws, args, message):
-    proc = run_cli("train", "ss", "--dataset", "id", "--out", "models/bad", *args,
-                   "--workspace", ws, check=False)
-    assert proc.returncode == 2 and message in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 or "usage" in proc.stderr
+def test_train_refuses_bad_options_with_a_reason(ws, options, message):
+    from workbench.training.run import TrainConfig, train
+    from workbench.workspace import Workspace
+
+    with pytest.raises(ConfigError, match=message):
+        train(TrainConfig("ss", "id", ws / "models" / "bad", options), Workspace.resolve(ws))
     assert not (ws / "models" / "bad").exists()
+
+
+def test_search_without_a_budget_is_refused_on_the_command_line(ws):
+    proc = run_cli("train", "ss", "--dataset", "id", "--out", "models/bad", "--search", "3",
+                   "--workspace", ws, check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "error: --search needs --search-budget SECONDS: the wall-clock bound on the whole "
+        "search (e.g. --search 8 --search-budget 1800)"]

@@ -183,7 +183,8 @@ def _prime_factors(n: int) -> list[int]:
 
 
 def simulate(u_fine: np.ndarray, *, keep: int, noise_rng: np.random.Generator | None = None,
-             upsample: int = UPSAMPLE, system: BoucWen = BoucWen()) -> tuple[np.ndarray, np.ndarray]:
+             upsample: int = UPSAMPLE,
+             system: BoucWen = BoucWen()) -> tuple[np.ndarray, np.ndarray]:
     """The benchmark's chain: integrate at 750·``upsample`` Hz (with the output noise when
     ``noise_rng`` is given), decimate, keep the first ``keep`` samples at 750 Hz.
 

@@ -131,7 +131,18 @@ def _print_search(search) -> None:
         print(f"    {i}: {score:<12} {opts}{mark}")
 
 
+def _search(args):
+    if args.search is None and args.search_budget is None:
+        return None
+    from workbench.training.search import SearchConfig
+
+    if args.search is None:
+        raise ConfigError("--search-budget needs --search N (the number of candidates)")
+    return SearchConfig(args.search, args.search_budget, args.seed)
+
+
 def run(args) -> int:
+    search = _search(args)  # refused before torch is imported
     from workbench.training.run import TrainConfig, train
 
     rec = sink = None
@@ -154,12 +165,6 @@ def run(args) -> int:
         if sink is not None:
             sink(stage, it, train_rmse, val)
 
-    search = None
-    if args.search is not None or args.search_budget is not None:
-        from workbench.training.search import SearchConfig
-        if args.search is None:
-            raise ConfigError("--search-budget needs --search N (the number of candidates)")
-        search = SearchConfig(args.search, args.search_budget, args.seed)
     try:
         result = train(TrainConfig(args.family, args.dataset, args.out, options(args), args.seed,
                                    args.force), workspace(args), progress=report, search=search)

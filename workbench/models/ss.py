@@ -8,10 +8,10 @@ In normalised units (ū = (u − u_mean)/u_std, ȳ likewise)::
     x_{k+1} = f(x_k, ū_k)                                    state transition
     ȳ_k     = h(x_k)                                         output map
 
-each of ψ, f, h a one-hidden-layer tanh MLP plus a linear bypass (``L z + W₂ tanh(W₁ z + b₁) + b₂``),
-as in the papers' networks. This module is the torch-free runtime (numpy and numba only):
-loading and running an ``ss`` model never imports torch. Training lives in
-`workbench.training.ss_fit`.
+each of ψ, f, h a one-hidden-layer tanh MLP plus a linear bypass
+(``L z + W₂ tanh(W₁ z + b₁) + b₂``), as in the papers' networks. This module is the torch-free
+runtime (numpy and numba only): loading and running an ``ss`` model never imports torch.
+Training lives in `workbench.training.ss_fit`.
 
 A free run uses the record's first ``span = max(na, nb)`` measured samples as the encoder's
 past window, then only the inputs; those samples are returned as measured and not scored.

@@ -214,7 +214,8 @@ def _fit_ss(ds, train, val, parsed, progress):
                   progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
 
 
-FAMILIES = {"narmax": (_parse_narmax, _fit_narmax), "ss": (_parse_ss, _fit_ss), "arx": (_parse_arx, _fit_arx),
+FAMILIES = {"narmax": (_parse_narmax, _fit_narmax), "ss": (_parse_ss, _fit_ss),
+            "arx": (_parse_arx, _fit_arx),
             "gru": (_parse_gru, _fit_gru), "multistep": (_parse_lagged("multistep"), _fit_lagged),
             "feedforward": (_parse_lagged("feedforward"), _fit_lagged),
             "cascade": (_parse_cascade, _fit_cascade), "inverse": (_parse_inverse, _fit_inverse)}
