@@ -169,3 +169,47 @@ def test_search_without_a_budget_is_refused_on_the_command_line(ws):
     assert proc.stderr.strip().splitlines() == [
         "error: --search needs --search-budget SECONDS: the wall-clock bound on the whole "
         "search (e.g. --search 8 --search-budget 1800)"]
+
+
+def test_search_candidates_start_from_the_defaults_and_hold_given_options():
+    from workbench.training.search import SearchConfig, candidates
+
+    pool = candidates("ss", {"hidden": 8}, SearchConfig(5, 60.0, seed=1))
+    assert pool[0] == {"hidden": 8} and len(pool) == 5
+    assert all(c["hidden"] == 8 and c["na"] == c["nb"] for c in pool[1:])
+    assert len({tuple(sorted(c.items())) for c in pool}) == 5
+    assert candidates("ss", {"hidden": 8}, SearchConfig(5, 60.0, seed=1)) == pool
+    with pytest.raises(ConfigError, match="--search-budget"):
+        SearchConfig(3, None)
+    with pytest.raises(ConfigError, match="no search space"):
+        candidates("cascade", {}, SearchConfig(2, 10.0))
+
+
+def test_search_keeps_the_best_validation_free_run_and_reports_every_candidate(ws):
+    from workbench.training.run import TrainConfig, train
+    from workbench.training.search import SearchConfig
+    from workbench.workspace import Workspace
+
+    result = train(TrainConfig("arx", "id", ws / "models" / "arx-search"), Workspace.resolve(ws),
+                   search=SearchConfig(4, 120.0, seed=0))
+    search = result["report"]["search"]
+    scores = [c["val_free_run_rmse"] for c in search["candidates"]]
+    assert len(scores) == 4 and search["best"] == int(np.argmin(scores))
+    model = artifacts.load(ws / "models" / "arx-search")
+    assert (model.config.na, model.config.nb) == (
+        search["candidates"][search["best"]]["options"].get("na", 3),
+        search["candidates"][search["best"]]["options"].get("nb", 2))
+
+
+@pytest.mark.parametrize("family, loss, message", [
+    ("arx", "simulation", "least squares on the one-step error"),
+    ("gru", "one-step", "feeds back no output"),
+    ("multistep", "simulation", "np-step prediction error"),
+])
+def test_loss_is_refused_with_a_reason_where_it_has_no_meaning(ws, family, loss, message):
+    from workbench.training.run import TrainConfig, train
+    from workbench.workspace import Workspace
+
+    with pytest.raises(ConfigError, match=message):
+        train(TrainConfig(family, "id", ws / "models" / "bad", {"loss": loss}),
+              Workspace.resolve(ws))
