@@ -211,7 +211,7 @@ def _parse_ss(options, seed):
 def _fit_ss(ds, train, val, parsed, progress):
     config, fit = parsed
     return fit_ss(config, fit, train, val,
-                  progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
+                  progress=lambda it, lo, v: progress and progress(fit.algorithm, it, lo, v))
 
 
 FAMILIES = {"narmax": (_parse_narmax, _fit_narmax), "ss": (_parse_ss, _fit_ss),
