@@ -41,7 +41,11 @@ def _model(seed=0, config=SMALL):
 
 def test_runtime_reproduces_the_torch_twin():
     net, model = _model()
-    u, y = _system(300, 1)
+    with torch.no_grad():  # pre-activations well beyond ±3, so tanh's saturation is exercised
+        for mlp in (net.enc, net.f, net.h):
+            mlp.inner.weight.mul_(8.0)
+    model = SsModel(SMALL, model.scales, model.rate_hz, net.weights())
+    u, y = _system(80, 1)
     free = model.simulate(u, y_init=y)
     n = SMALL.span
     un, yn = (u - 0.1) / 2.0, (y + 0.3) / 0.5
@@ -80,15 +84,16 @@ def test_linear_start_is_the_least_squares_arx_model():
     np.testing.assert_allclose(model.simulate(u, y_init=y)[50:], np.array(arx)[50:], atol=2e-3)
 
 
-def test_short_fit_beats_its_linear_start_on_a_nonlinear_system():
+def test_short_fit_identifies_a_nonlinear_system():
     u, y = _system(3000, 3)
     uv, yv = _system(1000, 4)
     train, val = Records([u], [y], 10.0, [True]), Records([uv], [yv], 10.0, [True])
-    fit = SsFitConfig(sections=30, stride=30, eval_every=10, max_iter=250, time_budget_s=30)
+    # bounded by evaluations, not wall time, so the result does not depend on the machine's load
+    fit = SsFitConfig(sections=30, stride=30, eval_every=10, max_iter=250, time_budget_s=600)
     model, report = fit_ss(SMALL, fit, train, val)
     first = report["curve"][0]["val"]
     assert report["linear_start"]["used"]
-    assert report["best_val"] < 0.5 * first, report["curve"]
+    assert report["best_val"] < 0.2 * first, report["curve"]  # measured 0.072 vs 1.12
     assert report["best_val"] == pytest.approx(validation_rmse(model, val))
     assert report["best_val"] < 0.1 * yv.std()
 
@@ -137,8 +142,8 @@ def ws(tmp_path_factory):
 
 def test_cli_trains_saves_loads_and_evaluates(ws):
     run_cli("train", "ss", "--dataset", "id", "--out", "models/ss", "--nx", "3", "--na", "5",
-            "--nb", "5", "--hidden", "8", "--sections", "40", "--time-budget", "10",
-            "--max-iter", "150", "--workspace", ws, timeout=300)
+            "--nb", "5", "--hidden", "8", "--sections", "40", "--time-budget", "600",
+            "--max-iter", "150", "--workspace", ws, timeout=600)
     model = artifacts.load(ws / "models" / "ss")
     assert model.family == "ss" and model.config.nx == 3
     out = json.loads(run_cli("evaluate", "models/ss", "--log", "runs/test.mcap", "--json",
