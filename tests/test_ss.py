@@ -109,6 +109,9 @@ def test_bad_input_is_refused_with_what_to_change():
     short = Records([u[:20]], [y[:20]], 10.0, [True])
     with pytest.raises(ConfigError, match="--na/--nb/--sections"):
         fit_ss(SMALL, SsFitConfig(), short, short)
+    holed = Records([u], [y], 10.0, [True])
+    with pytest.raises(ConfigError, match="segment 0, sample 20 is not finite"):
+        fit_ss(SMALL, SsFitConfig(), holed, holed)
     with pytest.raises(ConfigError, match="--time-budget"):
         SsFitConfig(time_budget_s=0)
     with pytest.raises(ConfigError, match="nx"):

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from workbench.errors import ConfigError
-from workbench.models.ss import LAYERS, NETS, SsConfig, SsModel, SsScales
+from workbench.models.ss import NETS, SsConfig, SsModel, SsScales
 from workbench.training.records import Records
 
 
@@ -121,11 +121,7 @@ def _sections(train: Records, scales: SsScales, span: int, T: int):
     """The normalised record, joined, and every valid section start (past window and T steps
     inside one segment)."""
     us, ys, starts, offset = [], [], [], 0
-    for i, (u, y) in enumerate(zip(train.inputs, train.outputs)):
-        bad = np.flatnonzero(~(np.isfinite(u) & np.isfinite(y)))
-        if bad.size:
-            raise ConfigError(f"ss: training segment {i}, sample {bad[0]} is not finite; "
-                              "repair the record and rebuild the dataset")
+    for u, y in zip(train.inputs, train.outputs):
         us.append((u - scales.u_mean) / scales.u_std)
         ys.append((y - scales.y_mean) / scales.y_std)
         if u.size >= span + T:
@@ -210,6 +206,11 @@ def fit_ss(config: SsConfig, fit: SsFitConfig, train: Records, val: Records, *,
            progress: Callable[[int, float, float], None] | None = None) -> tuple[SsModel, dict]:
     """Train on ``train``, stop early on ``val``'s free run; returns the model and a report."""
     T, span = fit.sections, config.span
+    for i, (u, y) in enumerate(zip(train.inputs, train.outputs)):
+        bad = np.flatnonzero(~(np.isfinite(u) & np.isfinite(y)))
+        if bad.size:
+            raise ConfigError(f"ss: training segment {i}, sample {bad[0]} is not finite; "
+                              "repair the record and rebuild the dataset")
     u, y = train.joined()
     scales = SsScales.fit(u, y)
     U, Y, starts = _sections(train, scales, span, T)
@@ -228,7 +229,7 @@ def fit_ss(config: SsConfig, fit: SsFitConfig, train: Records, val: Records, *,
 
 def linear_start(net: TorchSs, U: torch.Tensor, Y: torch.Tensor, rows: torch.Tensor) -> dict:
     """Start from the least-squares ARX(n, n) model, n = nx, realised in observer canonical
-    form, so the network is the best linear model before Adam's first step and the MLPs learn
+    form, so the network is the best linear model before the first step and the MLPs learn
     what is nonlinear (the BLA initialisation of the subspace encoder; it cuts the iterations a
     CPU budget has to spare). With ŷ_k = Σ_j a_j y_{k−j} + b_j u_{k−j}:
 
