@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from bench_control import _model
-from workbench.control import sensor_noise_um
+from workbench.composition.controllers import sensor_noise_um
 from workbench.control.base import Limits
 from workbench.control.nmpc import NmpcConfig, NmpcController
 from workbench.export import verify as V
@@ -26,10 +26,9 @@ STEPS = 5000
 
 
 def _setup():
-    from workbench.plants import make_plant
+    from workbench.composition import make_plant
 
     model = _model(5)
-    model.artifact = {"dataset": {"id": "bench", "ranges": {}}}
     plant = make_plant("p753")
     ctl = NmpcController(model, Limits.of(plant.info),
                          NmpcConfig(rho=50.0, noise_um=sensor_noise_um(plant.info)))

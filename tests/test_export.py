@@ -143,7 +143,8 @@ def ws(tmp_path_factory):
     from bench_identification import _records
 
     from workbench.models.artifacts import save
-    from workbench.models.gru import GruConfig, GruModel, GruScales, TorchGru
+    from workbench.models.gru import GruConfig, GruScales
+    from workbench.training.torch_models import TorchGru, gru_from_torch
     from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 
     root = tmp_path_factory.mktemp("export")
@@ -157,8 +158,8 @@ def ws(tmp_path_factory):
     import torch
 
     torch.manual_seed(0)
-    gru = GruModel.from_torch(GruConfig(hidden=8), GruScales(48.0, 15.0, 1.0, 6.3, 1.75), 1e4,
-                              TorchGru(8).double())
+    gru = gru_from_torch(GruConfig(hidden=8), GruScales(48.0, 15.0, 1.0, 6.3, 1.75), 1e4,
+                         TorchGru(8).double())
     save(gru, root / "models" / "g", dataset=dataset, report={})
     return root
 
@@ -190,15 +191,15 @@ def wb(ws, capsys):
 def test_float_build_stays_within_its_documented_bound(ws, tmp_path):
     """In closed loop on p753, on a fitted model (an open-loop replay of a float controller
     parts from the double one on its own command history: the module docstring of verify)."""
-    from workbench.control import make_controller
+    from workbench.composition import make_plant
+    from workbench.composition.controllers import BuildContext, build_controller
     from workbench.export.run import verification_reference
     from workbench.models.artifacts import load
-    from workbench.plants import make_plant
 
     plant = make_plant("p753")
     reference, settle_n, _ = verification_reference(plant, load(ws / "models" / "n"), 3000)
-    ctl, _ = make_controller("nmpc", plant=plant, reference=reference, settle_n=settle_n,
-                             model=load(ws / "models" / "n"))
+    ctl = build_controller("nmpc", BuildContext(plant=plant, reference=reference,
+                                                settle_n=settle_n, model=load(ws / "models" / "n")))
     gen = controller_sources(ctl, precision="float")
     binding = compiled(gen, tmp_path)
     assert binding.dtype == "float32"

@@ -12,12 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.control.base import ControllerBase
 from workbench.export.binding import build
 from workbench.export.cgen import controller_sources
 from workbench.export.folder import write_files
 
 
-class CController:
+class CController(ControllerBase):
     """The C twin of ``twin``: `reset` and `step` call the compiled unit; the internals are
     read back after every step in the twin's channel order."""
 
@@ -25,6 +26,7 @@ class CController:
         self.twin = twin
         self.name = twin.name
         self.preview = twin.preview
+        self.tracks, self.divergence_slack_um = twin.tracks, twin.divergence_slack_um
         self.channels = twin.channels
         self.limits = twin.limits
         self.internals = {c.name[4:]: 0.0 for c in self.channels}

@@ -16,7 +16,7 @@ const wb_narmax_scales wb_narmax_scale = {
     WB_K(${du_std}), WB_K(${dy_std})
 };
 
-/* workbench.control.predictor.NarmaxState.reset */
+/* workbench.models.narmax_runtime.NarmaxState.reset */
 void wb_narmax_reset(wb_narmax_state *s, wb_real displacement_um, wb_real command_v)
 {
     int i, q;
@@ -32,7 +32,7 @@ void wb_narmax_reset(wb_narmax_state *s, wb_real displacement_um, wb_real comman
         s->upast[i] = command_v;
 }
 
-/* workbench.control.nmpc_kernels.control_step: its intake of y_n(k−1) */
+/* workbench.models.narmax_runtime.invert_creep (control_step's intake of y_n(k−1)) */
 void wb_narmax_intake(wb_narmax_state *s, wb_real yn)
 {
     int i, q;
@@ -48,26 +48,15 @@ void wb_narmax_intake(wb_narmax_state *s, wb_real yn)
         s->hist[0] = ync;
 }
 
-/* workbench.control.predictor.NarmaxState.measured: the same inversion, with the creep
- * terms summed first (a dot product) */
+/* workbench.models.narmax_runtime.NarmaxState.measured: the one inversion, `invert_creep` */
 wb_real wb_narmax_measured(wb_narmax_state *s, wb_real displacement_um)
 {
-    int i, q;
     wb_real yn = (displacement_um - wb_narmax_scale.y_mean) / wb_narmax_scale.y_std;
-    wb_real dot = WB_K(0.0), ync;
-    for (q = 0; q < WB_NC; ++q)
-        dot += C[q] * CA[q] * s->z[q];
-    ync = (yn - dot) / DEN;
-    for (q = 0; q < WB_NC; ++q)
-        s->z[q] = CA[q] * s->z[q] + (WB_K(1.0) - CA[q]) * ync;
-    for (i = WB_NA - 1; i > 0; --i)
-        s->hist[i] = s->hist[i - 1];
-    if (WB_NA > 0)
-        s->hist[0] = ync;
+    wb_narmax_intake(s, yn);
     return yn;
 }
 
-/* workbench.control.predictor.NarmaxState.commanded */
+/* workbench.models.narmax_runtime.NarmaxState.commanded */
 void wb_narmax_commanded(wb_narmax_state *s, wb_real command_v)
 {
     int i;
@@ -82,7 +71,7 @@ static wb_real du_at(int i, int l, int nu)
     return (i >= 0 && l <= i && l < nu) ? WB_K(1.0) : WB_K(0.0);
 }
 
-/* workbench.control.nmpc_kernels.predict, the exogenous columns of ŷ(k+j) and their
+/* workbench.models.narmax_runtime.predict, the exogenous columns of ŷ(k+j) and their
  * derivatives in U: linear in U except |Δu| (the derivative's sign, no curvature) */
 static void exogenous(int j, int nl, int nu, int want, const wb_real *restrict uf,
                       wb_real *restrict x, wb_real (*restrict dx)[WB_DECISIONS])
@@ -127,7 +116,7 @@ static void exogenous(int j, int nl, int nu, int want, const wb_real *restrict u
     }
 }
 
-/* workbench.control.nmpc_kernels.predict: the hidden unit hj's activation a, its gradient da
+/* workbench.models.narmax_runtime.predict: the hidden unit hj's activation a, its gradient da
  * in U (want ≥ 1); `rest` evaluates the static columns alone (y_nc(k−1), u(k−nk)) */
 static wb_real activation(int hj, int rest, int nl, int want, const wb_real *restrict hist,
                           const wb_real *restrict x, wb_narmax_work *restrict w)
@@ -168,7 +157,7 @@ static wb_real activation(int hj, int rest, int nl, int want, const wb_real *res
     return a;
 }
 
-/* workbench.control.nmpc_kernels.predict: the net at ŷ(k+j) minus the same at the rest
+/* workbench.models.narmax_runtime.predict: the net at ŷ(k+j) minus the same at the rest
  * point, with its gradient dn and curvature d2n in U */
 static wb_real net_at(int nl, int nu, int want, const wb_real *restrict hist,
                       const wb_real *restrict x, wb_real *restrict vq,
@@ -224,7 +213,7 @@ static wb_real net_at(int nl, int nu, int want, const wb_real *restrict hist,
     return out;
 }
 
-/* workbench.control.nmpc_kernels.predict: y_nc(k+j)'s derivatives from the net's, filtered
+/* workbench.models.narmax_runtime.predict: y_nc(k+j)'s derivatives from the net's, filtered
  * through the creep stages into dŷ(k+j)/dU and d²ŷ(k+j)/dU² */
 static void derivatives(int j, int nl, int want, wb_real (*restrict dY)[WB_DECISIONS],
                         wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
@@ -259,7 +248,7 @@ static void derivatives(int j, int nl, int want, wb_real (*restrict dY)[WB_DECIS
         }
 }
 
-/* workbench.control.nmpc_kernels.predict: the lags (and their derivatives) one sample on */
+/* workbench.models.narmax_runtime.predict: the lags (and their derivatives) one sample on */
 static void shift(wb_real ync, int nl, int want, wb_narmax_work *restrict w)
 {
     int i, l, m2;
@@ -311,7 +300,7 @@ static void zero_derivatives(int nu, int n2, int want, wb_real (*restrict dY)[WB
         }
 }
 
-/* workbench.control.nmpc_kernels.predict (eq. 12 and the derivatives of eq. 13) */
+/* workbench.models.narmax_runtime.predict (eq. 12 and the derivatives of eq. 13) */
 void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restrict U, int nu,
                        int n2, int want, wb_real *restrict yhat,
                        wb_real (*restrict dY)[WB_DECISIONS],

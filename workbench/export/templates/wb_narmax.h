@@ -84,7 +84,7 @@ void wb_narmax_intake(wb_narmax_state *s, wb_real yn);
 void wb_narmax_commanded(wb_narmax_state *s, wb_real command_v);
 
 /* ŷ(k … k+n2−1), normalised, for the decisions U = [Δu(k) … Δu(k+nu−1)] held after nu (eq. 12),
- * with dŷ/dU (want ≥ 1) and d²ŷ/dU² (want = 2) (`nmpc_kernels.predict`). n2 ≤ WB_HORIZON,
+ * with dŷ/dU (want ≥ 1) and d²ŷ/dU² (want = 2) (`narmax_runtime.predict`). n2 ≤ WB_HORIZON,
  * nu ≤ WB_DECISIONS; `s` is not changed; the arrays must not overlap (restrict). */
 void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restrict U, int nu,
                        int n2, int want, wb_real *restrict yhat,
