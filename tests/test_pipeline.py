@@ -107,7 +107,7 @@ def statuses(ws: Path) -> dict[str, str]:
     return {s["name"]: s["status"] for s in last_run(ws, "small")["stages"]}
 
 
-def test_a_changed_input_reruns_what_depends_on_it_and_a_tampered_output_is_remade(tmp_path):
+def test_a_changed_input_reruns_what_depends_on_it_and_a_hand_edited_output_is_kept(tmp_path, capsys):
     recipe = write(tmp_path / "small.toml", SMALL)
     ws = tmp_path / "ws"
     assert main(["run", str(recipe), "--workspace", str(ws)]) == 0
@@ -119,10 +119,17 @@ def test_a_changed_input_reruns_what_depends_on_it_and_a_tampered_output_is_rema
     assert statuses(ws) == {"acquire": "ran", "dataset": "ran", "view": "ran"}
     assert "small@v2" in last_run(ws, "small")["stages"][1]["outputs"]["dataset:small"]
 
+    # An output edited by hand is the user's now: refused, named, and remade only on --force.
     with open(ws / "runs" / "small.rrd", "ab") as f:
         f.write(b"edited by hand")
-    assert main(["run", str(recipe), "--workspace", str(ws), "--set", "seed=2"]) == 0
-    assert statuses(ws) == {"acquire": "cached", "dataset": "cached", "view": "ran"}
+    edited = (ws / "runs" / "small.rrd").read_bytes()
+    assert main(["run", str(recipe), "--workspace", str(ws), "--set", "seed=2"]) == 2
+    assert "would replace 'runs/small.rrd'" in capsys.readouterr().err
+    assert (ws / "runs" / "small.rrd").read_bytes() == edited
+    assert main(["run", str(recipe), "--workspace", str(ws), "--set", "seed=2", "--only", "view",
+                 "--force"]) == 0
+    assert statuses(ws)["view"] == "ran"
+    assert (ws / "runs" / "small.rrd").read_bytes() != edited
 
     assert main(["run", str(recipe), "--workspace", str(ws), "--set", "seed=2",
                  "--from", "dataset"]) == 0

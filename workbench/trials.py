@@ -106,7 +106,8 @@ def _plant(request: TrialRequest, resolve):
                         rest=replayed.rest if twin_of_log else None,
                         command_range=replayed.command_range if twin_of_log else None)
     rate = request.plant.rate_hz
-    if rate is not None and not math.isclose(plant.info.rate_hz, rate, rel_tol=1e-9):
+    # Periods are whole nanoseconds: 3000 Hz runs at 3000.003 Hz, which is the rate asked for.
+    if rate is not None and not math.isclose(plant.info.rate_hz, rate, rel_tol=1e-4):
         plant.close()
         raise ConfigError(f"{request.plant.spec} runs at {plant.info.rate_hz:g} Hz, not the "
                           f"{rate:g} Hz asked for (a replay keeps the logged rate)")
