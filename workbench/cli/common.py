@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
 from typing import Any
 
@@ -99,11 +100,15 @@ def print_json(data: Any) -> None:
 
 def add_viewer_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viewer", default="off", metavar="MODE",
-                        help="watch it in Rerun: off (default), save=FILE.rrd, serve (a viewer "
-                             "connects to 127.0.0.1:9876; see --bind), connect[=URL] (a running "
-                             "viewer) or spawn (a native viewer; needs a display)")
+                        help="watch it in Rerun: off (default), save=FILE.rrd, web[=PORT] (in a "
+                             "browser, offline: the web viewer bundled with rerun on PORT, "
+                             "default 9090, the stream on PORT+1; prints the URL), serve[=PORT] "
+                             "(a native viewer connects to PORT, default 9876), connect[=URL] (a "
+                             "running viewer) or spawn (a native viewer; needs a display)")
     parser.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
-                        help="address --viewer serve listens on (default: %(default)s)")
+                        help="address --viewer web/serve listen on (default: %(default)s, this "
+                             "machine only; another address opens the session's data to that "
+                             "network)")
 
 
 class LiveView:
@@ -115,6 +120,7 @@ class LiveView:
         spec = stream.ViewerSpec.parse(args.viewer)  # refuse a bad --viewer before any work
         if spec.mode == "save":
             spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)))
+        stream.check(spec, args.bind)  # and a bad --bind or a taken port
         self.spec, self.args, self.name, self.session = spec, args, name, session
         self.rec = self.sink = None
 
@@ -148,3 +154,10 @@ class LiveView:
         if self.spec.mode == "save":
             print(f"  rerun         {self.spec.target} — open it: rerun {self.spec.target}",
                   file=sys.stderr)
+        elif self.spec.mode in ("web", "serve") and getattr(self.args, "out", None):
+            again = [str(self.args.out), f"--{self.spec.mode}"]
+            again += ["--port", str(self.spec.port)] if self.spec.port else []
+            again += ["--bind", self.args.bind] if self.args.bind != "127.0.0.1" else []
+            again += ["--workspace", self.args.workspace] if self.args.workspace else []
+            print(f"  rerun         the viewer's servers stopped with the run; look again: "
+                  f"{shlex.join(['workbench', 'view', *again])}", file=sys.stderr)

@@ -5,7 +5,8 @@ hysteresis loop over a trailing window, controller internals, the session record
 logs open side by side (PID vs NMPC on one reference); a model folder shows its free run and
 one-step prediction against the measured data it was validated on, with the errors and its
 training stages. ``--save FILE.rrd`` writes a file (open it with ``rerun FILE.rrd``);
-otherwise the recording is served on 127.0.0.1 until Ctrl-C.
+``--web`` serves it to a browser with the web viewer bundled in rerun (offline, one URL);
+otherwise the recording is served to a native viewer. Both serve on 127.0.0.1 until Ctrl-C.
 """
 
 from __future__ import annotations
@@ -25,11 +26,19 @@ def add(sub, parents) -> None:
                         "(NAME@vN, or NAME for its latest version)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun file")
-    out.add_argument("--serve", action="store_true", help="serve to a viewer (the default)")
+    out.add_argument("--web", action="store_true",
+                     help="serve to a browser: rerun's bundled web viewer (port 9090, see "
+                          "--port) and the stream (the next port), offline; prints the URL")
+    out.add_argument("--serve", action="store_true",
+                     help="serve to a native viewer: rerun --connect (the default)")
     out.add_argument("--connect", nargs="?", const="", metavar="URL",
                      help="send to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
-    p.add_argument("--bind", default="127.0.0.1", help="address --serve listens on "
-                   "(default: %(default)s; another address exposes your data to that network)")
+    p.add_argument("--port", metavar="PORT",
+                   help="--web: the page's port (default 9090; the stream takes the next one); "
+                        "--serve: the stream's port (default 9876)")
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="address --web/--serve listen on (default: %(default)s, this machine "
+                        "only; another address opens your data to that network)")
     p.add_argument("--log", type=Path, metavar="FILE.mcap",
                    help="for a model: the record to run it on (default: its dataset's "
                         "validation split)")
@@ -102,11 +111,18 @@ def _dataset(args, ws, ref: str) -> int:
 def _spec(args, ws):
     from workbench.viz import stream
 
+    if args.port is not None and (args.save or args.connect is not None):
+        raise ConfigError("--port is for --web and --serve; --save writes a file and "
+                          "--connect takes the viewer's URL")
     if args.save:
         return stream.ViewerSpec("save", str(ws.output(args.save)))
     if args.connect is not None:
         return stream.ViewerSpec("connect", args.connect or None)
-    return stream.ViewerSpec("serve")
+    mode = "web" if args.web else "serve"
+    port = None if args.port is None else stream.parse_port(args.port, "--port PORT", mode)
+    spec = stream.ViewerSpec(mode, port=port)
+    stream.check(spec, args.bind)  # a bad --bind or a taken port, before reading anything
+    return spec
 
 
 def _labels(paths: list[Path]) -> list[str]:
@@ -121,7 +137,7 @@ def _finish(rec, spec) -> None:
         stream.close(rec)
         print(f"wrote {spec.target} — open it: rerun {spec.target}")
         return
-    if spec.mode == "serve":
+    if spec.mode in ("serve", "web"):
         print("serving until Ctrl-C")
         try:
             while True:
