@@ -19,6 +19,8 @@ $(STAMP): pyproject.toml
 # A second `make demo` reuses every stage whose inputs are unchanged.
 demo: $(STAMP)
 	$(WB) run pipelines/quickstart.toml --workspace $(DEMO)
+	@echo "watch the two trials in a browser, offline (served on 127.0.0.1 until Ctrl-C; docs/viz.md):"
+	@echo "  $(WB) view runs/pid50.mcap runs/nmpc50.mcap --web --workspace $(DEMO)"
 
 # two workers, one test file each (a file's fixtures are shared by its tests): 5 min, not 8
 test: $(STAMP)

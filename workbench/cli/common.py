@@ -120,7 +120,7 @@ class LiveView:
         spec = stream.ViewerSpec.parse(args.viewer)  # refuse a bad --viewer before any work
         if spec.mode == "save":
             spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)))
-        stream.check(spec, args.bind)  # and a bad --bind or a taken port
+        stream.prepare(spec, args.bind)  # and a bad --bind or a taken port
         self.spec, self.args, self.name, self.session = spec, args, name, session
         self.rec = self.sink = None
 

@@ -138,7 +138,7 @@ def _finish(rec, spec) -> None:
         print(f"wrote {spec.target} — open it: rerun {spec.target}")
         return
     if spec.mode in ("serve", "web"):
-        print("serving until Ctrl-C")
+        print("serving until Ctrl-C", flush=True)
         try:
             while True:
                 time.sleep(1)

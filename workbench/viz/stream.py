@@ -76,6 +76,14 @@ class Serving:
     page: int | None
 
 
+def prepare(spec: ViewerSpec, bind: str = network.LOOPBACK) -> None:
+    """Before any work: `check`, and read the web viewer's files (about a second), so that
+    opening the stream at a live session's first block does not stall its loop."""
+    check(spec, bind)
+    if spec.mode == "web":
+        viewer_assets()
+
+
 def check(spec: ViewerSpec, bind: str = network.LOOPBACK) -> Serving | None:
     """Validate ``--bind`` and refuse taken ports before any work (None unless serving)."""
     if spec.mode not in ("serve", "web"):
@@ -99,7 +107,7 @@ def open_stream(spec: ViewerSpec, *, name: str, blueprint=None, bind: str = netw
     if spec.mode == "off":
         return None
     plan = check(spec, bind)
-    page = PageServer(plan.bind, plan.page, viewer_assets()) if spec.mode == "web" else None
+    page = PageServer(plan.bind, plan.page, viewer_assets(), plan.stream) if spec.mode == "web" else None
     rec = rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
     try:
         _attach(rec, spec, plan, blueprint)
@@ -122,7 +130,8 @@ def open_stream(spec: ViewerSpec, *, name: str, blueprint=None, bind: str = netw
 def _attach(rec: rr.RecordingStream, spec: ViewerSpec, plan: Serving | None, blueprint) -> None:
     if plan is not None:
         origins = network.page_origins(plan.bind, plan.page) if plan.page else None
-        sink = rr.GrpcServerSink(bind_ip=plan.bind, port=plan.stream, cors_allow_origin=origins)
+        ip = f"[{plan.bind}]" if ":" in plan.bind else plan.bind  # rerun parses "IP:PORT"
+        sink = rr.GrpcServerSink(bind_ip=ip, port=plan.stream, cors_allow_origin=origins)
         rec.set_sinks(sink, default_blueprint=blueprint)
         _wait_listening(plan)
     elif spec.mode == "save":
@@ -170,9 +179,9 @@ def _print_web(name: str, plan: Serving, out) -> None:
         print("  from another machine: the same URL with 127.0.0.1 replaced (twice) by this "
               "machine's address", file=out)
     elif network.is_local_only(plan.bind):
-        print(f"  from another machine: ssh -N -L {plan.page}:127.0.0.1:{plan.page} "
-              f"-L {plan.stream}:127.0.0.1:{plan.stream} USER@THIS-MACHINE, then open the same "
-              "URL there (docs/viz.md)", file=out)
+        page, stream = (network.host_port(plan.bind, p) for p in (plan.page, plan.stream))
+        print(f"  from another machine: ssh -N -L {plan.page}:{page} -L {plan.stream}:{stream} "
+              "USER@THIS-MACHINE, then open the same URL there (docs/viz.md)", file=out)
 
 
 def close(rec: rr.RecordingStream | None) -> None:

@@ -123,17 +123,18 @@ class PageServer:
     bind : an IP literal (`network.bind_address`).
     port : TCP port; `network.claim` it first for a one-line refusal.
     assets : path -> bytes, as `viewer_assets` returns.
+    stream_port : the gRPC stream's port, the one other place the page may connect to.
     """
 
-    def __init__(self, bind: str, port: int, assets: dict[str, bytes]):
+    def __init__(self, bind: str, port: int, assets: dict[str, bytes], stream_port: int):
         server_class = _V6Server if ":" in bind else _Server
         try:
-            self.httpd = server_class((bind, port), _handler(assets))
+            self.httpd = server_class((bind, port), _handler(assets, content_policy(stream_port)))
         except OSError as exc:  # taken between the claim and now
             raise ConfigError(network.refusal(exc, bind, port, "the viewer page",
                                                "--viewer web=PORT")) from None
-        self.thread = threading.Thread(target=self.httpd.serve_forever, name="viewer-page",
-                                       daemon=True)
+        self.thread = threading.Thread(target=self.httpd.serve_forever, args=(0.05,),
+                                       name="viewer-page", daemon=True)
         self.thread.start()
 
     def close(self) -> None:
@@ -156,7 +157,18 @@ class _V6Server(_Server):
     address_family = socket.AF_INET6
 
 
-def _handler(assets: dict[str, bytes]) -> type[BaseHTTPRequestHandler]:
+def content_policy(stream_port: int) -> str:
+    """The page may load and connect to this server and the stream's port only.
+
+    The viewer's Wasm asks api.github.com for the latest release, tel.rerun.io for usage
+    analytics and app.rerun.io for its examples on start; a browser that reaches the internet
+    (a colleague's desktop through an SSH tunnel) would send them. The browser blocks them."""
+    return ("default-src 'self' blob: data:; "
+            "script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval'; style-src 'self' "
+            f"'unsafe-inline'; connect-src 'self' http://*:{stream_port}")
+
+
+def _handler(assets: dict[str, bytes], csp: str) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         server_version = "workbench-viewer"
 
@@ -176,6 +188,8 @@ def _handler(assets: dict[str, bytes]) -> type[BaseHTTPRequestHandler]:
             self.send_header("Content-Type", ASSETS[path])
             self.send_header("Content-Length", str(len(data)))
             self.send_header("Cache-Control", "no-cache")  # a rerun upgrade changes them
+            if path == "index.html":
+                self.send_header("Content-Security-Policy", csp)
             self.end_headers()
             if body:
                 self.wfile.write(data)
