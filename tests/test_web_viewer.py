@@ -146,7 +146,7 @@ class DevTools:
     def __init__(self, ws_url):
         import websocket
 
-        self.ws = websocket.create_connection(ws_url, timeout=60, suppress_origin=True)
+        self.ws = websocket.create_connection(ws_url, timeout=180, suppress_origin=True)
         self.next_id, self.events = 0, []
 
     def __call__(self, method, **params):
@@ -218,8 +218,9 @@ DISPLACEMENT = "/signals/displacement:Scalars:scalars"
 
 
 def _received(dev, tmp_path, samples, deadline):
-    """Poll until the viewer holds the whole session (the stream arrives over seconds); return
-    the entity paths and the displacement samples of the last recording it held."""
+    """Poll until the viewer holds the whole session; return the entity paths and the
+    displacement samples of the last recording it held. The deadline is generous: a viewer
+    rasterised in software on a loaded 2-core machine took 25–70 s (load average 10)."""
     paths, got = set(), 0
     while time.monotonic() < deadline:
         encoded = dev.value(SAVE_RECORDING)
@@ -233,7 +234,7 @@ def _received(dev, tmp_path, samples, deadline):
                 got = int(df[DISPLACEMENT].notna().sum())
                 if got == samples:
                     break
-        time.sleep(1)
+        time.sleep(2)  # each look encodes the recording on the page's busy main thread
     return paths, got
 
 
@@ -262,7 +263,7 @@ def test_a_browser_renders_the_session_offline(ws, tmp_path):
             dev("Network.enable")
             dev("Page.navigate", url=url)
             samples = len(read_log(ws / "runs" / "a.mcap").frame())
-            paths, got = _received(dev, tmp_path, samples, time.monotonic() + 120)
+            paths, got = _received(dev, tmp_path, samples, time.monotonic() + 240)
             views = _view_names(dev, tmp_path)
             png = base64.b64decode(dev("Page.captureScreenshot", format="png")["data"])
         finally:

@@ -103,7 +103,8 @@ def page_url(bind: str, page_port: int, stream_port: int) -> str:
 
 def page_origins(bind: str, page_port: int) -> list[str]:
     """The origins the page is loaded from, which the gRPC server must allow (CORS): rerun's
-    default allows only localhost, so a page served on a LAN address would be refused."""
+    default allows only localhost and rerun.io, so a page served on a LAN address would be
+    refused."""
     if is_every_interface(bind):
         return [f"http://*:{page_port}"]
     return [f"http://{host_port(bind, page_port)}"]

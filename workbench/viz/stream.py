@@ -107,7 +107,9 @@ def open_stream(spec: ViewerSpec, *, name: str, blueprint=None, bind: str = netw
     if spec.mode == "off":
         return None
     plan = check(spec, bind)
-    page = PageServer(plan.bind, plan.page, viewer_assets(), plan.stream) if spec.mode == "web" else None
+    page = None
+    if spec.mode == "web":
+        page = PageServer(plan.bind, plan.page, viewer_assets(), plan.stream)
     rec = rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
     try:
         _attach(rec, spec, plan, blueprint)

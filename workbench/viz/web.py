@@ -61,28 +61,38 @@ def viewer_assets() -> dict[str, bytes]:
         asset path (``index.html``, ``re_viewer.js``, ``re_viewer_bg.wasm``, icons) -> bytes,
         ``index.html`` without its links to external fonts.
     """
+    exe = str(rerun_binary())
     with tempfile.TemporaryDirectory(prefix="workbench-rerun-") as home:
-        env = {**os.environ, "XDG_CONFIG_HOME": f"{home}/config", "XDG_DATA_HOME": f"{home}/data"}
-        exe = str(rerun_binary())
-        subprocess.run([exe, "analytics", "disable"], env=env, capture_output=True, timeout=30)
-        port = _free_loopback_port()
-        # a stream URL on the command line: the binary serves the page only, no gRPC server
-        proc = subprocess.Popen([exe, "--serve-web", "--bind", network.LOOPBACK,
-                                 "--web-viewer-port", str(port), "rerun+http://127.0.0.1:1/proxy"],
-                                env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE)
+        env = {**os.environ, "XDG_CONFIG_HOME": f"{home}/config", "XDG_DATA_HOME": f"{home}/data",
+               "XDG_CACHE_HOME": f"{home}/cache"}
         try:
-            _wait_listening(proc, port)
-            assets = {path: _get(port, path) for path in ASSETS}
-        finally:
-            proc.kill()
-            proc.wait()
+            assets = _read_assets(exe, env)
+        except (OSError, subprocess.SubprocessError) as exc:
+            raise WorkbenchError(f"could not run the bundled rerun binary {exe} to read the web "
+                                 f"viewer: {exc}") from None
     missing = [p for p in REQUIRED if not assets.get(p)]
     if missing:
         raise WorkbenchError(f"the bundled rerun viewer served no {', '.join(missing)}; is "
                              "rerun-sdk 0.41 installed whole?")
     assets["index.html"] = _EXTERNAL_FONTS.sub(b"", assets["index.html"])
     return {p: b for p, b in assets.items() if b}
+
+
+def _read_assets(exe: str, env: dict) -> dict[str, bytes]:
+    subprocess.run([exe, "analytics", "disable"], env=env, capture_output=True, timeout=30,
+                   check=True)
+    port = _free_loopback_port()
+    # a stream URL on the command line: the binary serves the page only, no gRPC server
+    proc = subprocess.Popen([exe, "--serve-web", "--bind", network.LOOPBACK, "--web-viewer-port",
+                             str(port), "rerun+http://127.0.0.1:1/proxy"],
+                            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        _wait_listening(proc, port)
+        return {path: _get(port, path) for path in ASSETS}
+    finally:
+        proc.kill()
+        proc.wait()
 
 
 def _free_loopback_port() -> int:
