@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
 from typing import Any
 
@@ -110,17 +111,26 @@ def print_json(data: Any) -> None:
 
 def add_viewer_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viewer", default="off", metavar="MODE",
-                        help="watch it in Rerun: off (default), save=FILE.rrd, serve (a viewer "
-                             "connects to 127.0.0.1:9876; see --bind), connect[=URL] (a running "
-                             "viewer) or spawn (a native viewer; needs a display)")
+                        help="watch it in Rerun: off (default), save=FILE.rrd, web[=PORT] (in a "
+                             "browser, offline: the web viewer bundled with rerun on PORT, "
+                             "default 9090, the stream on PORT+1; prints the URL), serve[=PORT] "
+                             "(a native viewer connects to PORT, default 9876), connect[=URL] (a "
+                             "running viewer) or spawn (a native viewer; needs a display)")
     parser.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
-                        help="address --viewer serve listens on (default: %(default)s)")
+                        help="address --viewer web/serve listen on (default: %(default)s, this "
+                             "machine only; another address opens the session's data to that "
+                             "network)")
 
 
 class LiveView:
     """A session streamed to Rerun block by block while it runs (``--viewer``)."""
 
     def __init__(self, args, *, name: str, session: dict | None = None):
+        self.args, self.name, self.session = args, name, session
+        self.rec = self.sink = None
+        self.mode = "off"
+        if (args.viewer or "off").strip() == "off":
+            return  # rerun is not even imported (seconds at start-up)
         from workbench.viz import stream
 
         spec = stream.ViewerSpec.parse(args.viewer)  # refuse a bad --viewer before any work
@@ -128,12 +138,12 @@ class LiveView:
             spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)),
                                      force=getattr(args, "force", False))
             stream.check_save(spec)
-        self.spec, self.args, self.name, self.session = spec, args, name, session
-        self.rec = self.sink = None
+        stream.prepare(spec, args.bind)  # and a bad --bind or a taken port
+        self.spec, self.mode = spec, spec.mode
 
     @property
     def on(self) -> bool:
-        return self.spec.mode != "off"
+        return self.mode != "off"
 
     def __call__(self, block) -> None:
         if self.sink is None:  # the channels are known with the first block
@@ -161,3 +171,10 @@ class LiveView:
         if self.spec.mode == "save":
             print(f"  rerun         {self.spec.target} — open it: rerun {self.spec.target}",
                   file=sys.stderr)
+        elif self.spec.mode in ("web", "serve") and getattr(self.args, "out", None):
+            again = [str(self.args.out), f"--{self.spec.mode}"]
+            again += ["--port", str(self.spec.port)] if self.spec.port else []
+            again += ["--bind", self.args.bind] if self.args.bind != "127.0.0.1" else []
+            again += ["--workspace", self.args.workspace] if self.args.workspace else []
+            print(f"  rerun         the viewer's servers stopped with the run; look again: "
+                  f"{shlex.join(['workbench', 'view', *again])}", file=sys.stderr)
