@@ -61,7 +61,7 @@ def test_plugin_from_the_docs_runs_through_the_cli(tmp_path):
 
 BAD_INPUT = [
     (["--plant", "p999"], "unknown plant 'p999'"),
-    (["--plant", "py:os:getcwd"], "no method reset()"),
+    (["--plant", "py:os:getcwd"], "os.getcwd is a builtin_function_or_method, not a class"),
     (["--excitation", "sine", "--amplitude", "80", "--offset", "50"],
      "reaches 130 V, 10 V above p753's limit of 120 V"),
     (["--excitation", "sine", "--band", "1:5"], "--band does not apply to --excitation sine"),
@@ -99,7 +99,7 @@ def test_unwritable_output(tmp_path):
     (tmp_path / "afile").write_text("")
     proc = run_cli("acquire", "--duration", "0.1", "--out", tmp_path / "afile" / "x.mcap",
                    check=False)
-    assert proc.returncode == 2 and "cannot create the directory" in proc.stderr
+    assert proc.returncode == 1 and "cannot create the directory" in proc.stderr  # runtime
 
 
 def _start_realtime(out):

@@ -3,15 +3,32 @@
 Every leaf also subclasses the builtin a Python caller would expect (``ValueError``,
 ``FileExistsError`` …), so library users can catch either. The CLI prints ``str(error)`` as one
 line and exits non-zero; messages therefore say what was wrong *and* what to do.
+
+Each class carries the exit code the command line returns for it (docs/security.md):
+
+====  =====================================================================================
+0     success
+1     a runtime failure: a device that vanished, a file that cannot be written, a failed
+      build, a bug (`EXIT_FAILURE`)
+2     a usage or validation error: a bad option, value or input file (`EXIT_USAGE`)
+3     a trial that diverged or failed (`EXIT_TRIAL`)
+130   interrupted by Ctrl-C or SIGTERM, outputs closed cleanly (`EXIT_INTERRUPTED`)
+====  =====================================================================================
 """
+
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_TRIAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 class WorkbenchError(Exception):
     """Root of every error the workbench raises on purpose."""
 
+    exit_code = EXIT_FAILURE  # a runtime failure unless a subclass says otherwise
+
 
 class ConfigError(WorkbenchError, ValueError):
     """A parameter, option or config file is invalid."""
+
+    exit_code = EXIT_USAGE
 
 
 class LimitError(ConfigError):
@@ -25,17 +42,25 @@ class PlantError(WorkbenchError, RuntimeError):
 class UnknownPlantError(PlantError, LookupError):
     """A plant spec names no preset, plugin or rig."""
 
+    exit_code = EXIT_USAGE
+
 
 class ProtocolError(PlantError, TypeError):
     """A (plugin) plant does not satisfy the Plant protocol."""
+
+    exit_code = EXIT_USAGE
 
 
 class LogFormatError(WorkbenchError, ValueError):
     """A file is not a readable workbench session log."""
 
+    exit_code = EXIT_USAGE
+
 
 class OutputExistsError(WorkbenchError, FileExistsError):
     """Refusing to overwrite an existing output without --force."""
+
+    exit_code = EXIT_USAGE
 
 
 class OutputPathError(WorkbenchError, OSError):
@@ -44,6 +69,8 @@ class OutputPathError(WorkbenchError, OSError):
 
 class InterruptedRun(WorkbenchError, KeyboardInterrupt):
     """A run stopped by Ctrl-C or SIGTERM after its outputs were closed cleanly."""
+
+    exit_code = EXIT_INTERRUPTED
 
 
 class RigError(PlantError):

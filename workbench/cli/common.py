@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import math
 import sys
@@ -27,14 +28,110 @@ def workspace(args):
     return Workspace.resolve(args.workspace)
 
 
-def positive_float(text: str) -> float:
+class Parser(argparse.ArgumentParser):
+    """argparse, except that an unknown option is reported by the verb it was given to (its
+    usage, not the top level's) with the closest known option, and a mistyped choice (a verb,
+    a family) with the closest known choice."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self._subparsers is None and args is not None:  # a verb: before "required" errors
+            unknown = [a for a in _options_in(args) if not self._known(a)]
+            if unknown:
+                self.error(unrecognized(self, unknown))
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:  # a verb's parser sees its own extras first: the error names that verb
+            self.error(unrecognized(self, extras))
+        return namespace, extras
+
+    def _known(self, token: str) -> bool:
+        name = token.split("=", 1)[0]
+        return name in self._option_string_actions or (self.allow_abbrev and any(
+            o.startswith(name) for o in self._option_string_actions))
+
+    def _check_value(self, action, value):
+        if action.choices is not None and value not in action.choices:
+            choices = [str(c) for c in action.choices]
+            close = difflib.get_close_matches(str(value), choices, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise argparse.ArgumentError(action, f"invalid choice: {value!r}{hint} (choose "
+                                                 f"from {', '.join(choices)})")
+
+
+def _options_in(args: list[str]) -> list[str]:
+    """The ``--long`` tokens of an argument list, up to a bare ``--``."""
+    out = []
+    for token in args:
+        if token == "--":
+            break
+        if token.startswith("--"):
+            out.append(token)
+    return out
+
+
+def unrecognized(parser: argparse.ArgumentParser, extras: list[str]) -> str:
+    """``unrecognized arguments: --durationn 1; did you mean --duration?``"""
+    known = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+    hints = []
+    for token in extras:
+        if token.startswith("--"):
+            close = difflib.get_close_matches(token.split("=", 1)[0], known, n=1, cutoff=0.6)
+            hints += [c for c in close if c not in hints]
+    message = f"unrecognized arguments: {' '.join(extras)}"
+    return message + (f"; did you mean {' or '.join(hints)}?" if hints else "")
+
+
+def _number(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0):
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """A number that is not NaN or ±inf."""
+    return _number(text)
+
+
+def positive_float(text: str) -> float:
+    value = _number(text)
+    if not value > 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
     return value
+
+
+def nonnegative_float(text: str) -> float:
+    value = _number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {text}")
+    return value
+
+
+MAX_SETTLE_S = 600.0  # a settling phase is rendered whole: bound it (10 min settles any creep)
+
+
+def settle_seconds(text: str) -> float:
+    value = nonnegative_float(text)
+    if value > MAX_SETTLE_S:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_SETTLE_S:g} s, got {text}")
+    return value
+
+
+def count(minimum: int, maximum: int | None = None):
+    """An argparse type: an integer in [minimum, maximum]."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            span = f"≥ {minimum}" if maximum is None else f"in {minimum}…{maximum}"
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {value}")
+        return value
+    parse.__name__ = "integer"
+    return parse
 
 
 def band(text: str) -> tuple[float, float]:
@@ -42,9 +139,12 @@ def band(text: str) -> tuple[float, float]:
     try:
         if not sep:
             raise ValueError
-        return float(lo), float(hi)
+        lo_hz, hi_hz = float(lo), float(hi)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected LO:HI in Hz, e.g. 1:200, got {text!r}") from None
+    if not (math.isfinite(lo_hz) and math.isfinite(hi_hz) and 0 < lo_hz < hi_hz):
+        raise argparse.ArgumentTypeError(f"need finite 0 < LO < HI in Hz, e.g. 1:200, got {text!r}")
+    return lo_hz, hi_hz
 
 
 def seed(text: str) -> int:
@@ -52,8 +152,8 @@ def seed(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"seed must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"seed must be ≥ 0, got {value}")
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"seed must be in 0…2^63−1, got {value}")
     return value
 
 
