@@ -104,6 +104,8 @@ def acquire(config: AcquisitionConfig, *,
         info = plant.info
         limits = Range(info.command_min_v, info.command_max_v)
         total = samples_for(info.rate_hz, config.duration_s)
+        if config.settle_s > 0:  # the settling phase is rendered whole
+            samples_for(info.rate_hz, config.settle_s, option="--settle")
         excitation = prepare(config.excitation, limits=limits, rate_hz=info.rate_hz,
                              duration_s=config.duration_s, seed=config.seed, plant=info.name)
         prepare_output(config.out, force=config.force)

@@ -35,14 +35,23 @@ def parse_value(text: str) -> Any:
     return text
 
 
-def parse_assignments(items: Iterable[str], *, option: str) -> dict[str, Any]:
-    """``["a=1", "b.c=x"]`` -> ``{"a": 1, "b.c": "x"}``; ``option`` names the flag in errors."""
+def parse_assignments(items: Iterable[str], *, option: str, raw: bool = False) -> dict[str, Any]:
+    """``["a=1", "b.c=x"]`` -> ``{"a": 1, "b.c": "x"}``; ``option`` names the flag in errors.
+
+    Values are parsed with `parse_value` (kept as text with ``raw``); a NaN or an infinity is
+    refused: no option of the workbench means anything by one.
+    """
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"{option} {item!r}: expected KEY=VALUE, e.g. {option} payload_g=260")
-        out[key.strip()] = parse_value(value)
+        parsed = value if raw else parse_value(value)
+        for number in parsed if isinstance(parsed, list) else [parsed]:
+            if isinstance(number, float) and not math.isfinite(number):
+                raise ConfigError(f"{option} {item!r}: {value.strip()} is not a finite number; "
+                                  "give a finite value")
+        out[key.strip()] = parsed
     return out
 
 
@@ -113,7 +122,10 @@ def _override(obj: Any, changes: Mapping[str, Any], what: str, prefix: str) -> A
             direct[head] = _coerce(value, hints[head], f"{what}: {prefix + key}")
     for head, sub in nested.items():
         direct[head] = _override(getattr(obj, head), sub, what, f"{prefix}{head}.")
-    return dataclasses.replace(obj, **direct)
+    try:
+        return dataclasses.replace(obj, **direct)  # the dataclass validates itself
+    except ConfigError as exc:
+        raise ConfigError(f"{what}: {prefix}{exc}") from None
 
 
 def _resolve_leaf(obj: Any, key: str) -> str:

@@ -19,6 +19,11 @@ from workbench.errors import ConfigError, LimitError
 
 MARGIN = 0.05  # default signals keep 5 % of the range clear at each end
 MAX_PERIOD_S = 60.0  # longest multisine period rendered at once (memory bound)
+MAX_SAMPLES = 100_000_000  # one session: 0.8 GB per float64 channel (2.8 h at 10 kHz)
+MAX_COMPONENTS = 1000  # mixed sines: a block is evaluated as (samples, components)
+FLAGS = {"amplitude_v": "--amplitude", "offset_v": "--offset", "frequency_hz": "--frequency",
+         "phase_deg": "--phase", "band_hz": "--band", "rms_v": "--rms", "rise": "--rise",
+         "delay_s": "--delay", "hold_s": "--hold", "max_hold_s": "--max-hold"}
 
 
 @dataclass(frozen=True)
@@ -31,14 +36,20 @@ class Range:
         return self.hi - self.lo
 
 
-def samples_for(rate_hz: float, duration_s: float) -> int:
+def samples_for(rate_hz: float, duration_s: float, *, option: str = "--duration") -> int:
+    """Samples in ``duration_s`` at ``rate_hz``, refused beyond `MAX_SAMPLES` (one session's
+    arrays are allocated whole); ``option`` names the seconds in messages."""
     if not (math.isfinite(duration_s) and duration_s > 0):
-        raise ConfigError(f"duration must be a positive number of seconds, got {duration_s}")
+        raise ConfigError(f"{option} must be a positive number of seconds, got {duration_s}")
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ConfigError(f"rate must be a positive number of Hz, got {rate_hz}")
     n = round(duration_s * rate_hz)
     if n < 1:
         raise ConfigError(f"{duration_s} s at {rate_hz} Hz is less than one sample")
+    if n > MAX_SAMPLES:
+        raise ConfigError(f"{option} {duration_s:g} s at {rate_hz:g} Hz is {n:.3g} samples, "
+                          f"more than the {MAX_SAMPLES:.0e} one session holds; split it into "
+                          "shorter sessions or lower --rate")
     return n
 
 
@@ -88,7 +99,18 @@ class Excitation:
                              f"below {plant}'s limit of {limits.lo:g} V; lower --amplitude "
                              "or raise --offset")
 
+    def check_finite(self) -> None:
+        """Refuse a NaN or infinite parameter, naming its option: no bound check catches
+        one (every comparison with NaN is false)."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            for v in value if isinstance(value, tuple) else (value,):
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise ConfigError(f"{FLAGS.get(f.name, f.name)} must be a finite number, "
+                                      f"got {v}")
+
     def validate(self, rate_hz: float, duration_s: float) -> None:
+        self.check_finite()
         if self.amplitude_v is not None and self.amplitude_v < 0:
             raise ConfigError(f"--amplitude must be ≥ 0, got {self.amplitude_v}")
 
@@ -284,6 +306,7 @@ class Step(Excitation):
             self.offset_v, self.offset_v + self.amplitude_v)
 
     def validate(self, rate_hz, duration_s):
+        self.check_finite()  # the amplitude of a step may be negative
         if self.delay_s is not None and not 0 <= self.delay_s < duration_s:
             raise ConfigError(f"--delay must be in [0, duration) s, got {self.delay_s}")
 
@@ -305,6 +328,9 @@ class Staircase(Excitation):
         super().validate(rate_hz, duration_s)
         if self.levels < 2:
             raise ConfigError(f"--levels must be ≥ 2, got {self.levels}")
+        if 2 * self.levels - 1 > samples_for(rate_hz, duration_s):
+            raise ConfigError(f"--levels {self.levels}: {2 * self.levels - 1} steps up and down "
+                              f"do not fit in {duration_s:g} s at {rate_hz:g} Hz; use fewer")
 
     def source(self, *, rate_hz, duration_s, seed):
         total = samples_for(rate_hz, duration_s)
@@ -366,8 +392,9 @@ class MixedSines(Excitation):
     def validate(self, rate_hz, duration_s):
         super().validate(rate_hz, duration_s)
         _check_band(self.band_hz, rate_hz)
-        if self.components < 1:
-            raise ConfigError(f"--components must be ≥ 1, got {self.components}")
+        if not 1 <= self.components <= MAX_COMPONENTS:
+            raise ConfigError(f"--components must be in 1…{MAX_COMPONENTS}, got "
+                              f"{self.components}")
 
     def source(self, *, rate_hz, duration_s, seed):
         rng = np.random.default_rng(seed)

@@ -11,6 +11,7 @@ control rate; without it, one row per control period).
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ import numpy as np
 
 from workbench.errors import ConfigError
 from workbench.excitation import EXCITATIONS, Range, Step, make_excitation, samples_for
+from workbench.signals import MAX_ABS_VALUE
 
 KINDS = ("sine", "triangle", "step", "staircase", "mixed-sines", "multisine", "chirp",
          "sawtooth", "aprbs")
@@ -44,7 +46,10 @@ class ReferenceSpec:
                               "or file:PATH.csv")
         if target is not None and text != "step":
             raise ConfigError("--target applies to --reference step only")
-        make_excitation(text, **params)  # refuses options the shape does not take
+        if target is not None and not (isinstance(target, (int, float))
+                                       and math.isfinite(target)):
+            raise ConfigError(f"--target must be a finite number, got {target}")
+        make_excitation(text, **params).check_finite()  # and options the shape does not take
         return cls(text, dict(params), None, target)
 
     def describe(self) -> dict[str, Any]:
@@ -78,7 +83,17 @@ def render(spec: ReferenceSpec, *, rate_hz: float, duration_s: float, seed: int 
                           f"{reachable.lo:.4g}…{reachable.hi:.4g} um (the model's training "
                           "range); it is clipped to it", stacklevel=2)
             ref = np.clip(ref, reachable.lo, reachable.hi)
+    _check_values(ref, spec)
     return ref
+
+
+def _check_values(ref: np.ndarray, spec: ReferenceSpec) -> None:
+    """Refuse a reference that overflowed (a huge --amplitude plus --offset) or is absurd."""
+    bad = np.flatnonzero(~(np.abs(ref) <= MAX_ABS_VALUE))
+    if bad.size:
+        where = f"{spec.path}: row {bad[0] + 2}" if spec.path else f"the {spec.kind} reference"
+        raise ConfigError(f"{where} reaches {ref[bad[0]]:g} um, beyond ±{MAX_ABS_VALUE:g}; give "
+                          "a reference in the stage's range")
 
 
 def _from_file(path: Path, rate_hz: float, duration_s: float) -> np.ndarray:
@@ -90,20 +105,42 @@ def _from_file(path: Path, rate_hz: float, duration_s: float) -> np.ndarray:
         raise ConfigError(f"cannot read the reference file {path}: {exc}") from exc
     if "reference" not in frame.columns:
         raise ConfigError(f"{path}: no column 'reference' (columns: {', '.join(frame.columns)})")
-    r = frame["reference"].cast(pl.Float64).to_numpy()
-    if not np.all(np.isfinite(r)):
-        bad = int(np.flatnonzero(~np.isfinite(r))[0])
-        raise ConfigError(f"{path}: row {bad + 2}: reference is not a finite number")
+    r = _numbers(frame, "reference", path)
     n = samples_for(rate_hz, duration_s)
+    if r.size == 0:
+        raise ConfigError(f"{path}: no rows")
     if "t_s" in frame.columns:
-        t = frame["t_s"].cast(pl.Float64).to_numpy()
-        if np.any(np.diff(t) <= 0):
-            raise ConfigError(f"{path}: t_s must increase strictly")
+        t = _numbers(frame, "t_s", path)
+        back = np.flatnonzero(np.diff(t) <= 0)
+        if back.size:
+            raise ConfigError(f"{path}: row {back[0] + 3}: t_s must increase strictly "
+                              f"({t[back[0]]:g} then {t[back[0] + 1]:g})")
+        period = 1.0 / rate_hz  # np.interp would hold the end values without a word
+        if t[0] > period or t[-1] < (n - 2) * period:
+            raise ConfigError(f"{path}: t_s spans {t[0]:g}…{t[-1]:g} s, but the reference is "
+                              f"needed over 0…{(n - 1) / rate_hz:g} s; extend the file or "
+                              "shorten --duration")
         return np.interp(np.arange(n) / rate_hz, t, r)
     if r.size < n:
         raise ConfigError(f"{path}: {r.size} rows, fewer than the {n} control periods of "
                           f"{duration_s:g} s at {rate_hz:g} Hz; add a t_s column to interpolate")
     return r[:n].copy()
+
+
+def _numbers(frame, column: str, path: Path) -> np.ndarray:
+    """A column as finite float64, naming the first row (CSV line) that is not."""
+    import polars as pl
+
+    try:
+        values = frame[column].cast(pl.Float64, strict=False).to_numpy()
+    except pl.exceptions.PolarsError as exc:
+        raise ConfigError(f"{path}: column {column!r} is not numeric ({exc})") from None
+    bad = np.flatnonzero(~(np.abs(values) <= MAX_ABS_VALUE))
+    if bad.size:
+        raw = frame[column][int(bad[0])]
+        raise ConfigError(f"{path}: row {bad[0] + 2}: {column} is {raw!r}, not a finite number "
+                          f"within ±{MAX_ABS_VALUE:g}; fix that row")
+    return values
 
 
 assert set(KINDS) <= set(EXCITATIONS)

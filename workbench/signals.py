@@ -14,6 +14,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
+# The largest magnitude a sample of any channel may hold, in any unit: far beyond any
+# measurement, and small enough that squares and sums of squares over a dataset stay finite
+# (statistics, least squares). Imports and dataset builds refuse larger values by row.
+MAX_ABS_VALUE = 1e100
+
 
 class Role(str, Enum):
     TIME = "time"

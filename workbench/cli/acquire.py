@@ -8,7 +8,8 @@ import secrets
 from pathlib import Path
 
 from workbench.cli.common import (LiveView, Progress, add_plant_options, add_viewer_option,
-                                  band, positive_float, print_json, seed, workspace)
+                                  band, finite_float, positive_float, print_json, seed,
+                                  settle_seconds, workspace)
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
 from workbench.excitation import EXCITATIONS, make_excitation
@@ -50,7 +51,7 @@ def add(sub, parents) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--realtime", action="store_true",
                    help="pace a simulator at wall-clock speed, as a real rig runs")
-    p.add_argument("--settle", type=float, default=1.0, metavar="S",
+    p.add_argument("--settle", type=settle_seconds, default=1.0, metavar="S",
                    help="after the rest state, ramp smoothly to the first command and hold it, "
                         "S seconds in all, before the excitation; logged, so every log starts "
                         "at rest (default: %(default)s)")
@@ -61,16 +62,16 @@ def add(sub, parents) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_viewer_option(p)
     g = p.add_argument_group("excitation parameters")
-    g.add_argument("--amplitude", type=float, metavar="V")
-    g.add_argument("--offset", type=float, metavar="V")
+    g.add_argument("--amplitude", type=finite_float, metavar="V")
+    g.add_argument("--offset", type=finite_float, metavar="V")
     g.add_argument("--frequency", type=positive_float, metavar="HZ")
-    g.add_argument("--phase", type=float, metavar="DEG")
+    g.add_argument("--phase", type=finite_float, metavar="DEG")
     g.add_argument("--band", type=band, metavar="LO:HI")
     g.add_argument("--rms", type=positive_float, metavar="V")
     g.add_argument("--periods", type=int, metavar="N")
     g.add_argument("--sweep", choices=["linear", "log"])
-    g.add_argument("--rise", type=float, metavar="FRACTION")
-    g.add_argument("--delay", type=float, metavar="S")
+    g.add_argument("--rise", type=finite_float, metavar="FRACTION")
+    g.add_argument("--delay", type=finite_float, metavar="S")
     g.add_argument("--levels", type=int, metavar="N")
     g.add_argument("--hold", type=positive_float, metavar="S")
     g.add_argument("--max-hold", type=positive_float, metavar="S")

@@ -8,10 +8,12 @@ for a report.
 
 from __future__ import annotations
 
+import math
 import secrets
 from pathlib import Path
 
-from workbench.cli.common import add_plant_options, positive_float, print_json, seed, workspace
+from workbench.cli.common import (add_plant_options, finite_float, positive_float, print_json,
+                                  seed, settle_seconds, workspace)
 from workbench.cli.trial import model_paths
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
@@ -26,10 +28,10 @@ def add(sub, parents) -> None:
     p.add_argument("--model", type=Path, metavar="models/NAME")
     p.add_argument("--references", action="append", required=True, metavar="KIND:F1,F2,…",
                    help="e.g. sine:1,5,10,20,50,100 (repeatable)")
-    p.add_argument("--amplitude", type=float, default=4.0, metavar="UM")
-    p.add_argument("--offset", type=float, default=4.0, metavar="UM")
+    p.add_argument("--amplitude", type=finite_float, default=4.0, metavar="UM")
+    p.add_argument("--offset", type=finite_float, default=4.0, metavar="UM")
     p.add_argument("--duration", type=positive_float, default=1.0, metavar="S")
-    p.add_argument("--settle", type=float, default=0.2, metavar="S")
+    p.add_argument("--settle", type=settle_seconds, default=0.2, metavar="S")
     p.add_argument("--seed", type=seed, metavar="N")
     p.add_argument("--set", action="append", default=[], metavar="CONTROLLER.KEY=VALUE",
                    help="an option for one controller, e.g. nmpc.rho=0.1, or a model of its "
@@ -51,9 +53,15 @@ def parse_references(items: list[str]) -> list[tuple[str, float]]:
         if not sep or not freqs:
             raise ConfigError(f"--references {item!r}: expected KIND:F1,F2,… e.g. sine:1,10,50")
         try:
-            rows += [(kind, float(f)) for f in freqs.split(",")]
-        except ValueError as exc:
-            raise ConfigError(f"--references {item!r}: frequencies must be numbers") from exc
+            freqs_hz = [float(f) for f in freqs.split(",")]
+        except ValueError:
+            raise ConfigError(f"--references {item!r}: frequencies must be numbers, e.g. "
+                              "sine:1,10,50") from None
+        bad = [f for f in freqs_hz if not (math.isfinite(f) and f > 0)]
+        if bad:
+            raise ConfigError(f"--references {item!r}: {bad[0]:g} is not a positive frequency "
+                              "in Hz")
+        rows += [(kind, f) for f in freqs_hz]
     return rows
 
 
@@ -63,6 +71,9 @@ def run(args) -> int:
 
     ws = workspace(args)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not controllers or len(set(controllers)) < len(controllers):
+        raise ConfigError(f"--controllers {args.controllers!r}: name each controller once, "
+                          "e.g. pid,nmpc")
     options: dict[str, dict] = {c: {} for c in controllers}
     for key, value in parse_assignments(args.set, option="--set").items():
         ctl, dot, name = key.partition(".")

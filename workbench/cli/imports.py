@@ -54,7 +54,7 @@ def run(args) -> int:
         columns["reference"] = args.reference
     if args.end_effector:
         columns["end_effector"] = args.end_effector
-    units = {k: str(v) for k, v in parse_assignments(args.unit, option="--unit").items()}
+    units = parse_assignments(args.unit, option="--unit", raw=True)
     summary = import_record(ImportConfig(
         source=ws.input(args.source), out=ws.output(args.out), columns=columns, time=args.time,
         time_unit=args.time_unit, rate_hz=args.rate, units=units, force=args.force))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.cli.common import print_json
+from workbench.cli.common import count, print_json
 
 
 def add(sub, parents) -> None:
@@ -19,14 +19,14 @@ def add(sub, parents) -> None:
     verbs = p.add_subparsers(dest="rig_verb", metavar="VERB", required=True)
     c = verbs.add_parser("check", help="identity, limits, servo state, round-trip latency")
     c.add_argument("spec", metavar="gcs:PORT[?baud=…]")
-    c.add_argument("--trips", type=int, default=200, help="round trips to time")
+    c.add_argument("--trips", type=count(1, 1_000_000), default=200, help="round trips to time")
     c.add_argument("--json", action="store_true")
     c.set_defaults(run=check)
     e = verbs.add_parser("emulate", help="serve GCS 2.0 on a pseudo-terminal")
     e.add_argument("--plant", default="p753", help="preset or py:MODULE:CLASS behind it")
     e.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE")
     e.add_argument("--link", type=Path, help="make PATH a symlink to the pty")
-    e.add_argument("--baud", type=int, default=115200, help="serial timing to emulate")
+    e.add_argument("--baud", type=count(50, 10_000_000), default=115200, help="serial timing to emulate")
     e.set_defaults(run=emulate)
 
 

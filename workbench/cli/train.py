@@ -6,8 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from workbench.cli.common import (add_viewer_option, positive_float, print_json, progress, seed,
-                                  workspace)
+from workbench.cli.common import (add_viewer_option, count, nonnegative_float, positive_float,
+                                  print_json, progress, seed, workspace)
+from workbench.errors import ConfigError
 
 FAMILY_HELP = """families:
   narmax  NARMAX MLP (001_ eq. 3-6): tanh hidden layer, linear output; LM one-step then
@@ -41,19 +42,19 @@ def add(sub, parents) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--json", action="store_true", help="print the training summary as JSON")
     g = p.add_argument_group("model")
-    g.add_argument("--na", type=int, help="output lags")
-    g.add_argument("--nb", type=int, help="input lags (nb + 1 input terms)")
-    g.add_argument("--nk", type=int, help="input delay")
-    g.add_argument("--hidden", type=int, help="hidden neurons / GRU units")
+    g.add_argument("--na", type=count(0), help="output lags")
+    g.add_argument("--nb", type=count(0), help="input lags (nb + 1 input terms)")
+    g.add_argument("--nk", type=count(0), help="input delay")
+    g.add_argument("--hidden", type=count(1), help="hidden neurons / GRU units")
     g.add_argument("--form", choices=["hysteretic", "increment", "paper"],
                    help="NARMAX regressor form")
     g.add_argument("--creep", metavar="TAU,…|none",
                    help="NARMAX output creep bank time constants in s (default 0.1,1,10)")
     g.add_argument("--inverse", action="store_true", default=None,
                    help="GRU: displacement -> command")
-    g.add_argument("--horizon", type=int, help="multistep: predicted steps np (000_: 3)")
-    g.add_argument("--ny", type=int, help="feedforward: displacement lags")
-    g.add_argument("--nu", type=int, help="feedforward: command lags")
+    g.add_argument("--horizon", type=count(1), help="multistep: predicted steps np (000_: 3)")
+    g.add_argument("--ny", type=count(0), help="feedforward: displacement lags")
+    g.add_argument("--nu", type=count(0), help="feedforward: command lags")
     g.add_argument("--hysteresis-dataset", metavar="NAME[@vN]",
                    help="cascade: fixed-frequency data for the hysteresis submodel")
     t = p.add_argument_group("training")
@@ -61,13 +62,13 @@ def add(sub, parents) -> None:
     t.add_argument("--loss", choices=["simulation", "one-step"],
                    help="NARMAX: simulation error after the one-step start (default) or only one-step")
     t.add_argument("--windows", metavar="N,N,…", help="NARMAX simulation windows in samples")
-    t.add_argument("--max-iter", type=int)
-    t.add_argument("--patience", type=int)
+    t.add_argument("--max-iter", type=count(1), help="iterations (per stage); ≥ 1")
+    t.add_argument("--patience", type=count(1))
     t.add_argument("--lr", type=positive_float)
-    t.add_argument("--l2", type=float, help="L2 weight penalty (000_ eq. 6)")
-    t.add_argument("--window", type=int, help="GRU / Adam window length in samples")
-    t.add_argument("--burn-in", type=int, help="GRU burn-in samples per window")
-    t.add_argument("--batch", type=int)
+    t.add_argument("--l2", type=nonnegative_float, help="L2 weight penalty (000_ eq. 6)")
+    t.add_argument("--window", type=count(1), help="GRU / Adam window length in samples")
+    t.add_argument("--burn-in", type=count(0), help="GRU burn-in samples per window")
+    t.add_argument("--batch", type=count(1))
     add_viewer_option(p)
     p.set_defaults(run=run)
 
@@ -81,11 +82,20 @@ def options(args) -> dict:
         if value is not None:
             out[name] = value
     if args.creep is not None:
-        out["creep_taus_s"] = () if args.creep == "none" else tuple(
-            float(t) for t in args.creep.split(","))
+        out["creep_taus_s"] = () if args.creep == "none" else _numbers(args.creep, "--creep",
+                                                                       float)
     if args.windows is not None:
-        out["windows"] = tuple(int(w) for w in args.windows.split(",") if w)
+        out["windows"] = _numbers(args.windows, "--windows", int)
     return out
+
+
+def _numbers(text: str, option: str, kind) -> tuple:
+    try:
+        return tuple(kind(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        example = "0.1,1,10 or none" if kind is float else "200,2000"
+        raise ConfigError(f"{option} {text!r}: expected comma-separated "
+                          f"{'numbers' if kind is float else 'integers'}, e.g. {example}") from None
 
 
 def run(args) -> int:

@@ -14,7 +14,8 @@ from pathlib import Path
 
 from workbench.cli.acquire import excitation_from
 from workbench.cli.common import (LiveView, Progress, add_plant_options, add_viewer_option,
-                                  band, positive_float, print_json, seed, workspace)
+                                  band, finite_float, positive_float, print_json, seed,
+                                  settle_seconds, workspace)
 from workbench.config import parse_assignments
 
 EPILOG = """references (levels in the displacement unit, um):
@@ -55,7 +56,7 @@ def add(sub, parents) -> None:
     add_reference_options(p)
     p.add_argument("--duration", type=positive_float, default=2.0, metavar="S",
                    help="seconds of tracking (default: %(default)s)")
-    p.add_argument("--settle", type=float, default=0.2, metavar="S",
+    p.add_argument("--settle", type=settle_seconds, default=0.2, metavar="S",
                    help="ramp the reference from rest to its first value and hold, S seconds "
                         "before the tracking phase (default: %(default)s)")
     p.add_argument("--seed", type=seed, metavar="N", help="the simulator's noise seed "
@@ -96,13 +97,13 @@ def add_reference_options(p) -> None:
     g = p.add_argument_group("reference")
     g.add_argument("--reference", default="sine", metavar="KIND",
                    help="sine, triangle, step, staircase, mixed-sines, … or file:PATH.csv")
-    g.add_argument("--amplitude", type=float, metavar="UM")
-    g.add_argument("--offset", type=float, metavar="UM")
-    g.add_argument("--target", type=float, metavar="UM", help="step: the final position")
+    g.add_argument("--amplitude", type=finite_float, metavar="UM")
+    g.add_argument("--offset", type=finite_float, metavar="UM")
+    g.add_argument("--target", type=finite_float, metavar="UM", help="step: the final position")
     g.add_argument("--frequency", type=positive_float, metavar="HZ")
-    g.add_argument("--phase", type=float, metavar="DEG")
+    g.add_argument("--phase", type=finite_float, metavar="DEG")
     g.add_argument("--band", type=band, metavar="LO:HI")
-    g.add_argument("--delay", type=float, metavar="S")
+    g.add_argument("--delay", type=finite_float, metavar="S")
     g.add_argument("--levels", type=int, metavar="N")
     g.add_argument("--components", type=int, metavar="N")
     for flag in ("rms", "periods", "sweep", "rise", "hold", "max_hold"):
