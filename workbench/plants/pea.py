@@ -9,7 +9,7 @@ import numpy as np
 from workbench.config import to_dict
 from workbench.plants import kernels as K
 from workbench.plants.packing import fine_grid, pack_pea, quantise
-from workbench.plants.params import PEAParams
+from workbench.plants.params import PEAParams, check_control_rate
 from workbench.plants.protocol import (Block, PlantBase, PlantInfo, Sample, check_command,
                                        check_commands, period_ns)
 from workbench.plants.randomness import RandomStreams
@@ -30,6 +30,8 @@ class KernelPlant(PlantBase):
     _S0: np.ndarray
 
     def _setup(self, params: PEAParams, rate_hz: float | None) -> None:
+        if rate_hz is not None:
+            check_control_rate(rate_hz, params.rate_hz)
         self._period_ns = period_ns(rate_hz if rate_hz is not None else params.rate_hz)
         self._n_sub, self._dt = fine_grid(params, self._period_ns * 1e-9)
         self._cmd = np.zeros(1)

@@ -10,11 +10,23 @@ raises `GarbledAnswer`.
 
 from __future__ import annotations
 
+import math
+import re
 import time
+from dataclasses import dataclass
+from urllib.parse import parse_qs
 
 import serial
 
-from workbench.errors import DeviceLost, GarbledAnswer, GcsError, LinkTimeout
+from workbench.errors import ConfigError, DeviceLost, GarbledAnswer, GcsError, LinkTimeout
+
+PREFIX = "gcs:"
+BAUD_RANGE = (50, 10_000_000)
+TIMEOUT_RANGE_S = (0.001, 60.0)
+AXIS = re.compile(r"^[A-Za-z0-9_]{1,16}$")  # a GCS axis identifier: one token, no spaces
+MAX_DIM = 64  # DRR? columns: a controller has a handful of record tables
+MAX_LINES = 100_000  # of one answer: a DRR? of 5000 rows is the longest the client asks for
+EXAMPLES = {"baud": "115200", "rate": "1000", "timeout": "0.5"}
 
 # PI GCS error codes (PI's "GCS error codes" list; the subset a piezo controller raises here)
 ERRORS = {
@@ -34,6 +46,54 @@ ERRORS = {
     301: "send buffer overflow",
     302: "voltage out of limits",
 }
+
+
+@dataclass(frozen=True)
+class GcsSpec:
+    """``gcs:PORT[?baud=115200&axis=1&rate=HZ&timeout=S]``, validated before any port opens."""
+
+    port: str
+    baud: int = 115200
+    axis: str = "1"
+    rate_hz: float | None = None
+    timeout_s: float = 0.5
+
+
+def parse_spec(spec: str) -> GcsSpec:
+    """Parse and check a rig spec; every refusal names the spec and the option."""
+    target = spec[len(PREFIX):] if spec.startswith(PREFIX) else spec
+    port, _, query = target.partition("?")
+    if not port:
+        raise ConfigError(f"plant {spec!r}: name the port, e.g. gcs:/dev/ttyUSB0?baud=115200")
+    options = {k: v[-1] for k, v in parse_qs(query, keep_blank_values=True).items()}
+    unknown = set(options) - {"baud", "axis", "rate", "timeout"}
+    if unknown:
+        raise ConfigError(f"plant {spec!r}: unknown option(s) {', '.join(sorted(unknown))}; "
+                          "gcs: takes baud, axis, rate, timeout")
+    baud = _number(spec, "baud", options["baud"], int, BAUD_RANGE) if "baud" in options \
+        else GcsSpec.baud
+    rate = _number(spec, "rate", options["rate"], float, (1e-3, 1e6)) if "rate" in options \
+        else None
+    timeout = _number(spec, "timeout", options["timeout"], float, TIMEOUT_RANGE_S) \
+        if "timeout" in options else GcsSpec.timeout_s
+    axis = options.get("axis", GcsSpec.axis)
+    if not AXIS.match(axis):
+        raise ConfigError(f"plant {spec!r}: axis={axis!r} is not a GCS axis identifier "
+                          "(letters, digits, '_'), e.g. axis=1")
+    return GcsSpec(port, baud, axis, rate, timeout)
+
+
+def _number(spec: str, key: str, text: str, kind, bounds: tuple[float, float]):
+    lo, hi = bounds
+    try:
+        value = kind(text)
+    except ValueError:
+        value = None
+    if value is None or not math.isfinite(value) or not lo <= value <= hi:
+        what = "an integer" if kind is int else "a number"
+        raise ConfigError(f"plant {spec!r}: {key}={text!r} must be {what} in {lo:g}…{hi:g}, "
+                          f"e.g. gcs:PORT?{key}={EXAMPLES[key]}")
+    return value
 
 
 class GcsClient:
@@ -80,13 +140,15 @@ class GcsClient:
         """Send a query; the answer's lines (multi-line: every line but the last ends ' \\n')."""
         self._write(command)
         lines = []
-        while True:
+        while len(lines) < MAX_LINES:
             line = self._readline(command)
             if line.endswith(" \n"):
                 lines.append(line[:-2])
                 continue
             lines.append(line[:-1])
             return lines
+        raise GarbledAnswer(f"{self.port_name}: the answer to {command!r} goes on past "
+                            f"{MAX_LINES} lines")
 
     def command(self, command: str) -> None:
         self._write(command)
@@ -112,10 +174,7 @@ class GcsClient:
         if not sep or key.strip() != axis:
             raise GarbledAnswer(f"{self.port_name}: {command} {axis} answered {line!r}, "
                                 f"expected '{axis}=value'")
-        try:
-            return float(value)
-        except ValueError as exc:
-            raise GarbledAnswer(f"{self.port_name}: {command} {axis} answered {line!r}") from exc
+        return finite(value, f"{self.port_name}: {command} {axis} answered {line!r}")
 
     def upload_wave(self, table: int, points, *, per_line: int = 64) -> None:
         """``WAV t X PNT 1 n v…`` then ``WAV t & PNT start n v…`` (lines of ``per_line``)."""
@@ -135,17 +194,19 @@ class GcsClient:
             n = min(per_query, count - start + 1)
             header, rows = parse_record(self.query(f"DRR? {start} {n} "
                                                    + " ".join(map(str, tables))))
-            sample_time = float(header.get("SAMPLE_TIME", "nan"))
+            if rows.shape[1] != len(tables):
+                raise GarbledAnswer(f"{self.port_name}: DRR? answered {rows.shape[1]} columns "
+                                    f"for {len(tables)} record tables")
+            sample_time = finite(header.get("SAMPLE_TIME", ""), f"{self.port_name}: DRR? "
+                                 "header's SAMPLE_TIME", positive=True)
             parts.append(rows)
         return sample_time, (np.concatenate(parts) if parts else np.empty((0, len(tables))))
 
     def servo_time_s(self, axis: str = "1") -> float:
         """The servo update time (parameter 0x0E000200 of E-7xx controllers)."""
         line = self.query(f"SPA? {axis} 0x0E000200")[0]
-        try:
-            return float(line.partition("=")[2])
-        except ValueError as exc:
-            raise GarbledAnswer(f"{self.port_name}: SPA? answered {line!r}") from exc
+        return finite(line.partition("=")[2], f"{self.port_name}: SPA? answered {line!r}",
+                      positive=True)
 
     def identify(self) -> str:
         return self.query("*IDN?")[0].strip()
@@ -162,9 +223,21 @@ class GcsClient:
             pass
 
 
+def finite(text: str, what: str, *, positive: bool = False) -> float:
+    """``text`` as a finite float (positive if asked), else `GarbledAnswer` saying ``what``."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise GarbledAnswer(f"{what}: {text.strip()!r} is not a "
+                            f"{'positive ' if positive else ''}finite number")
+    return value
+
+
 def parse_record(lines: list[str]) -> tuple[dict[str, str], "np.ndarray"]:
     """A ``DRR?`` answer: the ``# KEY = VALUE`` header up to ``# END_HEADER``, then rows of
-    space-separated values -> (header, array (rows, DIM))."""
+    space-separated values -> (header, array (rows, DIM)). Anything else is `GarbledAnswer`."""
     import numpy as np
 
     header: dict[str, str] = {}
@@ -178,10 +251,18 @@ def parse_record(lines: list[str]) -> tuple[dict[str, str], "np.ndarray"]:
         header[key.strip()] = value.strip()
     else:
         raise GarbledAnswer("DRR? answer without END_HEADER")
-    dim = int(header.get("DIM", "1"))
+    text = header.get("DIM", "1")
+    dim = int(text) if re.fullmatch(r"[0-9]{1,3}", text) else 0
+    if not 1 <= dim <= MAX_DIM:
+        raise GarbledAnswer(f"DRR? answer: DIM = {text!r} is not a column count in 1…{MAX_DIM}")
     if not body:
         return header, np.empty((0, dim))
-    values = np.array(" ".join(body).split(), dtype=np.float64)
+    try:
+        values = np.array(" ".join(body).split(), dtype=np.float64)
+    except ValueError:
+        raise GarbledAnswer("DRR? answer: a row holds something that is not a number") from None
+    if not np.all(np.isfinite(values)):
+        raise GarbledAnswer("DRR? answer: a value is not finite")
     if values.size % dim:
         raise GarbledAnswer(f"DRR? answer: {values.size} values do not fill rows of {dim}")
     return header, values.reshape(-1, dim)

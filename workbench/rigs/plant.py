@@ -14,14 +14,12 @@ from __future__ import annotations
 
 import math
 import time
-from urllib.parse import parse_qs
 
 from workbench.errors import ConfigError, RigError
 from workbench.plants.protocol import PlantInfo, Sample, SteppedPlant, check_command
-from workbench.rigs.gcs import GcsClient
+from workbench.rigs.gcs import PREFIX, GcsClient, parse_spec
 from workbench.signals import Channel, Role
 
-PREFIX = "gcs:"
 ROUND_TRIP = Channel("round_trip_us", "us", Role.STATE,
                      "host-paced step: SVA sent to POS? answered, wall clock")
 STEP_BYTES = 40  # "SVA 1 xx.xxxxxx\n" + "POS? 1\n" + "1=xx.xxxxxx\n", with room
@@ -29,29 +27,25 @@ RATES = (5000, 2000, 1000, 500, 250, 200, 100, 50, 20, 10)
 
 
 def default_rate(baud: int) -> float:
-    link = baud / 10 / STEP_BYTES  # steps/s the wire can carry
-    return float(next((r for r in RATES if r <= 0.6 * link), RATES[-1]))
+    return float(next((r for r in RATES if r <= 0.6 * link_rate(baud)), RATES[-1]))
 
 
-def parse_spec(spec: str) -> tuple[str, dict[str, str]]:
-    target = spec[len(PREFIX):]
-    port, _, query = target.partition("?")
-    if not port:
-        raise ConfigError(f"plant {spec!r}: name the port, e.g. gcs:/dev/ttyUSB0?baud=115200")
-    options = {k: v[-1] for k, v in parse_qs(query).items()}
-    unknown = set(options) - {"baud", "axis", "rate", "timeout"}
-    if unknown:
-        raise ConfigError(f"plant {spec!r}: unknown option(s) {', '.join(sorted(unknown))}; "
-                          "gcs: takes baud, axis, rate, timeout")
-    return port, options
+def link_rate(baud: int) -> float:
+    """Host-paced steps per second the wire carries at ``baud`` (10 bits a byte)."""
+    return baud / 10 / STEP_BYTES
 
 
 class GcsPlant(SteppedPlant):
     def __init__(self, spec: str, *, rate_hz: float | None = None):
-        port, options = parse_spec(spec)
-        self.spec, self.axis = spec, options.get("axis", "1")
-        baud = int(options.get("baud", 115200))
-        self.client = GcsClient(port, baud=baud, timeout_s=float(options.get("timeout", 0.5)))
+        parsed = parse_spec(spec)  # every option checked before the port is opened
+        port, baud = parsed.port, parsed.baud
+        rate = rate_hz or parsed.rate_hz or default_rate(baud)
+        if rate > link_rate(baud):
+            raise ConfigError(f"plant {spec!r}: {rate:g} Hz host-paced is more steps than "
+                              f"{baud} baud carries ({link_rate(baud):.0f} per second); lower "
+                              "--rate, raise ?baud=, or use --device-paced")
+        self.spec, self.axis = spec, parsed.axis
+        self.client = GcsClient(port, baud=baud, timeout_s=parsed.timeout_s)
         c = self.client
         self.identity = c.identify()
         axes = c.query("SAI?")
@@ -61,7 +55,6 @@ class GcsPlant(SteppedPlant):
         lo, hi = c.values("VMI?", self.axis), c.values("VMA?", self.axis)
         self.travel = (c.values("TMN?", self.axis), c.values("TMX?", self.axis))
         c.command(f"SVO {self.axis} 0")  # open loop: the workbench is the controller
-        rate = rate_hz or float(options.get("rate", 0)) or default_rate(baud)
         self.info = PlantInfo(kind="gcs", name=spec, rate_hz=rate, command_min_v=lo,
                               command_max_v=hi, rest_v=min(max(0.0, lo), hi), simulated=False,
                               channels=(ROUND_TRIP,),
