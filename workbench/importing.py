@@ -22,7 +22,8 @@ import polars as pl
 from workbench.errors import ConfigError, LogFormatError
 from workbench.logs import SessionWriter, prepare_output
 from workbench.provenance import sha256_file, stamp
-from workbench.signals import COMMAND, DISPLACEMENT, END_EFFECTOR, REFERENCE, SAMPLE_TOPIC, T_NS
+from workbench.signals import (COMMAND, DISPLACEMENT, END_EFFECTOR, MAX_ABS_VALUE, REFERENCE,
+                               SAMPLE_TOPIC, T_NS)
 
 SUFFIX_UNITS = {"v": "V", "mv": "mV", "kv": "kV", "n": "N", "mn": "mN", "um": "um", "nm": "nm",
                 "mm": "mm", "m": "m", "a": "A", "ma": "mA", "deg": "deg", "rad": "rad",
@@ -124,9 +125,12 @@ def _check_rows(path: Path, columns: dict[str, np.ndarray], t_ns: np.ndarray | N
     """Name the first row that is not finite, or where time fails to increase."""
     first_bad: tuple[int, str] | None = None
     for name, values in columns.items():
-        bad = np.flatnonzero(~np.isfinite(values))
+        bad = np.flatnonzero(~(np.abs(values) <= MAX_ABS_VALUE))  # NaN fails the comparison
         if bad.size and (first_bad is None or bad[0] < first_bad[0]):
-            first_bad = (int(bad[0]), f"column {name!r} is {values[bad[0]]}")
+            value = values[bad[0]]
+            beyond = f", beyond the ±{MAX_ABS_VALUE:g} a channel may hold" \
+                if np.isfinite(value) else ""
+            first_bad = (int(bad[0]), f"column {name!r} is {value}{beyond}")
     if t_ns is not None:
         back = np.flatnonzero(np.diff(t_ns) <= 0)
         if back.size and (first_bad is None or back[0] + 1 < first_bad[0]):
@@ -137,6 +141,18 @@ def _check_rows(path: Path, columns: dict[str, np.ndarray], t_ns: np.ndarray | N
         row, what = first_bad
         raise LogFormatError(f"{path}: row {row} (line {row + 2} of a CSV with a header): {what}; "
                              "fix or remove that row")
+
+
+def _nanoseconds(path: Path, column: str, t: np.ndarray, scale: float) -> np.ndarray:
+    """Times since the first row on the integer-nanosecond clock of every log."""
+    since = (t - t[0]) * scale
+    far = np.flatnonzero(np.abs(since) > 2.0**62)
+    if far.size:
+        raise LogFormatError(f"{path}: row {far[0]} (line {far[0] + 2} of a CSV with a "
+                             f"header): {column} is {t[far[0]]:g}, {since[far[0]] * 1e-9:.3g} s "
+                             "after the first row — more than a log's nanosecond clock holds; "
+                             "check --time-unit")
+    return np.round(since).astype(np.int64)
 
 
 def import_record(config: ImportConfig) -> dict[str, Any]:
@@ -159,13 +175,17 @@ def import_record(config: ImportConfig) -> dict[str, Any]:
         t = _column(table, config.time, config.source)
         _check_rows(config.source, {config.time: t, **{config.columns[r]: v for r, v in
                                                        data.items()}}, None)
-        t_ns = np.round((t - t[0]) * TIME_UNITS[config.time_unit]).astype(np.int64)
+        t_ns = _nanoseconds(config.source, config.time, t, TIME_UNITS[config.time_unit])
         _check_rows(config.source, {}, t_ns)
         period = float(np.median(np.diff(t_ns))) if n > 1 else math.nan
         rate = 1e9 / period if n > 1 else math.nan
     else:
-        if not (math.isfinite(config.rate_hz) and config.rate_hz > 0):
-            raise ConfigError(f"--rate must be a positive number of Hz, got {config.rate_hz}")
+        if not (math.isfinite(config.rate_hz) and 0 < config.rate_hz <= 1e9):
+            raise ConfigError(f"--rate must be a positive number of Hz up to 1e9 (a log's clock "
+                              f"counts nanoseconds), got {config.rate_hz}")
+        if n / config.rate_hz > 2.0**62 * 1e-9:
+            raise ConfigError(f"--rate {config.rate_hz:g} Hz: {n} rows span more time than a "
+                              "log's nanosecond clock holds; check the rate")
         _check_rows(config.source, {config.columns[r]: v for r, v in data.items()}, None)
         rate = config.rate_hz
         t_ns = np.round(np.arange(n) * (1e9 / rate)).astype(np.int64)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -48,21 +47,37 @@ def create(config: BuildConfig, workspace: Workspace, *,
         if not p.is_file():
             raise ConfigError(f"{p}: no such session log")
     hashes = [sha256_file(p) for p in paths]
+    _refuse_duplicates(config.sources, paths, hashes)
     store = Store(workspace)
     digest = fingerprint(config, hashes)
     found = store.find(config.name, digest)
     if found is not None:
         return BuildResult(found, False, store.manifest(found))
     columns = _columns(config, paths)
+    root_existed = store.root.is_dir()
     staged = store.staging(config.name)
     try:
         manifest = _Builder(config, workspace, columns, staged).run(paths, hashes, on_source)
         manifest["fingerprint"] = digest
         ref, created = store.publish(config.name, staged, manifest)
     except BaseException:
-        shutil.rmtree(staged, ignore_errors=True)
+        store.discard(staged, root_existed=root_existed)
         raise
     return BuildResult(ref, created, store.manifest(ref))
+
+
+def _refuse_duplicates(given: tuple[str, ...], paths: list[Path], hashes: list[str]) -> None:
+    """The same log twice (by path, or by content under two names) would count its rows twice
+    and put them in two splits at once: refuse, naming both."""
+    seen: dict[str, int] = {}
+    for i, digest in enumerate(hashes):
+        if digest in seen:
+            j = seen[digest]
+            how = "is given twice" if paths[i].resolve() == paths[j].resolve() else \
+                f"has the same bytes as {given[j]} (SHA-256 {digest[:12]}…)"
+            raise ConfigError(f"source {given[i]} {how}: its rows would count twice; give "
+                              "each log once")
+        seen[digest] = i
 
 
 def _columns(config: BuildConfig, paths: list[Path]) -> list[str]:

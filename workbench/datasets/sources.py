@@ -16,6 +16,7 @@ import numpy as np
 from workbench.datasets.spec import REQUIRED
 from workbench.errors import LogFormatError
 from workbench.logs import RecoveredLogWarning, read_log
+from workbench.signals import MAX_ABS_VALUE
 
 TOLERANCE = 0.01  # sample period may vary by 1 % before a log counts as irregular
 GAP = 1.5  # a period this many times the nominal one is a gap
@@ -76,11 +77,13 @@ def _check_finite(path: Path, columns: dict[str, np.ndarray]) -> None:
     for name, values in columns.items():
         if name == "t_ns":
             continue
-        bad = np.flatnonzero(~np.isfinite(values))
+        bad = np.flatnonzero(~(np.abs(values) <= MAX_ABS_VALUE))  # NaN fails the comparison
         if bad.size:
+            what = "" if not np.isfinite(values[bad[0]]) else \
+                f", beyond the ±{MAX_ABS_VALUE:g} any channel may hold"
             raise LogFormatError(f"{path}: channel {name!r} is {values[bad[0]]} at row "
-                                 f"{bad[0]} ({bad.size} such rows); clean the source or cut "
-                                 "it out with --segment")
+                                 f"{bad[0]}{what} ({bad.size} such rows); clean the source or "
+                                 "cut it out with --segment")
 
 
 def _check_monotonic(path: Path, t: np.ndarray) -> None:

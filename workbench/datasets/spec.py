@@ -52,8 +52,10 @@ class BuildConfig:
                                                  and self.resample_hz > 0):
             raise ConfigError(f"--resample must be a positive rate in Hz, got {self.resample_hz}")
         for start, end in self.segments:
-            if start < 0 or (end is not None and end <= start):
-                raise ConfigError(f"--segment {start}:{end} must satisfy 0 ≤ START < END")
+            if not (math.isfinite(start) and start >= 0 and (end is None or (
+                    math.isfinite(end) and end > start))):
+                raise ConfigError(f"--segment {start}:{end if end is not None else ''} must "
+                                  "satisfy 0 ≤ START < END, in seconds")
         if self.columns is not None:
             missing = [c for c in REQUIRED if c not in self.columns]
             if missing:

@@ -1,9 +1,11 @@
 """Dataset versions on disk: ``datasets/NAME/vN/{manifest.json, data/split=…/part-…parquet}``.
 
-Versions are immutable. A new one is built under a temporary name and renamed into place while
-holding the dataset's lock file, so a crash never leaves half a version and two concurrent
-builds of the same dataset get distinct version numbers (or, when their inputs are identical,
-the same version).
+Versions are immutable. A new one is built in a temporary folder beside the datasets
+(``datasets/.tmp-PID-…``) and renamed into place while holding the dataset's lock file, so a
+crash or a refused build never leaves half a version (nor an empty dataset folder), and two
+concurrent builds of the same dataset get distinct version numbers (or, when their inputs are
+identical, the same version). Each manifest has a hash sidecar (`manifest`), checked whenever
+the version is opened; each data file's hash is checked whenever it is read (`views`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from workbench.datasets.manifest import SIDECAR, check_manifest, sidecar_state, sidecar_text
 from workbench.datasets.spec import check_name
 from workbench.errors import ConfigError, LogFormatError
 from workbench.provenance import sha256_file
@@ -80,16 +83,24 @@ class Store:
                                   f"{', '.join(f'v{v}' for v in versions)}")
         return VersionRef(name, n, self.root / name / f"v{n}")
 
-    def manifest(self, ref: VersionRef) -> dict[str, Any]:
+    def manifest(self, ref: VersionRef, *, check_hash: bool = True) -> dict[str, Any]:
+        """The version's manifest, refused (`LogFormatError`) if it is not one this workbench
+        reads or, with ``check_hash``, if it changed since the build."""
         path = ref.path / "manifest.json"
         try:
-            manifest = json.loads(path.read_text())
+            raw = path.read_bytes()
+            manifest = json.loads(raw)
         except (OSError, ValueError) as exc:
             raise LogFormatError(f"{path}: unreadable manifest ({exc})") from exc
-        if manifest.get("format") != FORMAT:
-            raise LogFormatError(f"{path}: format {manifest.get('format')!r} is not {FORMAT}; "
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+            found = manifest.get("format") if isinstance(manifest, dict) else None
+            raise LogFormatError(f"{path}: format {found!r} is not {FORMAT}; "
                                  "this workbench cannot read it")
-        return manifest
+        if check_hash and sidecar_state(ref.path, raw) == "changed":
+            raise LogFormatError(f"{path}: changed since the build (its SHA-256 does not match "
+                                 f"{SIDECAR}); `workbench datasets verify {ref.id}` says what "
+                                 "else changed — rebuild the version from its sources")
+        return check_manifest(manifest, path)
 
     def find(self, name: str, fingerprint: str) -> VersionRef | None:
         for v in self.versions(name):
@@ -102,16 +113,25 @@ class Store:
         return None
 
     def staging(self, name: str) -> Path:
-        """A fresh temporary folder beside the versions; stale ones of dead builds go."""
-        folder = self.root / name
-        folder.mkdir(parents=True, exist_ok=True)
-        for old in folder.glob(".tmp-*"):
+        """A fresh temporary folder ``datasets/.tmp-PID-…-NAME``; stale ones of dead builds
+        go. Nothing is created in ``datasets/NAME/`` until a version is published."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        for old in [*self.root.glob(".tmp-*"), *self.root.glob("*/.tmp-*")]:
             pid = old.name.split("-")[1]
             if pid.isdigit() and not _alive(int(pid)):
                 shutil.rmtree(old, ignore_errors=True)
-        tmp = folder / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        tmp = self.root / f".tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}-{name}"
         tmp.mkdir()
         return tmp
+
+    def discard(self, staged: Path, *, root_existed: bool) -> None:
+        """Remove a failed build's staging folder, and ``datasets/`` if the build made it."""
+        shutil.rmtree(staged, ignore_errors=True)
+        if not root_existed:
+            try:
+                self.root.rmdir()  # only if empty: a concurrent build may be using it
+            except OSError:
+                pass
 
     @contextmanager
     def locked(self, name: str):
@@ -136,25 +156,30 @@ class Store:
             version = (self.versions(name) or [0])[-1] + 1
             ref = VersionRef(name, version, self.root / name / f"v{version}")
             manifest = {**manifest, "id": ref.id, "name": name, "version": version}
-            (staged / "manifest.json").write_text(json.dumps(manifest, indent=1, default=str))
+            raw = json.dumps(manifest, indent=1, default=str).encode()
+            (staged / "manifest.json").write_bytes(raw)
+            (staged / SIDECAR).write_text(sidecar_text(raw))
             os.rename(staged, ref.path)
             return ref, True
 
     def verify(self, ref: VersionRef) -> tuple[list[str], list[str]]:
-        """(problems, warnings): data files and sources re-hashed against the manifest."""
-        manifest = self.manifest(ref)
+        """(problems, notes): the manifest against its sidecar hash and its own tallies, the
+        data files re-hashed and their row counts read, the sources re-hashed."""
         problems, notes = [], []
-        for part in manifest["segments"]:
-            path = ref.path / part["file"]
-            if not path.is_file():
-                problems.append(f"{ref.id}: data file {part['file']} is missing")
-            elif sha256_file(path) != part["sha256"]:
-                problems.append(f"{ref.id}: data file {part['file']} changed (SHA-256 mismatch)")
-        listed = {p["file"] for p in manifest["segments"]}
-        for path in sorted((ref.path / "data").rglob("*.parquet")):
-            rel = str(path.relative_to(ref.path))
-            if rel not in listed:
-                problems.append(f"{ref.id}: unexpected data file {rel}")
+        raw = (ref.path / "manifest.json").read_bytes() if (ref.path / "manifest.json").is_file() \
+            else b""
+        state = sidecar_state(ref.path, raw)
+        if state == "changed":
+            problems.append(f"{ref.id}: manifest.json changed since the build (SHA-256 "
+                            f"mismatch with {SIDECAR})")
+        elif state == "missing":
+            notes.append(f"{ref.id} has no {SIDECAR} (built before manifests were hashed); "
+                         "the manifest was cross-checked, not hashed")
+        try:
+            manifest = self.manifest(ref, check_hash=False)
+        except LogFormatError as exc:
+            return problems + [f"{ref.id}: {exc}"], notes
+        problems += _verify_data(ref, manifest)
         for source in manifest["sources"]:
             path = self.ws.input(source["path"])
             if not path.is_file():
@@ -163,6 +188,34 @@ class Store:
                 problems.append(f"{ref.id}: source {source['path']} changed since the build "
                                 "(SHA-256 mismatch); build a new version from it")
         return problems, notes
+
+
+def _verify_data(ref: VersionRef, manifest: dict[str, Any]) -> list[str]:
+    """Every data file present, unchanged, holding the rows the manifest says; no others."""
+    import polars as pl
+
+    problems = []
+    for part in manifest["segments"]:
+        path = ref.path / part["file"]
+        if not path.is_file():
+            problems.append(f"{ref.id}: data file {part['file']} is missing")
+            continue
+        if sha256_file(path) != part["sha256"]:
+            problems.append(f"{ref.id}: data file {part['file']} changed (SHA-256 mismatch)")
+        try:
+            rows = pl.scan_parquet(path).select(pl.len()).collect().item()
+        except (pl.exceptions.PolarsError, OSError) as exc:
+            problems.append(f"{ref.id}: data file {part['file']} is unreadable ({exc})")
+            continue
+        if rows != part["rows"]:
+            problems.append(f"{ref.id}: data file {part['file']} holds {rows} rows, the "
+                            f"manifest says {part['rows']}")
+    listed = {p["file"] for p in manifest["segments"]}
+    for path in sorted((ref.path / "data").rglob("*.parquet")):
+        rel = str(path.relative_to(ref.path))
+        if rel not in listed:
+            problems.append(f"{ref.id}: unexpected data file {rel}")
+    return problems
 
 
 def _alive(pid: int) -> bool:

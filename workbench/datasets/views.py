@@ -12,6 +12,8 @@ terms; `000_…` eq. 1 (``u(k−1) … u(k−nu)``) is nk = 1, nb = nu − 1.
 
 from __future__ import annotations
 
+import hashlib
+import io
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +24,7 @@ import polars as pl
 
 from workbench.datasets.spec import SPLITS
 from workbench.datasets.store import Store, VersionRef
-from workbench.errors import ConfigError
+from workbench.errors import ConfigError, LogFormatError
 from workbench.workspace import Workspace
 
 Segment = dict[str, np.ndarray]
@@ -30,18 +32,40 @@ Segment = dict[str, np.ndarray]
 
 @dataclass
 class Split:
-    """One split of a version; reads its Parquet parts only when iterated."""
+    """One split of a version; reads its Parquet parts only when iterated, each checked
+    against the SHA-256 its manifest records (``sha256``, one per file) as it is read."""
 
     name: str
     files: list[Path]
     rows: int
+    sha256: list[str] | None = None
 
     def segments(self, columns: Sequence[str] | None = None) -> Iterator[Segment]:
-        for path in self.files:
-            frame = pl.read_parquet(path, columns=list(columns) if columns else None)
+        for i, path in enumerate(self.files):
+            data = self._read(path, self.sha256[i] if self.sha256 else None)
+            try:
+                frame = pl.read_parquet(io.BytesIO(data),
+                                        columns=list(columns) if columns else None)
+            except (pl.exceptions.PolarsError, OSError) as exc:
+                raise LogFormatError(f"{path}: unreadable data file ({exc}); rebuild the "
+                                     "version") from exc
             yield {c: frame[c].to_numpy() for c in frame.columns}
 
+    @staticmethod
+    def _read(path: Path, sha256: str | None) -> bytes:
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise LogFormatError(f"{path}: missing data file ({exc.strerror}); `workbench "
+                                 "datasets verify` lists what else is missing") from exc
+        if sha256 is not None and hashlib.sha256(data).hexdigest() != sha256:
+            raise LogFormatError(f"{path}: changed since the build (SHA-256 mismatch with the "
+                                 "manifest); `workbench datasets verify` lists every change — "
+                                 "rebuild the version from its sources")
+        return data
+
     def frame(self) -> pl.LazyFrame:
+        """All parts as one lazy frame (not hash-checked: `segments` is what models read)."""
         return pl.scan_parquet(self.files) if self.files else pl.LazyFrame()
 
 
@@ -77,7 +101,8 @@ class DatasetVersion:
         if name not in SPLITS:
             raise ConfigError(f"split {name!r}: choose one of {', '.join(SPLITS)}")
         parts = [p for p in self.manifest["segments"] if p["split"] == name]
-        return Split(name, [self.ref.path / p["file"] for p in parts], sum(p["rows"] for p in parts))
+        return Split(name, [self.ref.path / p["file"] for p in parts],
+                     sum(p["rows"] for p in parts), [p["sha256"] for p in parts])
 
 
 def lagged(segment: Segment, terms: Sequence[tuple[str, int]]) -> np.ndarray:

@@ -7,6 +7,7 @@ a frozen config, trains, and returns the model with its report.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ from workbench.datasets import DatasetVersion
 from workbench.errors import ConfigError
 from workbench.models import artifacts
 from workbench.models.arx import ArxConfig, ArxModel
+from workbench.models.features import MAX_LAG
 from workbench.models.gru import GruConfig
 from workbench.models.narmax import NarmaxConfig
 from workbench.training.adam import AdamConfig
@@ -32,6 +34,11 @@ from workbench.training.records import Records
 from workbench.workspace import Workspace
 
 Progress = Callable[[str, int, float, float], None]
+
+# integer options and their least value: no family means anything by less (--max-iter 0
+# would write the untrained initial model as if it were identified)
+MINIMUM = {"na": 0, "nb": 0, "nk": 0, "ny": 0, "nu": 0, "hidden": 1, "horizon": 1,
+           "max_iter": 1, "patience": 1, "window": 1, "burn_in": 0, "batch": 1}
 
 
 @dataclass(frozen=True)
@@ -52,6 +59,41 @@ def _take(cls, options: dict[str, Any], family: str):
         return cls(**mine)
     except TypeError as exc:
         raise ConfigError(f"train {family}: {exc}") from exc
+
+
+def check_options(options: dict[str, Any]) -> None:
+    """Refuse an option value no family can use, naming its command-line flag."""
+    for key, least in MINIMUM.items():
+        value = options.get(key)
+        if key in options and (isinstance(value, bool) or not isinstance(value, int)
+                               or value < least):
+            raise ConfigError(f"--{key.replace('_', '-')} {value!r}: must be an integer ≥ "
+                              f"{least}")
+    for key, positive in (("lr", True), ("l2", False)):
+        value = options.get(key)
+        if key in options and (isinstance(value, bool) or not isinstance(value, (int, float))
+                               or not math.isfinite(value) or value < 0
+                               or (positive and value == 0)):
+            raise ConfigError(f"--{key} {value!r}: must be a finite number "
+                              f"{'> 0' if positive else '≥ 0'}")
+    windows = options.get("windows", ())
+    if any(isinstance(w, bool) or not isinstance(w, int) or w < 2 for w in windows):
+        raise ConfigError(f"--windows {','.join(map(str, windows))}: each simulation window "
+                          "must be an integer ≥ 2 samples")
+
+
+def _span(family: str, parsed) -> int:
+    """Samples of history the family's regressors need before its first prediction."""
+    config = parsed[0] if isinstance(parsed, tuple) else parsed
+    if isinstance(config, NarmaxConfig):
+        return config.lags().span
+    if isinstance(config, ArxConfig):
+        if config.span > MAX_LAG:
+            raise ConfigError(f"train arx: lags above {MAX_LAG} samples (na={config.na}, "
+                              f"nb={config.nb}, nk={config.nk}) are not an ARX model of a "
+                              "piezo stage; use shorter lags or resample to a lower rate")
+        return config.span
+    return int(getattr(config, "span", 0))
 
 
 def _parse_narmax(options, seed):
@@ -186,7 +228,9 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
         raise ConfigError(f"{out} exists; choose another --out or pass --force to replace it")
     parse, fit = FAMILIES[config.family]
     options = dict(config.options)
+    check_options(options)
     parsed = parse(options, config.seed)
+    span = _span(config.family, parsed)
     if options:
         raise ConfigError(f"train {config.family}: options not used by this family: "
                           f"{', '.join('--' + k.replace('_', '-') for k in sorted(options))}")
@@ -195,6 +239,7 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
     inp, out_col = getattr(model_config, "roles", ("command", "displacement"))
     train_records = Records.from_split(ds, "train", input=inp, output=out_col)
     val_records = Records.from_split(ds, "val", input=inp, output=out_col)
+    train_records.require(span, what=f"train {config.family} on {ds.id}'s train split")
     torch.manual_seed(config.seed)
     started = time.perf_counter()
     extra = {"workspace": workspace} if config.family == "cascade" else {}
