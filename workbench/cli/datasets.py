@@ -45,7 +45,8 @@ def add(sub, parents) -> None:
     build.set_defaults(run=run_build)
     ls = verbs.add_parser("list", parents=parents, help="datasets and their versions")
     ls.set_defaults(run=run_list)
-    for name, helptext in (("show", "a version's manifest"), ("verify", "re-hash sources and data")):
+    for name, helptext in (("show", "a version's manifest"),
+                           ("verify", "re-hash manifest, data and sources (NAME: every version)")):
         v = verbs.add_parser(name, parents=parents, help=helptext)
         v.add_argument("ref", metavar="NAME[@vN]")
         v.add_argument("--json", action="store_true")
@@ -92,6 +93,7 @@ def _build(config, args) -> int:
 
 def run_list(args) -> int:
     from workbench.datasets import Store
+    from workbench.errors import LogFormatError
 
     store = Store(workspace(args))
     names = store.names()
@@ -100,10 +102,15 @@ def run_list(args) -> int:
     for name in names:
         for v in store.versions(name):
             ref = store.resolve(f"{name}@v{v}")
-            m = store.manifest(ref)
+            try:
+                m = store.manifest(ref)
+            except LogFormatError:
+                print(f"{ref.id:<24} DAMAGED: its manifest is unreadable or changed; run "
+                      f"`workbench datasets verify {ref.id}`")
+                continue
             rows = sum(s["rows"] for s in m["splits"].values())
             print(f"{ref.id:<24} {rows:>10} rows  {m['rate_hz']:>8g} Hz  "
-                  f"{len(m['sources'])} source(s)  {m['created_utc']}")
+                  f"{len(m['sources'])} source(s)  {m.get('created_utc', '?')}")
     return 0
 
 
@@ -117,7 +124,7 @@ def run_show(args) -> int:
         print_json(m)
         return 0
     print(f"{ref.id}  ({ref.path})")
-    print(f"  created {m['created_utc']}, rate {m['rate_hz']:g} Hz, fingerprint "
+    print(f"  created {m.get('created_utc', '?')}, rate {m['rate_hz']:g} Hz, fingerprint "
           f"{m['fingerprint'][:16]}…")
     for s in m["sources"]:
         print(f"  source {s['path']}  sha256 {s['sha256'][:16]}…  {s['rows']} rows")
@@ -132,18 +139,27 @@ def run_show(args) -> int:
 
 
 def run_verify(args) -> int:
+    """``NAME@vN`` checks that version; a bare ``NAME`` checks every version of it."""
     from workbench.datasets import Store
 
     store = Store(workspace(args))
-    ref = store.resolve(args.ref)
-    problems, notes = store.verify(ref)
-    if args.json:
-        print_json({"id": ref.id, "ok": not problems, "problems": problems, "notes": notes})
+    if "@" in args.ref:
+        refs = [store.resolve(args.ref)]
     else:
-        for note in notes:
-            print(f"note: {note}", file=sys.stderr)
-        for problem in problems:
-            print(f"MISMATCH: {problem}")
-        if not problems:
-            print(f"{ref.id}: OK (data and sources match the manifest)")
-    return 1 if problems else 0
+        latest = store.resolve(args.ref)  # refuses an unknown name with the known ones
+        refs = [store.resolve(f"{latest.name}@v{v}") for v in store.versions(latest.name)]
+    results = [(ref, *store.verify(ref)) for ref in refs]
+    if args.json:
+        rows = [{"id": ref.id, "ok": not problems, "problems": problems, "notes": notes}
+                for ref, problems, notes in results]
+        print_json(rows[0] if "@" in args.ref else {"name": refs[0].name, "ok": all(
+            r["ok"] for r in rows), "versions": rows})
+    else:
+        for ref, problems, notes in results:
+            for note in notes:
+                print(f"note: {note}", file=sys.stderr)
+            for problem in problems:
+                print(f"MISMATCH: {problem}")
+            if not problems:
+                print(f"{ref.id}: OK (manifest, data and sources match the build)")
+    return 1 if any(problems for _, problems, _ in results) else 0
