@@ -11,6 +11,7 @@ control rate; without it, one row per control period).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -42,8 +43,10 @@ class ReferenceSpec:
                 raise ConfigError(f"a file reference takes no shape options ({', '.join(params)})")
             return cls("file", {}, Path(text[5:]))
         if text not in KINDS:
-            raise ConfigError(f"unknown reference {text!r}; choose one of {', '.join(KINDS)} "
-                              "or file:PATH.csv")
+            close = difflib.get_close_matches(text, KINDS, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ConfigError(f"unknown reference {text!r}; {hint}choose one of "
+                              f"{', '.join(KINDS)} or file:PATH.csv")
         if target is not None and text != "step":
             raise ConfigError("--target applies to --reference step only")
         if target is not None and not (isinstance(target, (int, float))

@@ -111,12 +111,14 @@ def add_reference_options(p) -> None:
 
 
 def reference_from(args):
-    from workbench.references import ReferenceSpec
+    from workbench.references import KINDS, ReferenceSpec
 
     if args.reference.startswith("file:"):
         given = [f for f in ("amplitude", "offset", "frequency", "band", "levels")
                  if getattr(args, f) is not None]
         return ReferenceSpec.parse(args.reference, {f: getattr(args, f) for f in given})
+    if args.reference not in KINDS:
+        ReferenceSpec.parse(args.reference, {})  # refuses it, listing the kinds
     shape = excitation_from(argparse.Namespace(**{**vars(args), "excitation": args.reference}))
     params = {k: v for k, v in vars(shape).items() if v is not None}
     return ReferenceSpec.parse(args.reference, params, args.target)
