@@ -148,8 +148,7 @@ def test_bad_logs_are_refused_naming_file_channel_and_row(ws, name, kw, message)
     with pytest.raises((LogFormatError, ConfigError), match=message) as info:
         build(ws, f"runs/{name}.mcap", name=name)
     assert f"{name}.mcap" in str(info.value)
-    assert not (ws.datasets / name / "v1").exists()
-    assert not list((ws.datasets / name).glob(".tmp-*")) if (ws.datasets / name).exists() else True
+    assert not ws.datasets.exists()  # a refused build leaves no folder, empty or not
     del path
 
 
@@ -191,7 +190,11 @@ def test_a_crash_mid_build_leaves_no_version(ws):
 
     with pytest.raises(KeyboardInterrupt):
         create(BuildConfig(name="d", sources=("runs/a.mcap", "runs/b.mcap")), ws, on_source=die)
-    assert Store(ws).versions("d") == [] and not list((ws.datasets / "d").glob(".tmp-*"))
+    assert Store(ws).versions("d") == [] and not ws.datasets.exists()
+    build(ws, "runs/a.mcap", name="other")  # datasets/ exists now: a failure keeps it, and
+    with pytest.raises(KeyboardInterrupt):  # leaves neither d/ nor a staging folder in it
+        create(BuildConfig(name="d", sources=("runs/a.mcap", "runs/b.mcap")), ws, on_source=die)
+    assert sorted(p.name for p in ws.datasets.iterdir()) == ["other"]
 
 
 def _concurrent(args):
@@ -229,3 +232,85 @@ def test_cli_create_show_list_verify(ws):
     assert run_cli("datasets", "verify", "p", "--workspace", ws.root).returncode == 0
     bad = run_cli("datasets", "show", "p@v4", "--workspace", ws.root, check=False)
     assert bad.returncode == 2 and "has no version v4" in bad.stderr
+
+
+def test_verify_covers_the_manifest_and_every_version_of_a_name(ws):
+    make_log(ws.runs / "a.mcap")
+    v1 = build(ws, "runs/a.mcap").ref
+    v2 = build(ws, "runs/a.mcap", split=(0.8, 0.1, 0.1)).ref
+    store = Store(ws)
+    assert (v1.path / "manifest.json.sha256").read_text().endswith("  manifest.json\n")
+    manifest = v1.path / "manifest.json"
+    doc = json.loads(manifest.read_text())
+    doc["splits"]["train"]["rows"] += 1  # an edited row count
+    manifest.write_text(json.dumps(doc))
+    problems, _ = store.verify(v1)
+    assert any("manifest.json changed since the build" in p for p in problems)
+    assert any("split 'train' does not tally" in p for p in problems)
+    assert store.verify(v2) == ([], [])
+    out = run_cli("datasets", "verify", "d", "--workspace", ws.root, check=False)
+    assert out.returncode == 1 and "d@v1: manifest.json changed" in out.stdout
+    assert "d@v2: OK" in out.stdout  # a bare name checks every version, not only the latest
+    with pytest.raises(LogFormatError, match="manifest.json: changed since the build"):
+        DatasetVersion.open("d@v1", ws)
+    # an edit the tallies cannot see, with the sidecar gone: the Parquet row count can
+    doc = json.loads(manifest.read_text())
+    doc["splits"]["train"]["rows"] -= 1
+    doc["segments"][0]["rows"] += 5
+    doc["splits"][doc["segments"][0]["split"]]["rows"] += 5
+    manifest.write_text(json.dumps(doc))
+    (v1.path / "manifest.json.sha256").unlink()
+    problems, notes = store.verify(v1)
+    assert any("holds 3500 rows, the manifest says 3505" in p for p in problems)
+    assert any("no manifest.json.sha256" in n for n in notes)
+
+
+def test_reading_a_split_checks_every_file_it_reads(ws):
+    make_log(ws.runs / "a.mcap")
+    ref = build(ws, "runs/a.mcap").ref
+    part = next((ref.path / "data" / "split=val").rglob("*.parquet"))
+    part.write_bytes(part.read_bytes() + b"x")
+    ds = DatasetVersion.open("d", ws)
+    assert next(ds.split("train").segments())["command"].size == 3500  # untouched: read
+    with pytest.raises(LogFormatError, match="split=val.*changed since the build"):
+        next(ds.split("val").segments())
+    part.unlink()
+    with pytest.raises(LogFormatError, match="missing data file"):
+        next(ds.split("val").segments())
+
+
+def test_a_manifest_naming_files_outside_its_version_is_refused(ws):
+    make_log(ws.runs / "a.mcap")
+    ref = build(ws, "runs/a.mcap").ref
+    (ref.path / "manifest.json.sha256").unlink()  # a crafted version comes without one
+    manifest = ref.path / "manifest.json"
+    original = manifest.read_text()
+    doc = json.loads(original)
+    doc["segments"][0]["file"] = "../../../../etc/passwd"
+    manifest.write_text(json.dumps(doc))
+    with pytest.raises(LogFormatError, match="names the data file '../../../../etc/passwd'"):
+        DatasetVersion.open("d", ws)
+    for edit, message in ((lambda d: d.pop("segments"), "'segments' is NoneType"),
+                          (lambda d: d.update(rate_hz="fast"), "rate_hz 'fast'"),
+                          (lambda d: d.update(splits=[]), "'splits' is list")):
+        doc = json.loads(original)
+        edit(doc)
+        manifest.write_text(json.dumps(doc))
+        with pytest.raises(LogFormatError, match=message):
+            Store(ws).manifest(Store(ws).resolve("d"))
+
+
+def test_the_same_source_twice_is_refused_by_path_or_by_content(ws):
+    make_log(ws.runs / "a.mcap")
+    (ws.runs / "copy.mcap").write_bytes((ws.runs / "a.mcap").read_bytes())
+    with pytest.raises(ConfigError, match="source runs/a.mcap is given twice"):
+        build(ws, "runs/a.mcap", "runs/a.mcap")
+    with pytest.raises(ConfigError, match="runs/copy.mcap has the same bytes as runs/a.mcap"):
+        build(ws, "runs/a.mcap", "runs/copy.mcap")
+    assert not ws.datasets.exists()
+
+
+def test_values_whose_square_overflows_are_refused_at_the_build_by_row(ws):
+    make_log(ws.runs / "big.mcap", edit=_set("displacement", 4321, 1e305))
+    with pytest.raises(LogFormatError, match="'displacement' is 1e\\+305 at row 4321, beyond"):
+        build(ws, "runs/big.mcap")

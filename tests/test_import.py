@@ -82,6 +82,26 @@ def test_bad_rows_are_named(tmp_path):
     assert not any((tmp_path / f).exists() for f in ("a.mcap", "b.mcap", "c.mcap"))
 
 
+def test_values_whose_square_overflows_and_times_beyond_the_clock_are_named(tmp_path):
+    t, u, y = _record()
+    y[321] = 1e305  # its square overflows float64: the dataset statistics would crash
+    pl.DataFrame({"t_s": t, "force_n": u, "pos_um": y}).write_csv(tmp_path / "big.csv")
+    with pytest.raises(LogFormatError, match=r"row 321 \(line 323.*'pos_um' is 1e\+305, beyond"):
+        _import(tmp_path / "big.csv", tmp_path / "a.mcap", time="t_s")
+    y[321] = -1e101
+    pl.DataFrame({"t_s": t, "force_n": u, "pos_um": y}).write_csv(tmp_path / "big.csv")
+    with pytest.raises(LogFormatError, match="row 321"):
+        _import(tmp_path / "big.csv", tmp_path / "a.mcap", time="t_s")
+    t2 = t.copy()
+    t2[-1] = 1e12  # seconds: 31 700 years, past the int64 nanosecond clock
+    pl.DataFrame({"t_s": t2, "force_n": u, "pos_um": 0.1 * u}).write_csv(tmp_path / "far.csv")
+    with pytest.raises(LogFormatError, match=r"row 3999 .*nanosecond clock.*--time-unit"):
+        _import(tmp_path / "far.csv", tmp_path / "b.mcap", time="t_s")
+    with pytest.raises(ConfigError, match="up to 1e9"):
+        _import(tmp_path / "far.csv", tmp_path / "c.mcap", rate_hz=1e12)
+    assert not any((tmp_path / f).exists() for f in ("a.mcap", "b.mcap", "c.mcap"))
+
+
 def test_missing_column_and_options(tmp_path):
     _csv(tmp_path / "daq.csv")
     with pytest.raises(ConfigError, match="no column 'force'; it has t_s, force_n, pos_um"):
