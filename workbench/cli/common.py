@@ -80,7 +80,8 @@ def unrecognized(parser: argparse.ArgumentParser, extras: list[str]) -> str:
     return message + (f"; did you mean {' or '.join(hints)}?" if hints else "")
 
 
-def _number(text: str) -> float:
+def finite_float(text: str) -> float:
+    """An argparse type: a number that is not NaN or ±inf (no bound check catches those)."""
     try:
         value = float(text)
     except ValueError:
@@ -90,20 +91,15 @@ def _number(text: str) -> float:
     return value
 
 
-def finite_float(text: str) -> float:
-    """A number that is not NaN or ±inf."""
-    return _number(text)
-
-
 def positive_float(text: str) -> float:
-    value = _number(text)
+    value = finite_float(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
     return value
 
 
 def nonnegative_float(text: str) -> float:
-    value = _number(text)
+    value = finite_float(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be ≥ 0, got {text}")
     return value

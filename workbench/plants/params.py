@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from workbench.errors import ConfigError
 
 # Control rates a simulator runs: below 1 Hz a period holds tens of thousands of fine steps and
-# nothing of a piezo stage is left to control; above 1 MHz — ten times the servo rate of the
-# fastest digital piezo controllers — a block of samples alone takes hundreds of megabytes.
+# nothing of a piezo stage is left to control; 1 MHz is far above the servo rates of digital
+# piezo controllers (tens of kHz), and a 0.1 s block of samples there is already ~5 MB.
 RATE_RANGE_HZ = (1.0, 1.0e6)
 SIM_RATE_RANGE_HZ = (20_000.0, 1.0e7)  # the fine integration grid (packing.fine_grid)
 
@@ -34,7 +34,8 @@ def check_fields(obj, **rules: str) -> None:
     """Refuse the first field of ``obj`` that breaks its rule (`RULES`), naming it and its value.
 
     `workbench.config.override` prefixes the message with the plant and the field's group, so
-    a bad ``--plant-arg`` reads e.g. ``plant p753: mechanics.payload_g=-1.0: must be ≥ 0``."""
+    a bad ``--plant-arg`` reads e.g. ``plant p753: mechanics.payload_g=-1.0: must be a number
+    ≥ 0``."""
     for name, rule in rules.items():
         value = getattr(obj, name)
         test, text = RULES[rule]
