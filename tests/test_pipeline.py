@@ -154,7 +154,7 @@ def test_a_failed_stage_stops_the_run_naming_it_and_what_finished_stays_cached(t
     duration = 0.1
     out = "runs/t.mcap"'''))
     ws = tmp_path / "ws"
-    assert main(["run", str(recipe), "--workspace", str(ws)]) == 2
+    assert main(["run", str(recipe), "--workspace", str(ws)]) == 1  # a failed stage: runtime
     err = capsys.readouterr().err
     assert "stage 'trial'" in err and "--from trial" in err
     run = last_run(ws, "small")
@@ -162,7 +162,7 @@ def test_a_failed_stage_stops_the_run_naming_it_and_what_finished_stays_cached(t
     assert [s["status"] for s in run["stages"]] == ["ran", "ran", "failed"]
     log = ws / "runs" / "small" / run["id"] / "logs" / "trial.log"
     assert "--model" in log.read_text()  # the trial's own error, kept with the run
-    assert main(["run", str(recipe), "--workspace", str(ws)]) == 2
+    assert main(["run", str(recipe), "--workspace", str(ws)]) == 1
     assert [s["status"] for s in last_run(ws, "small")["stages"]] == ["cached", "cached", "failed"]
 
 
