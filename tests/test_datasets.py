@@ -277,6 +277,17 @@ def test_reading_a_split_checks_every_file_it_reads(ws):
     part.unlink()
     with pytest.raises(LogFormatError, match="missing data file"):
         next(ds.split("val").segments())
+    # a version built before CRCs were recorded is checked with the SHA-256 instead
+    manifest = ref.path / "manifest.json"
+    doc = json.loads(manifest.read_text())
+    for seg in doc["segments"]:
+        assert 0 <= seg.pop("crc32") < 2**32
+    manifest.write_text(json.dumps(doc))
+    (ref.path / "manifest.json.sha256").unlink()
+    train = next((ref.path / "data" / "split=train").rglob("*.parquet"))
+    train.write_bytes(train.read_bytes()[:-1] + bytes([train.read_bytes()[-1] ^ 1]))
+    with pytest.raises(LogFormatError, match="split=train.*SHA256 mismatch"):
+        next(DatasetVersion.open("d", ws).split("train").segments())
 
 
 def test_a_manifest_naming_files_outside_its_version_is_refused(ws):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -201,9 +202,12 @@ class _Builder:
         frame.write_parquet(path, compression="zstd", statistics=True)
         if split == "train":
             self.stats.add(part)
+        written = path.read_bytes()
         self.segments.append({"id": seg, "source": source, "split": split, "file": rel,
                               "rows": int(part["t_ns"].size), "start_ns": int(part["t_ns"][0]),
-                              "end_ns": int(part["t_ns"][-1]), "sha256": sha256_file(path)})
+                              "end_ns": int(part["t_ns"][-1]),
+                              "sha256": hashlib.sha256(written).hexdigest(),
+                              "crc32": zlib.crc32(written)})
 
 
 def _log_splits(config: BuildConfig, n_logs: int) -> list[str] | None:

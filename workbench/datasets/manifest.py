@@ -101,8 +101,10 @@ def _check_segments(manifest: dict, where: Path) -> None:
             _fail(where, f"segment {part.get('id')!r} names the data file {file!r}, not a "
                          "data/split=SPLIT/part-N.parquet of its own split")
         if not (_int(part.get("id")) and _int(part.get("rows"), 2)
-                and HEX64.match(str(part.get("sha256")))):
-            _fail(where, f"segment {part.get('id')!r} lacks an id, a row count ≥ 2 or a SHA-256")
+                and HEX64.match(str(part.get("sha256")))
+                and ("crc32" not in part or (_int(part["crc32"]) and part["crc32"] < 2**32))):
+            _fail(where, f"segment {part.get('id')!r} lacks an id, a row count ≥ 2, a SHA-256 "
+                         "or a valid CRC-32")
     if set(splits) != set(SPLITS):
         _fail(where, f"'splits' has {', '.join(map(str, splits))}, not {', '.join(SPLITS)}")
     for name in SPLITS:

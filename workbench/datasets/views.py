@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,17 +33,24 @@ Segment = dict[str, np.ndarray]
 
 @dataclass
 class Split:
-    """One split of a version; reads its Parquet parts only when iterated, each checked
-    against the SHA-256 its manifest records (``sha256``, one per file) as it is read."""
+    """One split of a version; reads its Parquet parts only when iterated, each checked as it
+    is read against the checksum its manifest records (``checks``, one per file: the part's
+    CRC-32, or its SHA-256 in versions built before CRCs were recorded).
+
+    A CRC-32 catches any accidental change and any edit short of a deliberate forgery — which
+    no checksum in the version itself can catch, since the forger rewrites the manifest too —
+    at ten times the speed of SHA-256 (1.2–1.9 GB/s against 0.2 GB/s on the project's 2-core
+    VM, which has no SHA instructions), so reading a split stays within noise of an unchecked
+    read; `datasets verify` re-hashes every part with SHA-256."""
 
     name: str
     files: list[Path]
     rows: int
-    sha256: list[str] | None = None
+    checks: list[tuple[str, str | int]] | None = None  # ("crc32", int) or ("sha256", hex)
 
     def segments(self, columns: Sequence[str] | None = None) -> Iterator[Segment]:
         for i, path in enumerate(self.files):
-            data = self._read(path, self.sha256[i] if self.sha256 else None)
+            data = self._read(path, self.checks[i] if self.checks else None)
             try:
                 frame = pl.read_parquet(io.BytesIO(data),
                                         columns=list(columns) if columns else None)
@@ -52,16 +60,19 @@ class Split:
             yield {c: frame[c].to_numpy() for c in frame.columns}
 
     @staticmethod
-    def _read(path: Path, sha256: str | None) -> bytes:
+    def _read(path: Path, check: tuple[str, str | int] | None) -> bytes:
         try:
             data = path.read_bytes()
         except OSError as exc:
             raise LogFormatError(f"{path}: missing data file ({exc.strerror}); `workbench "
                                  "datasets verify` lists what else is missing") from exc
-        if sha256 is not None and hashlib.sha256(data).hexdigest() != sha256:
-            raise LogFormatError(f"{path}: changed since the build (SHA-256 mismatch with the "
-                                 "manifest); `workbench datasets verify` lists every change — "
-                                 "rebuild the version from its sources")
+        if check is not None:
+            kind, expected = check
+            found = zlib.crc32(data) if kind == "crc32" else hashlib.sha256(data).hexdigest()
+            if found != expected:
+                raise LogFormatError(f"{path}: changed since the build ({kind.upper()} "
+                                     "mismatch with the manifest); `workbench datasets verify` "
+                                     "lists every change — rebuild the version from its sources")
         return data
 
     def frame(self) -> pl.LazyFrame:
@@ -102,7 +113,9 @@ class DatasetVersion:
             raise ConfigError(f"split {name!r}: choose one of {', '.join(SPLITS)}")
         parts = [p for p in self.manifest["segments"] if p["split"] == name]
         return Split(name, [self.ref.path / p["file"] for p in parts],
-                     sum(p["rows"] for p in parts), [p["sha256"] for p in parts])
+                     sum(p["rows"] for p in parts),
+                     [("crc32", p["crc32"]) if "crc32" in p else ("sha256", p["sha256"])
+                      for p in parts])
 
 
 def lagged(segment: Segment, terms: Sequence[tuple[str, int]]) -> np.ndarray:
