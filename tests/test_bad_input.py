@@ -308,7 +308,7 @@ CASES = [
     ("train-edited-manifest", ["train", "arx", "--dataset", "tam", "--out", "models/new"], 2,
      "manifest.json: changed since the build"),
     ("train-edited-data", ["train", "arx", "--dataset", "tdat", "--out", "models/new"], 2,
-     "changed since the build (SHA-256 mismatch"),
+     "changed since the build (CRC-32 mismatch"),
     # -- evaluate ---------------------------------------------------------------------------------
     ("eval-model", ["evaluate", "models/none", "--log", "runs/a.mcap"], 2, "no model.json"),
     ("eval-log", ["evaluate", "models/arx", "--log", "runs/none.mcap"], 2, "none.mcap: no such file"),

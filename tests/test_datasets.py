@@ -286,7 +286,7 @@ def test_reading_a_split_checks_every_file_it_reads(ws):
     (ref.path / "manifest.json.sha256").unlink()
     train = next((ref.path / "data" / "split=train").rglob("*.parquet"))
     train.write_bytes(train.read_bytes()[:-1] + bytes([train.read_bytes()[-1] ^ 1]))
-    with pytest.raises(LogFormatError, match="split=train.*SHA256 mismatch"):
+    with pytest.raises(LogFormatError, match="split=train.*SHA-256 mismatch"):
         next(DatasetVersion.open("d", ws).split("train").segments())
 
 

@@ -70,9 +70,10 @@ class Split:
             kind, expected = check
             found = zlib.crc32(data) if kind == "crc32" else hashlib.sha256(data).hexdigest()
             if found != expected:
-                raise LogFormatError(f"{path}: changed since the build ({kind.upper()} "
-                                     "mismatch with the manifest); `workbench datasets verify` "
-                                     "lists every change — rebuild the version from its sources")
+                label = {"crc32": "CRC-32", "sha256": "SHA-256"}[kind]
+                raise LogFormatError(f"{path}: changed since the build ({label} mismatch with "
+                                     "the manifest); `workbench datasets verify` lists every "
+                                     "change — rebuild the version from its sources")
         return data
 
     def frame(self) -> pl.LazyFrame:
