@@ -152,7 +152,7 @@ def test_an_acquisition_whose_device_vanishes_keeps_every_sample_received(emulat
     code, _, stderr = _kill_device_during(
         proc, ws, "acquire", "--plant", f"gcs:{link}", "--excitation", "multisine", "--band",
         "0.5:20", "--duration", "30", "--out", "runs/cut.mcap")
-    assert code == 2 and "link went away" in stderr
+    assert code == 1 and "link went away" in stderr  # a vanished device: a runtime failure
     log = read_log(ws / "runs" / "cut.mcap")
     assert log.complete and log.end["status"] == "failed" and "DeviceLost" in log.end["error"]
     t = log.frame()["t_ns"].to_numpy()
