@@ -8,6 +8,8 @@ anywhere. The table holds RMS / MAX (or other metrics) per row (reference) and c
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,9 +51,15 @@ def parse_references(items: list[str]) -> list[tuple[str, float]]:
         if not sep or not freqs:
             raise ConfigError(f"--references {item!r}: expected KIND:F1,F2,… e.g. sine:1,10,50")
         try:
-            rows += [(kind, float(f)) for f in freqs.split(",")]
-        except ValueError as exc:
-            raise ConfigError(f"--references {item!r}: frequencies must be numbers") from exc
+            freqs_hz = [float(f) for f in freqs.split(",")]
+        except ValueError:
+            raise ConfigError(f"--references {item!r}: frequencies must be numbers, e.g. "
+                              "sine:1,10,50") from None
+        bad = [f for f in freqs_hz if not (math.isfinite(f) and f > 0)]
+        if bad:
+            raise ConfigError(f"--references {item!r}: {bad[0]:g} is not a positive frequency "
+                              "in Hz")
+        rows += [(kind, f) for f in freqs_hz]
     return rows
 
 

@@ -176,6 +176,9 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
     name, description = _header(data, path, where)
     variables, stage_sets = _variables(data, overrides or {}, builtins or {}, path, where)
     tables = data.get("stage", {})
+    if not isinstance(tables, dict):
+        raise RecipeError(f"{where('stage')}: 'stage' must hold tables, one per stage: "
+                          "[stage.NAME] with verb = \"…\"")
     if not tables:
         raise RecipeError(f"{path}: no stages; add a [stage.NAME] table with verb = \"…\"")
     used: set[str] = set()
