@@ -24,7 +24,7 @@ demo: $(STAMP)
 
 # two workers, one test file each (a file's fixtures are shared by its tests): 5 min, not 8
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=20
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
