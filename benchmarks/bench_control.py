@@ -176,8 +176,8 @@ def replay_throughput() -> list[dict]:
     from workbench.references import ReferenceSpec
     from workbench.trials import run_trial
 
-    spec = ReferenceSpec.parse("sine", {"frequency_hz": 10.0, "amplitude_v": 4.0,
-                                        "offset_v": 4.0})  # the excitation fields, in µm
+    spec = ReferenceSpec.parse("sine", {"frequency_hz": 10.0, "amplitude": 4.0,
+                                        "offset": 4.0})  # a reference: in µm
     results = []
     with tempfile.TemporaryDirectory(dir=Path.cwd()) as tmp:
         source = Path(tmp) / "pid.mcap"

@@ -42,7 +42,7 @@ def test_random_signals_depend_on_the_seed():
 
 
 def test_multisine_power_lies_in_its_band_and_rms_is_honoured():
-    e = _prepared("multisine", band_hz=(10.0, 50.0), rms_v=10.0, periods=2)
+    e = _prepared("multisine", band_hz=(10.0, 50.0), rms=10.0, periods=2)
     x = e.render(rate_hz=RATE, duration_s=DURATION, seed=3)
     assert np.std(x) == pytest.approx(10.0, rel=1e-9)
     spectrum = np.abs(np.fft.rfft(x - x.mean())) ** 2
@@ -54,7 +54,7 @@ def test_multisine_power_lies_in_its_band_and_rms_is_honoured():
 
 
 def test_sine_starts_at_its_minimum_like_the_tie_hysteresis_test():
-    e = _prepared("sine", amplitude_v=40.0, offset_v=50.0, frequency_hz=1.0)
+    e = _prepared("sine", amplitude=40.0, offset=50.0, frequency_hz=1.0)
     x = e.render(rate_hz=RATE, duration_s=DURATION, seed=0)
     assert x[0] == pytest.approx(10.0)
     assert x.max() == pytest.approx(90.0, abs=1e-3)
@@ -62,11 +62,11 @@ def test_sine_starts_at_its_minimum_like_the_tie_hysteresis_test():
 
 def test_out_of_range_is_refused_with_the_amount():
     with pytest.raises(LimitError, match=r"130 V, 10 V above p753's limit of 120 V"):
-        _prepared("sine", amplitude_v=80.0, offset_v=50.0)
+        _prepared("sine", amplitude=80.0, offset=50.0)
     with pytest.raises(LimitError, match="below"):
-        _prepared("triangle", amplitude_v=30.0, offset_v=0.0)
+        _prepared("triangle", amplitude=30.0, offset=0.0)
     with pytest.raises(LimitError, match="--rms"):
-        _prepared("multisine", rms_v=60.0)
+        _prepared("multisine", rms=60.0)
 
 
 def test_bad_parameters_are_refused():

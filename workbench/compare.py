@@ -69,8 +69,8 @@ def cells(request: CompareRequest) -> list[tuple[int, str, TrialRequest]]:
 
     out = []
     for i, (kind, f) in enumerate(request.rows):
-        spec = ReferenceSpec.parse(kind, {"frequency_hz": f, "amplitude_v": request.amplitude_um,
-                                          "offset_v": request.offset_um})
+        spec = ReferenceSpec.parse(kind, {"frequency_hz": f, "amplitude": request.amplitude_um,
+                                          "offset": request.offset_um})
         for ctl in request.controllers:
             trial = TrialRequest(plant=request.plant, controller=ctl,
                                  out=request.out_dir / f"{ctl}_{kind}{f:g}.mcap",

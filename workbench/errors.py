@@ -67,12 +67,6 @@ class OutputPathError(WorkbenchError, OSError):
     """An output path cannot be written."""
 
 
-class InterruptedRun(WorkbenchError, KeyboardInterrupt):
-    """A run stopped by Ctrl-C or SIGTERM after its outputs were closed cleanly."""
-
-    exit_code = EXIT_INTERRUPTED
-
-
 class RigError(PlantError):
     """A real device (or its emulator) failed or refused something."""
 

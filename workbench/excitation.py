@@ -21,8 +21,8 @@ MARGIN = 0.05  # default signals keep 5 % of the range clear at each end
 MAX_PERIOD_S = 60.0  # longest multisine period rendered at once (memory bound)
 MAX_SAMPLES = 100_000_000  # one session: 0.8 GB per float64 channel (2.8 h at 10 kHz)
 MAX_COMPONENTS = 1000  # mixed sines: a block is evaluated as (samples, components)
-FLAGS = {"amplitude_v": "--amplitude", "offset_v": "--offset", "frequency_hz": "--frequency",
-         "phase_deg": "--phase", "band_hz": "--band", "rms_v": "--rms", "rise": "--rise",
+FLAGS = {"amplitude": "--amplitude", "offset": "--offset", "frequency_hz": "--frequency",
+         "phase_deg": "--phase", "band_hz": "--band", "rms": "--rms", "rise": "--rise",
          "delay_s": "--delay", "hold_s": "--hold", "max_hold_s": "--max-hold"}
 
 
@@ -54,7 +54,7 @@ def samples_for(rate_hz: float, duration_s: float, *, option: str = "--duration"
 
 
 class Source:
-    """Sequential renderer: ``take(n)`` returns the next n samples [V]."""
+    """Sequential renderer: ``take(n)`` returns the next n samples (V, or µm for a reference)."""
 
     def __init__(self, fn, total: int):
         self._fn, self._pos, self.total = fn, 0, total
@@ -68,25 +68,29 @@ class Source:
 
 @dataclass(frozen=True)
 class Excitation:
-    """Base: ``amplitude_v`` is the peak deviation from ``offset_v``; None fills the range."""
+    """Base: ``amplitude`` is the peak deviation from ``offset``; None fills the range.
+
+    Levels are in the unit of the signal the shape drives: V for an acquisition's command,
+    µm for a trial's reference (`workbench.references`), so the fields carry no unit suffix.
+    """
 
     kind: ClassVar[str] = ""
-    amplitude_v: float | None = None
-    offset_v: float | None = None
+    amplitude: float | None = None
+    offset: float | None = None
 
     def resolved(self, limits: Range) -> Excitation:
         """Fill amplitude and offset from the command range where the user left them out."""
-        offset = self.offset_v if self.offset_v is not None else (limits.lo + limits.hi) / 2
-        if self.amplitude_v is not None:
-            amplitude = self.amplitude_v
+        offset = self.offset if self.offset is not None else (limits.lo + limits.hi) / 2
+        if self.amplitude is not None:
+            amplitude = self.amplitude
         else:
             room = min(offset - limits.lo, limits.hi - offset) - MARGIN * limits.span
             amplitude = max(room, 0.0)
-        return dataclasses.replace(self, amplitude_v=amplitude, offset_v=offset)
+        return dataclasses.replace(self, amplitude=amplitude, offset=offset)
 
     def bounds(self) -> tuple[float, float]:
-        """Exact min and max of the resolved signal [V]."""
-        return self.offset_v - self.amplitude_v, self.offset_v + self.amplitude_v
+        """Exact min and max of the resolved signal, in its unit (V or µm)."""
+        return self.offset - self.amplitude, self.offset + self.amplitude
 
     def check(self, limits: Range, *, plant: str) -> None:
         lo, hi = self.bounds()
@@ -111,8 +115,8 @@ class Excitation:
 
     def validate(self, rate_hz: float, duration_s: float) -> None:
         self.check_finite()
-        if self.amplitude_v is not None and self.amplitude_v < 0:
-            raise ConfigError(f"--amplitude must be ≥ 0, got {self.amplitude_v}")
+        if self.amplitude is not None and self.amplitude < 0:
+            raise ConfigError(f"--amplitude must be ≥ 0, got {self.amplitude}")
 
     def source(self, *, rate_hz: float, duration_s: float, seed: int | None) -> Source:
         raise NotImplementedError
@@ -149,7 +153,7 @@ class Sine(Excitation):
 
     def source(self, *, rate_hz, duration_s, seed):
         t, w, ph = _times(rate_hz), 2 * math.pi * self.frequency_hz, math.radians(self.phase_deg)
-        a, o = self.amplitude_v, self.offset_v
+        a, o = self.amplitude, self.offset
         return Source(lambda s, n: o + a * np.sin(w * t(s, n) + ph), samples_for(rate_hz, duration_s))
 
 
@@ -163,7 +167,7 @@ class Triangle(Excitation):
         _check_frequency(self.frequency_hz, rate_hz)
 
     def source(self, *, rate_hz, duration_s, seed):
-        t, f, a, o = _times(rate_hz), self.frequency_hz, self.amplitude_v, self.offset_v
+        t, f, a, o = _times(rate_hz), self.frequency_hz, self.amplitude, self.offset
 
         def fn(s, n):
             phase = (t(s, n) * f) % 1.0  # starts at the minimum
@@ -186,7 +190,7 @@ class Sawtooth(Excitation):
             raise ConfigError(f"--rise must be in [0.5, 1], got {self.rise}")
 
     def source(self, *, rate_hz, duration_s, seed):
-        t, f, a, o, r = _times(rate_hz), self.frequency_hz, self.amplitude_v, self.offset_v, self.rise
+        t, f, a, o, r = _times(rate_hz), self.frequency_hz, self.amplitude, self.offset, self.rise
 
         def fn(s, n):
             phase = (t(s, n) * f) % 1.0
@@ -213,7 +217,7 @@ class Chirp(Excitation):
     def source(self, *, rate_hz, duration_s, seed):
         f0, f1 = self.band_hz
         total = samples_for(rate_hz, duration_s)
-        T, t, a, o = total / rate_hz, _times(rate_hz), self.amplitude_v, self.offset_v
+        T, t, a, o = total / rate_hz, _times(rate_hz), self.amplitude, self.offset
         if self.sweep == "linear":
             phase = lambda x: 2 * math.pi * (f0 * x + (f1 - f0) * x**2 / (2 * T))
         else:
@@ -232,17 +236,17 @@ def _check_band(band: tuple[float, float], rate_hz: float) -> None:
 @dataclass(frozen=True)
 class Multisine(Excitation):
     """Random-phase multisine: flat amplitude spectrum over ``band_hz``, ``periods`` identical
-    periods in the duration; scaled to ``rms_v`` if given, else to its peak ``amplitude_v``."""
+    periods in the duration; scaled to ``rms`` if given, else to its peak ``amplitude``."""
 
     kind: ClassVar[str] = "multisine"
     band_hz: tuple[float, float] = (1.0, 100.0)
-    rms_v: float | None = None
+    rms: float | None = None
     periods: int | None = None  # None: as few as keep each period ≤ 60 s
 
     def resolved(self, limits):
-        if self.rms_v is not None and self.amplitude_v is None:
-            offset = self.offset_v if self.offset_v is not None else (limits.lo + limits.hi) / 2
-            return dataclasses.replace(self, offset_v=offset)
+        if self.rms is not None and self.amplitude is None:
+            offset = self.offset if self.offset is not None else (limits.lo + limits.hi) / 2
+            return dataclasses.replace(self, offset=offset)
         return super().resolved(limits)
 
     def validate(self, rate_hz, duration_s):
@@ -250,7 +254,7 @@ class Multisine(Excitation):
         _check_band(self.band_hz, rate_hz)
         if self.periods is not None and self.periods < 1:
             raise ConfigError(f"--periods must be ≥ 1, got {self.periods}")
-        if self.rms_v is not None and self.amplitude_v is not None:
+        if self.rms is not None and self.amplitude is not None:
             raise ConfigError("give --rms or --amplitude for a multisine, not both")
         if not self._lines(rate_hz, duration_s)[1].size:
             raise ConfigError(f"--band {self.band_hz[0]:g}:{self.band_hz[1]:g} Hz holds no "
@@ -266,44 +270,44 @@ class Multisine(Excitation):
         return n_period, lines
 
     def one_period(self, rate_hz, duration_s, seed) -> np.ndarray:
-        """One period, zero mean, unit peak (or unit RMS when ``rms_v`` is set)."""
+        """One period, zero mean, unit peak (or unit RMS when ``rms`` is set)."""
         n_period, lines = self._lines(rate_hz, duration_s)
         phases = np.random.default_rng(seed).uniform(0, 2 * np.pi, lines.size)
         spectrum = np.zeros(n_period // 2 + 1, dtype=complex)
         spectrum[lines] = np.exp(1j * phases)
         x = np.fft.irfft(spectrum, n_period)
-        scale = np.sqrt(np.mean(x**2)) if self.rms_v is not None else np.max(np.abs(x))
+        scale = np.sqrt(np.mean(x**2)) if self.rms is not None else np.max(np.abs(x))
         return x / scale
 
     def bounds_for(self, rate_hz, duration_s, seed) -> tuple[float, float]:
         x = self.one_period(rate_hz, duration_s, seed) * self._gain()
-        return self.offset_v + float(x.min()), self.offset_v + float(x.max())
+        return self.offset + float(x.min()), self.offset + float(x.max())
 
     def _gain(self) -> float:
-        return self.rms_v if self.rms_v is not None else self.amplitude_v
+        return self.rms if self.rms is not None else self.amplitude
 
     def source(self, *, rate_hz, duration_s, seed):
-        x = self.offset_v + self._gain() * self.one_period(rate_hz, duration_s, seed)
+        x = self.offset + self._gain() * self.one_period(rate_hz, duration_s, seed)
         return Source(lambda s, n: x[(s + np.arange(n)) % x.size], samples_for(rate_hz, duration_s))
 
 
 @dataclass(frozen=True)
 class Step(Excitation):
-    """Hold ``offset_v`` for ``delay_s`` (default: a tenth of the duration), then step by
-    ``amplitude_v`` (may be negative)."""
+    """Hold ``offset`` for ``delay_s`` (default: a tenth of the duration), then step by
+    ``amplitude`` (may be negative)."""
 
     kind: ClassVar[str] = "step"
     delay_s: float | None = None
 
     def resolved(self, limits):
-        offset = self.offset_v if self.offset_v is not None else limits.lo + MARGIN * limits.span
-        amplitude = (self.amplitude_v if self.amplitude_v is not None
+        offset = self.offset if self.offset is not None else limits.lo + MARGIN * limits.span
+        amplitude = (self.amplitude if self.amplitude is not None
                      else limits.hi - MARGIN * limits.span - offset)
-        return dataclasses.replace(self, amplitude_v=amplitude, offset_v=offset)
+        return dataclasses.replace(self, amplitude=amplitude, offset=offset)
 
     def bounds(self):
-        return min(self.offset_v, self.offset_v + self.amplitude_v), max(
-            self.offset_v, self.offset_v + self.amplitude_v)
+        return min(self.offset, self.offset + self.amplitude), max(
+            self.offset, self.offset + self.amplitude)
 
     def validate(self, rate_hz, duration_s):
         self.check_finite()  # the amplitude of a step may be negative
@@ -312,7 +316,7 @@ class Step(Excitation):
 
     def source(self, *, rate_hz, duration_s, seed):
         delay = self.delay_s if self.delay_s is not None else duration_s / 10
-        k0, a, o = round(delay * rate_hz), self.amplitude_v, self.offset_v
+        k0, a, o = round(delay * rate_hz), self.amplitude, self.offset
         return Source(lambda s, n: o + a * ((s + np.arange(n)) >= k0),
                       samples_for(rate_hz, duration_s))
 
@@ -337,7 +341,7 @@ class Staircase(Excitation):
         up = np.linspace(-1.0, 1.0, self.levels)
         steps = np.concatenate([up, up[-2::-1]])
         hold = total / steps.size
-        a, o = self.amplitude_v, self.offset_v
+        a, o = self.amplitude, self.offset
         return Source(lambda s, n: o + a * steps[np.minimum(((s + np.arange(n)) / hold).astype(
             np.int64), steps.size - 1)], total)
 
@@ -362,7 +366,7 @@ class APRBS(Excitation):
         rng = np.random.default_rng(seed)
         lo_k = max(1, round(self.hold_s * rate_hz))
         hi_k = max(lo_k, round(self.max_hold_s * rate_hz))
-        a, o = self.amplitude_v, self.offset_v
+        a, o = self.amplitude, self.offset
         state = {"level": 0.0, "left": 0}
 
         def fn(s, n):
@@ -383,7 +387,7 @@ class APRBS(Excitation):
 @dataclass(frozen=True)
 class MixedSines(Excitation):
     """Sum of ``components`` sines with random frequencies in ``band_hz``, random amplitudes
-    (summing to ``amplitude_v``) and random phases: the test signal of 000_… (0.5–5 Hz)."""
+    (summing to ``amplitude``) and random phases: the test signal of 000_… (0.5–5 Hz)."""
 
     kind: ClassVar[str] = "mixed-sines"
     band_hz: tuple[float, float] = (0.5, 5.0)
@@ -400,9 +404,9 @@ class MixedSines(Excitation):
         rng = np.random.default_rng(seed)
         f = rng.uniform(*self.band_hz, self.components)
         w = rng.uniform(0.2, 1.0, self.components)
-        amps = self.amplitude_v * w / w.sum()
+        amps = self.amplitude * w / w.sum()
         ph = rng.uniform(0, 2 * np.pi, self.components)
-        t, o = _times(rate_hz), self.offset_v
+        t, o = _times(rate_hz), self.offset
 
         def fn(s, n):
             tt = t(s, n)[:, None]
@@ -434,11 +438,11 @@ def prepare(excitation: Excitation, *, limits: Range, rate_hz: float, duration_s
     """Validate, scale into ``limits`` and check the result stays inside them."""
     excitation.validate(rate_hz, duration_s)
     resolved = excitation.resolved(limits)
-    if isinstance(resolved, Multisine) and resolved.rms_v is not None:
+    if isinstance(resolved, Multisine) and resolved.rms is not None:
         lo, hi = resolved.bounds_for(rate_hz, duration_s, seed)
         if hi > limits.hi + 1e-9 or lo < limits.lo - 1e-9:
             over = max(hi - limits.hi, limits.lo - lo)
-            raise LimitError(f"multisine with --rms {resolved.rms_v:g} V peaks at {lo:.4g}…{hi:.4g} V, "
+            raise LimitError(f"multisine with --rms {resolved.rms:g} V peaks at {lo:.4g}…{hi:.4g} V, "
                              f"{over:.4g} V outside {plant}'s {limits.lo:g}…{limits.hi:g} V; "
                              "lower --rms or move --offset")
     else:

@@ -70,10 +70,10 @@ def render(spec: ReferenceSpec, *, rate_hz: float, duration_s: float, seed: int 
         shape = make_excitation(spec.kind, **spec.params)
         if isinstance(shape, Step):
             if spec.target is not None:
-                shape = dataclasses.replace(shape, offset_v=start, amplitude_v=spec.target - start)
-            elif shape.offset_v is None:
-                shape = dataclasses.replace(shape, offset_v=start)
-        if reachable is None and (shape.amplitude_v is None or shape.offset_v is None):
+                shape = dataclasses.replace(shape, offset=start, amplitude=spec.target - start)
+            elif shape.offset is None:
+                shape = dataclasses.replace(shape, offset=start)
+        if reachable is None and (shape.amplitude is None or shape.offset is None):
             raise ConfigError(f"give --amplitude and --offset (um) for the {spec.kind} reference: "
                               "without a model there is no known reachable range to fill")
         shape.validate(rate_hz, duration_s)

@@ -15,8 +15,8 @@ from workbench.errors import ConfigError
 from workbench.excitation import EXCITATIONS, make_excitation
 
 # command-line flag -> excitation field
-FLAGS = {"amplitude": "amplitude_v", "offset": "offset_v", "frequency": "frequency_hz",
-         "phase": "phase_deg", "band": "band_hz", "rms": "rms_v", "periods": "periods",
+FLAGS = {"amplitude": "amplitude", "offset": "offset", "frequency": "frequency_hz",
+         "phase": "phase_deg", "band": "band_hz", "rms": "rms", "periods": "periods",
          "sweep": "sweep", "rise": "rise", "delay": "delay_s", "levels": "levels",
          "hold": "hold_s", "max_hold": "max_hold_s", "components": "components"}
 

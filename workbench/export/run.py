@@ -233,8 +233,8 @@ def verification_reference(plant, model, steps: int) -> tuple[np.ndarray, int, f
             Range(*ranges["displacement"])
     else:
         span = gain * (info.command_max_v - info.command_min_v) / 4
-        spec = ReferenceSpec.parse("sine", {"frequency_hz": f, "offset_v": start + span / 2,
-                                            "amplitude_v": abs(span) * 0.4})
+        spec = ReferenceSpec.parse("sine", {"frequency_hz": f, "offset": start + span / 2,
+                                            "amplitude": abs(span) * 0.4})
         reachable = None
     n_track = steps - settle_n + 64  # the longest preview past the last step
     track = render(spec, rate_hz=rate, duration_s=n_track / rate, seed=VERIFY_SEED,

@@ -114,18 +114,6 @@ def _validation(model: NarmaxModel, val: Records, L: int):
     return score
 
 
-def free_run_rmse(model: NarmaxModel, records: Records) -> float:
-    """RMS free-run error over the records, each simulated from its start [output unit]."""
-    se, n = 0.0, 0
-    for u, y in zip(records.inputs, records.outputs):
-        if u.size <= model.config.na + 1:
-            continue
-        e = model.simulate(u, y_init=y)[model.config.na:] - y[model.config.na:]
-        se += float(e @ e) if np.all(np.isfinite(e)) else np.inf
-        n += e.size
-    return float(np.sqrt(se / n)) if n else float("nan")
-
-
 def fit_narmax(config: NarmaxConfig, fit: NarmaxFitConfig, train: Records, val: Records, *,
                stats: dict | None = None,
                progress: Callable[[str, int, float, float], None] | None = None) -> tuple[NarmaxModel, dict]:
