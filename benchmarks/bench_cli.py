@@ -16,7 +16,8 @@ import resource, sys
 {pre}
 from workbench.cli import main
 code = main(sys.argv[1:])
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)
+use = resource.getrusage(resource.RUSAGE_SELF)
+print(use.ru_maxrss, use.ru_utime + use.ru_stime, file=sys.stderr)
 sys.exit(code)
 """
 
@@ -34,7 +35,8 @@ def _model(root: Path) -> Path:
                                                                  "ranges": ranges}, report={})
 
 
-def _trial(root: Path, pre: str) -> tuple[float, float]:
+def _trial(root: Path, pre: str) -> tuple[float, float, float]:
+    """(wall s, peak RSS MB, CPU s) of one CLI trial in a fresh process."""
     argv = ["trial", "--plant", "p753", "--controller", "nmpc", "--model", "models/n",
             "--reference", "sine", "--frequency", "10", "--amplitude", "2", "--offset", "4",
             "--duration", "1", "--rate", "10000", "--seed", "1", "--out", "runs/t.mcap",
@@ -42,7 +44,8 @@ def _trial(root: Path, pre: str) -> tuple[float, float]:
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", PROBE.format(pre=pre), *argv],
                           capture_output=True, text=True, check=True)
-    return time.perf_counter() - t0, int(proc.stderr.strip().splitlines()[-1]) / 1024
+    rss_kb, cpu_s = proc.stderr.strip().splitlines()[-1].split()
+    return time.perf_counter() - t0, int(rss_kb) / 1024, float(cpu_s)
 
 
 def nmpc_trial() -> list[dict]:
@@ -52,11 +55,18 @@ def nmpc_trial() -> list[dict]:
         _trial(root, "")  # numba's cache filled once, as on any machine after the first run
         runs = [_trial(root, "") for _ in range(3)]
         torch_runs = [_trial(root, "import torch") for _ in range(2)]
-    wall, rss = min(w for w, _ in runs), max(r for _, r in runs)
-    t_wall, t_rss = min(w for w, _ in torch_runs), max(r for _, r in torch_runs)
+    wall, rss, cpu = (min(w for w, _, _ in runs), max(r for _, r, _ in runs),
+                      min(c for _, _, c in runs))
+    t_wall, t_rss, t_cpu = (min(w for w, _, _ in torch_runs), max(r for _, r, _ in torch_runs),
+                            min(c for _, _, c in torch_runs))
     return [{"name": "1 s NMPC trial, CLI, wall", "value": wall, "unit": "s",
              "budget": "<= 2.5 s", "ok": wall <= 2.5, "ratio": t_wall / wall,
              "baseline": f"same with torch imported {t_wall:.2f} s"},
+            # on a shared machine the wall time measures the neighbours; the process's CPU
+            # time (user + sys) is what the trial itself cost
+            {"name": "1 s NMPC trial, CLI, CPU", "value": cpu, "unit": "s",
+             "budget": "<= 2.5 s", "ok": cpu <= 2.5, "ratio": t_cpu / cpu,
+             "baseline": f"same with torch imported {t_cpu:.2f} s"},
             {"name": "1 s NMPC trial, CLI, peak RSS", "value": rss, "unit": "MB",
              "budget": "<= 300 MB", "ok": rss <= 300, "ratio": t_rss / rss,
              "baseline": f"same with torch imported {t_rss:.0f} MB"}]

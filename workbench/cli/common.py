@@ -206,10 +206,10 @@ class LiveView:
         self.sink.block(block)
 
     def close(self) -> None:
-        from workbench.viz import stream
-
         if self.rec is None:
             return
+        from workbench.viz import stream
+
         stream.close(self.rec)
         if self.spec.mode == "save":
             print(f"  rerun         {self.spec.target} — open it: rerun {self.spec.target}",

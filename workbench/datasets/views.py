@@ -24,11 +24,11 @@ import numpy as np
 import polars as pl
 
 from workbench.datasets.spec import SPLITS
+from workbench.datasets.terms import Segment, _fill, _rows, narx_terms
 from workbench.datasets.store import Store, VersionRef
 from workbench.errors import ConfigError, LogFormatError
 from workbench.workspace import Workspace
 
-Segment = dict[str, np.ndarray]
 
 
 @dataclass
@@ -117,45 +117,6 @@ class DatasetVersion:
                      sum(p["rows"] for p in parts),
                      [("crc32", p["crc32"]) if "crc32" in p else ("sha256", p["sha256"])
                       for p in parts])
-
-
-def lagged(segment: Segment, terms: Sequence[tuple[str, int]]) -> np.ndarray:
-    """Rows ``[x_1(k − l_1), x_2(k − l_2), …]`` for every k where all terms exist.
-
-    ``terms`` pairs a column with a lag (negative: a lead). Shape: (n − span, len(terms)),
-    column-major (each column is one contiguous copy, ~3x faster than filling rows).
-    """
-    out = np.empty((len(terms), _rows(segment, terms)))
-    _fill(out, segment, terms)
-    return out.T
-
-
-def _span(terms: Sequence[tuple[str, int]]) -> tuple[int, int]:
-    lags = [lag for _, lag in terms]
-    return max(max(lags), 0), min(min(lags), 0)
-
-
-def _rows(segment: Segment, terms: Sequence[tuple[str, int]]) -> int:
-    first, lead = _span(terms)
-    return max(0, next(iter(segment.values())).size + lead - first)
-
-
-def _fill(out: np.ndarray, segment: Segment, terms: Sequence[tuple[str, int]]) -> None:
-    first, _ = _span(terms)
-    rows = out.shape[1]
-    for j, (name, lag) in enumerate(terms):
-        out[j] = segment[name][first - lag:first - lag + rows]
-
-
-def narx_terms(*, output: str, inputs: Sequence[str], na: int, nb: int, nk: int = 0
-               ) -> list[tuple[str, int]]:
-    """Regressor terms of `001_…` eq. 2: y(k−1…k−na), then each input u(k−nk…k−nk−nb)."""
-    if na < 0 or nb < 0 or nk < 0:
-        raise ConfigError(f"lags must be ≥ 0, got na={na}, nb={nb}, nk={nk}")
-    terms = [(output, i) for i in range(1, na + 1)]
-    for name in inputs:
-        terms += [(name, nk + j) for j in range(nb + 1)]
-    return terms
 
 
 def narx(split: Split, *, output: str = "displacement", inputs: Sequence[str] = ("command",),

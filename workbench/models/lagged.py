@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field
 import numba
 import numpy as np
 
-from workbench.datasets import lagged
+from workbench.datasets.terms import lagged
 from workbench.errors import ConfigError
 
 
