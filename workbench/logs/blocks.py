@@ -93,6 +93,7 @@ class BlockLayout:
 
     @classmethod
     def of(cls, columns: tuple[Column, ...], numbers: tuple[int, ...] | None = None):
+        """The layout of ``columns`` stored under field ``numbers`` (default 1, 2, …)."""
         numbers = numbers or tuple(range(1, len(columns) + 1))
         return cls(columns, numbers, {n: i for i, n in enumerate(numbers)},
                    tuple(varint((n << 3) | 2) for n in numbers),
@@ -100,7 +101,21 @@ class BlockLayout:
 
 
 def encode_block(layout: BlockLayout, block) -> bytes:
-    """A SampleBlock message from ``block`` (column name -> (n,) array)."""
+    """A SampleBlock message from ``block`` (column name -> (n,) array).
+
+    Parameters
+    ----------
+    layout : BlockLayout
+        The topic's columns and field numbers.
+    block : mapping of str to array_like
+        Each column of ``layout`` by name, shape (n,), in its unit (``t_ns`` in ns); cast
+        to the column's dtype.
+
+    Returns
+    -------
+    bytes
+        The serialized message (empty for n = 0).
+    """
     n = len(block[layout.columns[0].name])
     parts = []
     for c, tag in zip(layout.columns, layout.tags):
@@ -114,7 +129,14 @@ def encode_block(layout: BlockLayout, block) -> bytes:
 
 def decode_block(layout: BlockLayout, data, *, where) -> list[np.ndarray]:
     """The columns of one SampleBlock message (``data``: bytes or memoryview), each (n,).
-    ``where`` (a string, or a function returning one) prefixes an error."""
+    ``where`` (a string, or a function returning one) prefixes an error.
+
+    Returns
+    -------
+    list of ndarray
+        One (n,) array per column of ``layout``, in column order and the column's dtype;
+        zero-copy views of ``data`` where the message is laid out as the writer lays it.
+    """
     out = _canonical(layout, data)
     if out is None:
         out = _general(layout, data, where)

@@ -66,6 +66,7 @@ class ContainerWriter:
 
     # records outside chunks -------------------------------------------------------------
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """Write a Schema record; returns its id."""
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
         self._schemas.append(schema)
         self._write(_bytes(schema))
@@ -73,6 +74,7 @@ class ContainerWriter:
 
     def add_channel(self, topic: str, encoding: str, schema_id: int,
                     metadata: dict[str, str] | None = None) -> int:
+        """Write a Channel record on ``schema_id``; returns its id."""
         channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=encoding,
                           schema_id=schema_id, metadata=dict(metadata or {}))
         self._channels.append(channel)
@@ -81,6 +83,7 @@ class ContainerWriter:
         return channel.id
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """Write a Metadata record now (after the chunks already closed) and index it."""
         data = _bytes(Metadata(name=name, metadata=values))
         self._metadata_indexes.append(MetadataIndex(offset=self._pos, length=len(data),
                                                     name=name))
@@ -88,6 +91,7 @@ class ContainerWriter:
 
     def add_attachment(self, *, name: str, media_type: str, data: bytes, log_time: int,
                        create_time: int) -> None:
+        """Write an Attachment record and index it (``log_time``, ``create_time`` in ns)."""
         record = _bytes(Attachment(create_time=create_time, log_time=log_time, name=name,
                                    media_type=media_type, data=data))
         self._attachment_indexes.append(AttachmentIndex(

@@ -37,7 +37,24 @@ DTYPES = ("<i8", "<f8", "<f4", "<i4")
 @dataclass(frozen=True)
 class Column:
     """One column of a block topic: ``name`` as the workbench spells it (``ctl.cost``),
-    ``field`` the protobuf identifier it is stored under (``ctl_cost``)."""
+    ``field`` the protobuf identifier it is stored under (``ctl_cost``).
+
+    Attributes
+    ----------
+    name : str
+        The column's name in a frame (``t_ns``, ``command``, ``displacement``, ``ctl.cost``).
+    dtype : str
+        Its numpy dtype, one of `DTYPES` (``"<i8"`` for ``t_ns``, mostly ``"<f8"``).
+    unit : str
+        The unit of its values as the channel declares it (``ns``, ``V``, ``um``; ``""``
+        for a dimensionless column).
+    role : str
+        The `workbench.signals.Role` value (``time``, ``command``, ``measurement``, …).
+    description : str
+        Free text carried into the log for readers.
+    field : str
+        The protobuf field it is stored under (`field_names`); ``""`` for a format-1 log.
+    """
 
     name: str
     dtype: str
@@ -48,6 +65,7 @@ class Column:
 
     @classmethod
     def of(cls, channel: Channel, field: str = "") -> Column:
+        """The column of ``channel`` (`workbench.signals.Channel`), stored under ``field``."""
         return cls(channel.name, channel.dtype, channel.unit, channel.role.value,
                    channel.description, field)
 
@@ -125,6 +143,8 @@ def parse_columns(text: str, *, where: str) -> tuple[Column, ...]:
 # format 1 (x-workbench-columns), read only ------------------------------------------------
 
 def parse_legacy_schema(data: bytes, *, where: str) -> tuple[Column, ...]:
+    """The columns a format-1 schema declares (UTF-8 JSON; `parse_columns` checks them);
+    ``where`` names the log and topic in an error."""
     try:
         text = bytes(data).decode()
     except UnicodeDecodeError as exc:
@@ -133,7 +153,23 @@ def parse_legacy_schema(data: bytes, *, where: str) -> tuple[Column, ...]:
 
 
 def decode_legacy_block(columns: tuple[Column, ...], data, *, where: str) -> list[np.ndarray]:
-    """A format-1 message: n ``t_ns`` then n values of each further column, little-endian."""
+    """A format-1 message: n ``t_ns`` then n values of each further column, little-endian.
+
+    Parameters
+    ----------
+    columns : tuple of Column
+        The topic's columns (`parse_legacy_schema`), ``t_ns`` first.
+    data : bytes or memoryview
+        One message's payload.
+    where : str
+        The log and message, to prefix an error.
+
+    Returns
+    -------
+    list of ndarray
+        One (n,) array per column, in column order, in the column's dtype and unit
+        (``t_ns`` int64 ns); read-only views of ``data``.
+    """
     width = sum(np.dtype(c.dtype).itemsize for c in columns)
     n, rest = divmod(len(data), width)
     if rest:

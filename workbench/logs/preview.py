@@ -62,7 +62,22 @@ class WindowMeans:
         self._sums = np.zeros(k)
 
     def add(self, t_ns: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``t_ns`` (n,) int64, ``values`` (k, n); returns (m,) times and (k, m) means."""
+        """``t_ns`` (n,) int64, ``values`` (k, n); returns (m,) times and (k, m) means.
+
+        Parameters
+        ----------
+        t_ns : ndarray of int64, shape (n,)
+            Sample times, ns, non-decreasing and continuing the previous block's.
+        values : ndarray, shape (k, n)
+            The k columns' samples, each in its own unit.
+
+        Returns
+        -------
+        t_ns : ndarray of int64, shape (m,)
+            The mean sample time of each window completed, ns.
+        means : ndarray, shape (k, m)
+            Each column's mean over those windows, in its unit.
+        """
         # float division: exact at every window edge for t < 2**53 ns (104 days), and an order
         # of magnitude cheaper than numpy's int64 floor division
         windows = np.floor(t_ns / self.period).astype(np.int64)
@@ -110,7 +125,24 @@ def message_dtype(k: int) -> np.dtype:
 
 
 def records(channel_id: int, t_ns: np.ndarray, means: np.ndarray) -> tuple[bytes, np.ndarray]:
-    """MCAP Message records for m preview messages: their bytes and where each starts."""
+    """MCAP Message records for m preview messages: their bytes and where each starts.
+
+    Parameters
+    ----------
+    channel_id : int
+        The ``/preview`` channel.
+    t_ns : ndarray of int64, shape (m,)
+        Each message's time stamp (log and publish time), ns.
+    means : ndarray, shape (k, m)
+        The k values of each message (`WindowMeans.add`).
+
+    Returns
+    -------
+    records : bytes
+        The m records, concatenated.
+    offsets : ndarray of uint64, shape (m,)
+        Where each record starts in ``records``, bytes.
+    """
     k, m = means.shape
     dt = message_dtype(k)
     out = np.zeros(m, dtype=dt)

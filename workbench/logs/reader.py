@@ -36,6 +36,22 @@ class RecoveredLogWarning(UserWarning):
 
 @dataclass
 class Topic:
+    """One block topic while it is read: its columns and the arrays decoded so far.
+
+    Attributes
+    ----------
+    name : str
+        The topic (``/samples``).
+    columns : tuple of Column
+        Its columns, ``t_ns`` first.
+    layout : BlockLayout or None
+        How its protobuf fields map onto the columns; None for a format-1 topic.
+    messages : int
+        Messages decoded.
+    parts : list of list of ndarray
+        Per message, one (n_k,) array per column.
+    """
+
     name: str
     columns: tuple[Column, ...]
     layout: BlockLayout | None = field(default=None, repr=False)  # None: format 1
@@ -44,9 +60,11 @@ class Topic:
 
     @property
     def samples(self) -> int:
+        """Samples decoded so far (rows over every message)."""
         return sum(len(p[0]) for p in self.parts)
 
     def decode(self, data, path: Path) -> None:
+        """Decode one message's ``data`` and keep its columns; ``path`` names it in an error."""
         self.messages += 1
         if self.layout is None:
             self.parts.append(decode_legacy_block(self.columns, data, where=self._where(path)()))
@@ -65,6 +83,27 @@ class SessionLog:
     was kept and ``loss`` what is known of what was not. ``status`` is the ``session_end``
     status of a complete log, ``truncated`` for a cut one, ``unfinished`` for a complete file
     with no ``session_end`` (a foreign writer's).
+
+    Attributes
+    ----------
+    path : Path
+        The file read.
+    session : dict
+        The ``workbench.session`` record (plant, parameters, excitation, rates, seed, …);
+        empty if the log has none.
+    end : dict or None
+        The ``workbench.session_end`` summary (``status``, samples per topic, …).
+    topics : dict of str to Topic
+        The block topics decoded, by name.
+    other_topics : dict of str to int
+        Topics not decoded (the preview, foreign ones): message counts.
+    attachments : dict of str to bytes
+        Attachments by name.
+    complete : bool
+        Whether the file had its footer.
+    note, loss
+        For a cut file: what was recovered, and what is known of what was lost
+        (``unread_bytes``, ``samples_missing``, ``planned_end_s`` in s).
     """
 
     path: Path
@@ -79,12 +118,27 @@ class SessionLog:
 
     @property
     def status(self) -> str:
+        """``completed``, ``diverged``, ``interrupted``, ``failed``, ``truncated`` or
+        ``unfinished`` (see above)."""
         if not self.complete:
             return "truncated"
         return (self.end or {}).get("status", "unfinished")
 
     def frame(self, topic: str = SAMPLE_TOPIC) -> pl.DataFrame:
-        """All samples of ``topic`` as a DataFrame (columns as in the schema)."""
+        """All samples of ``topic`` as a DataFrame (columns as in the schema).
+
+        Parameters
+        ----------
+        topic : str
+            A block topic of the log (default ``/samples``).
+
+        Returns
+        -------
+        polars.DataFrame
+            One row per sample, shape (n_samples, n_columns): ``t_ns`` (int64, ns since the
+            plant's reset) first, then each channel in the unit `units` gives (``command``
+            in V, ``displacement`` in µm for a PEA session).
+        """
         if topic not in self.topics:
             raise LogFormatError(f"{self.path}: no block topic {topic!r}; it has "
                                  f"{', '.join(self.topics) or 'none'}")
@@ -96,11 +150,31 @@ class SessionLog:
         return pl.DataFrame(data)
 
     def units(self, topic: str = SAMPLE_TOPIC) -> dict[str, str]:
+        """Column name -> unit (``"ns"``, ``"V"``, ``"um"``, …) of ``topic``."""
         return {c.name: c.unit for c in self.topics[topic].columns}
 
 
 def read_log(path: str | os.PathLike, *, topics: set[str] | None = None) -> SessionLog:
-    """Read ``path``; ``topics`` limits which block topics are decoded (default: all)."""
+    """Read ``path``; ``topics`` limits which block topics are decoded (default: all).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A session log (format 1 or 2); a file cut short is read up to its last complete
+        chunk, with a `RecoveredLogWarning`.
+    topics : set of str, optional
+        The block topics to decode (``{"/samples"}``); the others are only counted.
+
+    Returns
+    -------
+    SessionLog
+        Its metadata and samples; ``SessionLog.frame()`` gives a topic as a DataFrame.
+
+    Raises
+    ------
+    LogFormatError
+        The file is missing, not MCAP, or a record is malformed (the message names it).
+    """
     path = Path(path)
     try:
         stream = open(path, "rb")

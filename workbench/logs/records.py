@@ -39,6 +39,9 @@ _PARSERS = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read,
 
 
 class RawMessage(NamedTuple):
+    """One MCAP Message record, undecoded: its channel, log time (ns since the plant's reset
+    for a workbench log) and a zero-copy view of its payload."""
+
     channel_id: int
     log_time: int
     data: memoryview

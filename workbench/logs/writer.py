@@ -56,6 +56,23 @@ class SessionWriter:
     ``with`` block. ``preview_hz`` (0 for none) adds the ``/preview`` copy of ``/samples``.
     ``path`` is the target; ``written`` is where the file is (its ``.partial`` name until a
     successful close moves it).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The target log (``runs/x.mcap``); refused if it exists, unless ``force``.
+    session : mapping
+        The session record (plant, parameters, excitation, rates, seed, …), stored as JSON.
+    streams : mapping of str to tuple of Channel
+        Each block topic's channels, ``t_ns`` first.
+    force : bool
+        Replace an existing target (only once the session succeeds).
+    preview_hz : float
+        Rate of the ``/preview`` window means, Hz; 0 for no preview.
+    flush_every_s : float
+        Longest wall-clock time between two closed chunks, s (0: bound by size only).
+    compression : str
+        Chunk compression: ``"zstd"``, ``"lz4"`` or ``""``.
     """
 
     def __init__(self, path: str | os.PathLike, *, session: Mapping[str, Any],
@@ -110,7 +127,16 @@ class SessionWriter:
         self._pending_n = 0
 
     def write(self, topic: str, block: Mapping[str, np.ndarray]) -> None:
-        """Append a block of samples (columns by channel name, each (n,)) to ``topic``."""
+        """Append a block of samples (columns by channel name, each (n,)) to ``topic``.
+
+        Parameters
+        ----------
+        topic : str
+            One of the ``streams`` the writer was opened with.
+        block : mapping of str to ndarray
+            Every channel of the topic by name, each shape (n,) in the channel's unit;
+            ``t_ns`` (int64, ns since the plant's reset, ≥ 0) continues the previous block.
+        """
         t = np.asarray(block[T_NS.name], dtype=np.int64)
         if t.size == 0:
             return
@@ -168,6 +194,7 @@ class SessionWriter:
         self._chunk_samples = 0
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
+        """Store ``data`` as an MCAP attachment ``name`` (log and create time: now, ns)."""
         now = time.time_ns()
         self._mcap.add_attachment(name=name, media_type=media_type, data=data, log_time=now,
                                   create_time=now)
@@ -182,7 +209,15 @@ class SessionWriter:
     def close(self, status: str = "completed", **summary: Any) -> None:
         """Finish the file: the last chunk, then ``session_end`` with ``status`` and
         ``summary``, then the summary section and footer; move it onto ``path`` if the status
-        is a success (`SUCCESS`), else warn where it was kept."""
+        is a success (`SUCCESS`), else warn where it was kept.
+
+        Parameters
+        ----------
+        status : str
+            ``completed``, ``diverged``, ``interrupted`` or ``failed``.
+        **summary
+            Further JSON-serialisable fields of the ``session_end`` record.
+        """
         if self._closed:
             return
         self._closed = True
