@@ -30,19 +30,40 @@ from workbench.workspace import Workspace
 
 @dataclass
 class BuildResult:
+    """What `create` did: the version (``ref``), whether it was built now (``created``;
+    False when an identical version already existed) and its manifest."""
+
     ref: VersionRef
     created: bool
     manifest: dict[str, Any]
 
 
 def fingerprint(config: BuildConfig, source_hashes: list[str]) -> str:
+    """SHA-256 (hex) of what determines a version's data: the dataset format, the sources'
+    SHA-256 hashes in order and `BuildConfig.recipe` (not the sources' paths)."""
     doc = {"format": FORMAT, "sources": source_hashes, "recipe": config.recipe()}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
 def create(config: BuildConfig, workspace: Workspace, *,
            on_source: Callable[[int, int, Path], None] | None = None) -> BuildResult:
-    """Build (or find) the version of ``config``; identical inputs return the existing one."""
+    """Build (or find) the version of ``config``; identical inputs return the existing one.
+
+    Parameters
+    ----------
+    config : BuildConfig
+        The sources and the recipe.
+    workspace : Workspace
+        Where the sources are read and ``datasets/`` is written.
+    on_source : callable, optional
+        Called as ``on_source(index, count, path)`` before each log is loaded (progress).
+
+    Returns
+    -------
+    BuildResult
+        The version and its manifest (rate in Hz, columns with units, per-column statistics
+        ``mean``/``std``/``min``/``max`` of the train split in each column's unit, segments).
+    """
     paths = [workspace.input(s) for s in config.sources]
     for p in paths:
         if not p.is_file():

@@ -24,6 +24,7 @@ PART = re.compile(r"^data/split=(train|val|test)/part-[0-9]{1,9}\.parquet$")
 
 
 def sidecar_text(manifest_bytes: bytes) -> str:
+    """The sidecar's line for ``manifest_bytes``: ``<sha256 hex>  manifest.json``."""
     return f"{hashlib.sha256(manifest_bytes).hexdigest()}  manifest.json\n"
 
 

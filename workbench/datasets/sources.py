@@ -24,6 +24,27 @@ GAP = 1.5  # a period this many times the nominal one is a gap
 
 @dataclass
 class Source:
+    """One session log's ``/samples``, loaded and checked (finite, strictly increasing time).
+
+    Attributes
+    ----------
+    path : Path
+        The log.
+    columns : dict of str to ndarray
+        Every column, each shape (n_rows,): ``t_ns`` (int64, ns) first, then the channels
+        in the units of ``units``.
+    units, roles : dict of str to str
+        Each column's unit (``V``, ``um``, …) and `workbench.signals.Role` value.
+    period_ns : float
+        The nominal (median) sample period, ns; NaN for a single row.
+    uniform : bool
+        Every period lies within `TOLERANCE` of ``period_ns``.
+    session : dict
+        The log's session record.
+    complete : bool
+        False for a log cut short (only loaded with ``allow_truncated``).
+    """
+
     path: Path
     columns: dict[str, np.ndarray]  # t_ns first
     units: dict[str, str]
@@ -35,14 +56,20 @@ class Source:
 
     @property
     def rate_hz(self) -> float:
+        """The nominal sample rate, Hz."""
         return 1e9 / self.period_ns
 
     @property
     def rows(self) -> int:
+        """Samples in the log."""
         return self.columns["t_ns"].size
 
 
 def load_source(path: Path, *, allow_truncated: bool) -> Source:
+    """Load ``path`` as a `Source`, refusing (`LogFormatError` naming the file, channel and
+    first bad row) a log that is empty, lacks ``command`` or ``displacement``, holds a
+    non-finite or out-of-range value, or whose time stamps do not increase strictly; a
+    truncated log is refused unless ``allow_truncated`` (then it warns)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecoveredLogWarning)
         log = read_log(path, topics={"/samples"})

@@ -29,6 +29,32 @@ REQUIRED = ("command", "displacement")
 
 @dataclass(frozen=True)
 class BuildConfig:
+    """What a dataset version is built from and how, checked on construction
+    (`ConfigError` naming the option).
+
+    Attributes
+    ----------
+    name : str
+        The dataset's name (`check_name`); versions are ``NAME@vN``.
+    sources : tuple of str
+        Session logs, relative to the workspace or absolute.
+    split : tuple of float
+        Train, validation and test fractions, each ≥ 0, summing to 1, train > 0.
+    split_by : str
+        ``"segment"``: every segment is cut contiguously into the three splits; ``"log"``:
+        the fractions count whole logs, in the order given.
+    resample_hz : float or None
+        The rate to resample every log onto, Hz; None keeps the logs' own (common) rate.
+    segments : tuple of (float, float or None)
+        ``(start_s, end_s)`` stretches of each log to keep, s from its first sample;
+        ``end_s`` None runs to the end; empty keeps whole logs.
+    columns : tuple of str or None
+        The columns to keep (must include ``command`` and ``displacement``); None: every
+        column all sources share.
+    allow_truncated : bool
+        Use what was recovered from a log cut short instead of refusing it.
+    """
+
     name: str
     sources: tuple[str, ...]
     split: tuple[float, float, float] = (0.7, 0.15, 0.15)
@@ -70,6 +96,7 @@ class BuildConfig:
 
 
 def check_name(name: str) -> str:
+    """``name`` if it is a valid dataset name (letters, digits, ``_-.``), else `ConfigError`."""
     if not NAME.match(name or ""):
         raise ConfigError(f"dataset name {name!r}: use letters, digits, '_', '-', '.' "
                           "(no '@' or '/')")
@@ -77,6 +104,7 @@ def check_name(name: str) -> str:
 
 
 def parse_split(text: str) -> tuple[float, float, float]:
+    """``"0.7,0.15,0.15"`` -> (train, val, test) fractions; `BuildConfig` checks their sum."""
     try:
         parts = tuple(float(p) for p in text.split(","))
     except ValueError:
@@ -87,6 +115,8 @@ def parse_split(text: str) -> tuple[float, float, float]:
 
 
 def parse_segment(text: str) -> tuple[float, float | None]:
+    """``"START:END"`` in seconds -> ``(start_s, end_s)``; an empty START is 0, an empty END
+    is None (to the log's end): ``"2:12"`` -> (2.0, 12.0), ``"5:"`` -> (5.0, None)."""
     start, sep, end = str(text).partition(":")
     try:
         if not sep:
@@ -97,6 +127,8 @@ def parse_segment(text: str) -> tuple[float, float | None]:
 
 
 def load_toml(path: Path) -> BuildConfig:
+    """The `BuildConfig` of a committed ``datasets/NAME.toml`` (keys as in the module
+    docstring; ``name`` defaults to the file's stem); `ConfigError` names the file and key."""
     try:
         doc = tomllib.loads(path.read_text())
     except FileNotFoundError:

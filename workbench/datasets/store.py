@@ -32,31 +32,40 @@ VERSION_DIR = re.compile(r"^v(\d+)$")
 
 
 class DatasetNotFound(ConfigError, LookupError):
-    pass
+    """No dataset of that name, or no such version of it (the message lists what exists)."""
 
 
 @dataclass(frozen=True)
 class VersionRef:
+    """One version on disk: dataset ``name``, ``version`` number N and its folder ``path``
+    (``datasets/NAME/vN``)."""
+
     name: str
     version: int
     path: Path
 
     @property
     def id(self) -> str:
+        """``NAME@vN``."""
         return f"{self.name}@v{self.version}"
 
 
 class Store:
+    """The dataset versions of a workspace (``datasets/``): list, resolve, build into place
+    atomically, verify."""
+
     def __init__(self, workspace: Workspace):
         self.ws = workspace
         self.root = workspace.datasets
 
     def names(self) -> list[str]:
+        """The datasets with at least one version, sorted."""
         if not self.root.is_dir():
             return []
         return sorted(p.name for p in self.root.iterdir() if p.is_dir() and self.versions(p.name))
 
     def versions(self, name: str) -> list[int]:
+        """The version numbers of ``name``, ascending (empty if none)."""
         folder = self.root / name
         if not folder.is_dir():
             return []
@@ -103,6 +112,7 @@ class Store:
         return check_manifest(manifest, path)
 
     def find(self, name: str, fingerprint: str) -> VersionRef | None:
+        """The version of ``name`` built with this `fingerprint`, if any."""
         for v in self.versions(name):
             ref = VersionRef(name, v, self.root / name / f"v{v}")
             try:
@@ -135,6 +145,7 @@ class Store:
 
     @contextmanager
     def locked(self, name: str):
+        """Hold ``datasets/NAME/.lock`` exclusively (flock) for the ``with`` block."""
         folder = self.root / name
         folder.mkdir(parents=True, exist_ok=True)
         with open(folder / ".lock", "w") as lock:

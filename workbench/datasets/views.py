@@ -49,6 +49,20 @@ class Split:
     checks: list[tuple[str, str | int]] | None = None  # ("crc32", int) or ("sha256", hex)
 
     def segments(self, columns: Sequence[str] | None = None) -> Iterator[Segment]:
+        """Each segment of the split, read and checksum-checked one Parquet part at a time.
+
+        Parameters
+        ----------
+        columns : sequence of str, optional
+            The columns to read (default: all).
+
+        Yields
+        ------
+        dict of str to ndarray
+            One contiguous stretch of one log: each column shape (n_rows,), in the unit
+            `DatasetVersion.columns` gives (``t_ns`` int64 ns, ``command`` V,
+            ``displacement`` µm for a PEA log).
+        """
         for i, path in enumerate(self.files):
             data = self._read(path, self.checks[i] if self.checks else None)
             try:
@@ -89,27 +103,35 @@ class DatasetVersion:
 
     @classmethod
     def open(cls, ref: str, workspace: Workspace | None = None) -> DatasetVersion:
+        """Open ``NAME`` (its latest version) or ``NAME@vN`` in ``workspace`` (default: the
+        current one); its manifest is checked against its hash sidecar."""
         store = Store(workspace or Workspace.resolve())
         resolved = store.resolve(ref)
         return cls(resolved, store.manifest(resolved))
 
     @property
     def id(self) -> str:
+        """``NAME@vN``."""
         return self.ref.id
 
     @property
     def rate_hz(self) -> float:
+        """The sample rate of every segment, Hz."""
         return self.manifest["rate_hz"]
 
     @property
     def columns(self) -> dict[str, str]:
+        """Column name -> unit (``t_ns``: ``ns``, ``command``: ``V``, ``displacement``: ``um``)."""
         return {c["name"]: c["unit"] for c in self.manifest["columns"]}
 
     @property
     def statistics(self) -> dict[str, dict[str, float]]:
+        """Column name -> ``mean``, ``std``, ``min``, ``max`` over the train split, in the
+        column's unit (what models normalise with)."""
         return self.manifest["statistics"]["columns"]
 
     def split(self, name: str) -> Split:
+        """The ``train``, ``val`` or ``test`` split (lazy: nothing is read yet)."""
         if name not in SPLITS:
             raise ConfigError(f"split {name!r}: choose one of {', '.join(SPLITS)}")
         parts = [p for p in self.manifest["segments"] if p["split"] == name]
@@ -160,7 +182,25 @@ def narx_terms(*, output: str, inputs: Sequence[str], na: int, nb: int, nk: int 
 
 def narx(split: Split, *, output: str = "displacement", inputs: Sequence[str] = ("command",),
          na: int, nb: int, nk: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """One-step NARMAX training pairs: X (rows, na + len(inputs)·(nb+1)), y (rows,)."""
+    """One-step NARMAX training pairs: X (rows, na + len(inputs)·(nb+1)), y (rows,).
+
+    Parameters
+    ----------
+    split : Split
+        The split to read; rows never span two segments.
+    output, inputs : str, sequence of str
+        Column names of y and of the u's.
+    na, nb, nk : int
+        Output lags, input lags beyond the delay, and the input delay, samples
+        (`narx_terms`, `001_…` eq. 2).
+
+    Returns
+    -------
+    X : ndarray, shape (rows, na + len(inputs) * (nb + 1))
+        Regressors in `narx_terms` order, in the columns' units (µm, V), not normalised.
+    y : ndarray, shape (rows,)
+        The output y(k), in its unit.
+    """
     terms = [(output, 0)] + narx_terms(output=output, inputs=inputs, na=na, nb=nb, nk=nk)
     return _stack(split, terms, 1)
 
