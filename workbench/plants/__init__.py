@@ -25,6 +25,18 @@ __all__ = ["Block", "Plant", "PlantBase", "PlantInfo", "Sample", "SteppedPlant",
 
 def simulator_for(params: PEAParams | StickSlipParams, *, name: str,
                   rate_hz: float | None = None):
+    """The simulator of ``params``: a `StickSlipSimulator` for `StickSlipParams`, a
+    `PEASimulator` for `PEAParams`.
+
+    Parameters
+    ----------
+    params : PEAParams or StickSlipParams
+        The physics.
+    name : str
+        The plant's name in its `PlantInfo` and logs.
+    rate_hz : float, optional
+        Control rate, Hz; the parameters' default ``rate_hz`` if None.
+    """
     match params:
         case StickSlipParams():
             return StickSlipSimulator(params, name=name, rate_hz=rate_hz)
@@ -40,6 +52,21 @@ def preset_plant(name: str, *, args: dict[str, Any] | None = None,
     ``args`` override preset parameters by dotted path (``sensor.noise_nm_rms``);
     ``rate_hz`` sets the control rate (the preset's default if None). Every door a plant comes
     through (plugins, rigs, model twins) is in `workbench.composition.plants`.
+
+    Parameters
+    ----------
+    name : str
+        A key of `PRESETS` (``p753``, ``pk4fyc2``, ``selfsensing250``, ``passd``).
+    args : dict of str to value, optional
+        Parameter overrides by dotted path, each in the unit its name carries
+        (``{"mechanics.payload_g": 260}``).
+    rate_hz : float, optional
+        Control rate, Hz (1 Hz … 1 MHz).
+
+    Returns
+    -------
+    PEASimulator or StickSlipSimulator
+        A plant of the `Plant` protocol, not yet reset.
     """
     preset = PRESETS.get(name)
     if preset is None:

@@ -36,7 +36,12 @@ def check_protocol(plant: object, *, what: str) -> None:
 
 
 def check_conformance(plant, *, seed: int = 7, n: int = 200) -> list[str]:
-    """Exercise ``plant`` and list every way it breaks the protocol."""
+    """Exercise ``plant`` and list every way it breaks the protocol.
+
+    ``n`` commands (half seeded-random over the command range widened by 20 % at each end,
+    to exercise clipping and slew limiting, half a ramp across it) go through ``step`` one by
+    one and through ``simulate`` as one block after a reset with ``seed``. Returns one
+    message per problem; empty when the plant conforms."""
     problems: list[str] = []
     try:
         check_protocol(plant, what=type(plant).__name__)

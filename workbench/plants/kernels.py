@@ -148,7 +148,11 @@ def _sense(P, po, S, so, x_prev, x, count, noise, uniform, cursor):
 @numba.njit(cache=True)
 def pea_run(P, S, commands, out, noise, uniform, cursor):
     """Shape: commands (n,) [V] -> out (n, 4): applied command [V], measurement [um],
-    true displacement [um], stack voltage [V]."""
+    true displacement [um], stack voltage [V].
+
+    ``P`` is `packing.pack_pea`'s array, ``S`` the state (PEA_S + SENSOR_S,), advanced in
+    place; ``noise`` and ``uniform`` are `RandomStreams`' draws, read at ``cursor`` (2,) int64,
+    which advances."""
     nsub = int(P[P_NSUB])
     for k in range(commands.shape[0]):
         u = _apply_limits(P, S, commands[k])
@@ -239,7 +243,7 @@ def stickslip_run(P, S, commands, out, noise, uniform, cursor, po2, so2, fo, eo)
 
 def foh_second_order(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, ...]:
     """Exact discretisation of x'' = ω²(w − x) − 2ζω x' for an input w that ramps linearly
-    over each step (first-order hold).
+    over each step (first-order hold); ``omega`` (ω) in rad/s, ``dt`` in s.
 
     Returns Φ (2, 2), Γ (2,) and R (2,): [x, x']_{k+1} = Φ [x, x']_k + Γ w_k + R (w_{k+1} − w_k).
     Exact for any dt, so a 34 kHz resonance is stable on a 40 kHz grid.
@@ -254,19 +258,47 @@ def foh_second_order(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, 
 
 def zoh_second_order(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact discretisation with the input held over each step (zero-order hold): the
-    amplifier, whose input is the piecewise-constant command."""
+    amplifier, whose input is the piecewise-constant command. ``omega`` in rad/s, ``dt`` in
+    s; returns Φ (2, 2) and Γ (2,) as `foh_second_order` does."""
     phi, gamma, _ = foh_second_order(omega, zeta, dt)
     return phi, gamma
 
 
 def zoh_first_order(bandwidth_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """First-order low-pass in the same [x, x'] form (x' unused and kept at zero)."""
+    """First-order low-pass in the same [x, x'] form (x' unused and kept at zero).
+
+    Parameters
+    ----------
+    bandwidth_hz : float
+        The -3 dB frequency, Hz.
+    dt : float
+        The step, s.
+
+    Returns
+    -------
+    phi : ndarray, shape (2, 2)
+    gamma : ndarray, shape (2,)
+        [x, x']_{k+1} = Φ [x, x']_k + Γ w_k.
+    """
     e = math.exp(-2 * math.pi * bandwidth_hz * dt)
     return np.array([[e, 0.0], [0.0, 0.0]]), np.array([1.0 - e, 0.0])
 
 
 def foh_first_order(bandwidth_hz: float, dt: float) -> tuple[float, float]:
-    """s' = ω(x − s) with x ramping over the step: s_{k+1} = s_k + A (x_k − s_k) + R (x_{k+1} − x_k)."""
+    """s' = ω(x − s) with x ramping over the step: s_{k+1} = s_k + A (x_k − s_k) + R (x_{k+1} − x_k).
+
+    Parameters
+    ----------
+    bandwidth_hz : float
+        The -3 dB frequency ω / 2π, Hz.
+    dt : float
+        The step, s.
+
+    Returns
+    -------
+    A, R : float
+        The coefficients above (dimensionless).
+    """
     w = 2 * math.pi * bandwidth_hz
     a = -math.expm1(-w * dt)
     return a, 1.0 - a / (w * dt)

@@ -16,7 +16,22 @@ from workbench.plants.params import Amplifier, Friction, PEAParams, Sensor
 
 
 def fine_grid(params: PEAParams, period_s: float) -> tuple[int, float]:
-    """(substeps per control period, fine step [s]); the fine rate is ≥ ``sim_rate_hz``."""
+    """(substeps per control period, fine step [s]); the fine rate is ≥ ``sim_rate_hz``.
+
+    Parameters
+    ----------
+    params : PEAParams
+        Its ``sim_rate_hz`` (Hz) bounds the fine step.
+    period_s : float
+        The control period, s.
+
+    Returns
+    -------
+    n_sub : int
+        Fine steps per control period, ≥ 1.
+    dt : float
+        The fine step, s (``period_s / n_sub``).
+    """
     if params.sim_rate_hz < 20_000:
         raise ConfigError(f"sim_rate_hz={params.sim_rate_hz}: the integration grid must be "
                           "at least 20 kHz")
@@ -25,12 +40,30 @@ def fine_grid(params: PEAParams, period_s: float) -> tuple[int, float]:
 
 
 def amplifier_matrices(amp: Amplifier, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The amplifier's zero-order-hold step over ``dt`` [s] on the state [v, v']:
+    Φ (2, 2) and Γ (2,) (`kernels.zoh_second_order`, or `kernels.zoh_first_order` when
+    ``damping`` is 0)."""
     if amp.damping > 0.0:
         return K.zoh_second_order(2 * math.pi * amp.bandwidth_hz, amp.damping, dt)
     return K.zoh_first_order(amp.bandwidth_hz, dt)
 
 
 def pack_pea(params: PEAParams, period_s: float) -> np.ndarray:
+    """The flat parameter array a PEA kernel reads.
+
+    Parameters
+    ----------
+    params : PEAParams
+        The physics.
+    period_s : float
+        The control period, s (sets the fine grid, `fine_grid`, and the slew per period).
+
+    Returns
+    -------
+    ndarray, shape (kernels.PEA_P + kernels.SENSOR_P,)
+        Addressed by the ``P_*`` offsets of `workbench.plants.kernels`, then the sensor's
+        ``SP_*`` block (`pack_sensor`); values in the kernels' units (V, V per period for the slew, µm/V, µm/N).
+    """
     n_sub, dt = fine_grid(params, period_s)
     amp, hys, mech = params.amplifier, params.hysteresis, params.mechanics
     if not amp.command_min_v < amp.command_max_v:
@@ -104,6 +137,9 @@ def pack_sensor(sensor: Sensor, dt: float, n_sub: int, *, what: str) -> np.ndarr
 
 
 def pack_friction(friction: Friction, dt: float) -> np.ndarray:
+    """The LuGre friction block for the fine step ``dt`` [s], shape (kernels.FRICTION_P,),
+    addressed by the ``FP_*`` offsets, in SI units: 1/m_ee [1/kg], F_c and F_s [N], v_s
+    [m/s], σ0 [N/m], σ1 and σ2 [N·s/m], dt [s], the breakaway deflection z_ba [m]."""
     out = np.zeros(K.FRICTION_P)
     out[K.FP_INV_M] = 1.0 / (friction.end_effector_g * 1e-3)
     out[K.FP_FC] = friction.coulomb_mu * friction.normal_force_n
@@ -118,5 +154,13 @@ def pack_friction(friction: Friction, dt: float) -> np.ndarray:
 
 
 def quantise(value: float, lsb_um: float) -> float:
-    """The kernels' quantiser, for the first sample taken at reset."""
+    """The kernels' quantiser, for the first sample taken at reset.
+
+    Parameters
+    ----------
+    value : float
+        A displacement, µm.
+    lsb_um : float
+        The quantisation step, µm; 0 leaves ``value`` as it is.
+    """
     return math.floor(value / lsb_um + 0.5) * lsb_um if lsb_um > 0.0 else value

@@ -44,7 +44,15 @@ def check_fields(obj, **rules: str) -> None:
 
 
 def check_control_rate(rate_hz: float, default_hz: float) -> None:
-    """Refuse a control rate [Hz] a simulator cannot run, naming the range it can."""
+    """Refuse a control rate [Hz] a simulator cannot run, naming the range it can.
+
+    Parameters
+    ----------
+    rate_hz : float
+        The control rate asked for, Hz; must lie in `RATE_RANGE_HZ`.
+    default_hz : float
+        The simulator's default rate, Hz (named in the message).
+    """
     lo, hi = RATE_RANGE_HZ
     if not (isinstance(rate_hz, (int, float)) and lo <= rate_hz <= hi):
         raise ConfigError(f"--rate {rate_hz:g} Hz is outside the {lo:g}…{hi:g} Hz a simulator "
@@ -54,6 +62,9 @@ def check_control_rate(rate_hz: float, default_hz: float) -> None:
 
 @dataclass(frozen=True)
 class Amplifier:
+    """The voltage amplifier: command range and slew limit [V, V/s], then a first- or
+    second-order low-pass [Hz] to the stack voltage v_p (per-field comments below)."""
+
     command_min_v: float
     command_max_v: float
     slew_v_per_s: float  # rate limit of the applied command
@@ -77,7 +88,8 @@ class Amplifier:
 class Hysteresis:
     """Bouc–Wen with n = 1: dh = α·d·dv − β|dv|h − γ·dv|h| (h in um, v in V).
 
-    ``rest`` is the state the stage rests in: ``virgin`` (h = 0, never driven) or ``cycled``
+    ``alpha`` (α) is dimensionless, ``beta_per_v`` (β) and ``gamma_per_v`` (γ) are in 1/V;
+    d is `Mechanics.gain_um_per_v`. ``rest`` is the state the stage rests in: ``virgin`` (h = 0, never driven) or ``cycled``
     (after full-range cycles ending at the rest command, with the sensor zeroed there — how a
     strain-gauge reader such as the KSG101 is zeroed on a stage that has been exercised). A
     cycled stage's steady loop starts at 0 µm instead of above it.
@@ -116,6 +128,8 @@ class Creep:
                               f"{self.tau_min_s!r}")
 
     def time_constants(self) -> list[float]:
+        """The stages' time constants, s: ``tau_min_s`` × 10^i up to ``tau_max_s`` (none
+        when ``per_decade`` is 0)."""
         if self.per_decade == 0.0:
             return []
         decades = round(math.log10(self.tau_max_s / self.tau_min_s))
@@ -124,6 +138,9 @@ class Creep:
 
 @dataclass(frozen=True)
 class Mechanics:
+    """The stack's static gain [µm/V] and first resonance [Hz, ζ] with its stiffness [N/µm]
+    and payload [g] (per-field comments below)."""
+
     gain_um_per_v: float  # d: quasi-static displacement per volt before hysteresis
     resonance_hz: float  # unloaded first resonance
     damping: float  # ζ unloaded
@@ -136,6 +153,7 @@ class Mechanics:
                      payload_g="nonnegative")
 
     def effective_mass_kg(self) -> float:
+        """The unloaded effective mass k / ω_n², kg."""
         omega = 2 * math.pi * self.resonance_hz
         return self.stiffness_n_per_um * 1e6 / omega**2
 
@@ -149,6 +167,9 @@ class Mechanics:
 
 @dataclass(frozen=True)
 class Sensor:
+    """A displacement sensor: first-order low-pass [Hz], white noise [nm RMS], quantisation
+    [nm], sample-and-hold [Hz] and a fixed delay with optional jitter (per-field comments)."""
+
     noise_nm_rms: float
     lsb_nm: float  # quantisation step; 0 for none
     bandwidth_hz: float  # first-order low-pass before sampling
@@ -192,6 +213,9 @@ class Friction:
 
 @dataclass(frozen=True)
 class PEAParams:
+    """Every parameter of a `PEASimulator`: its parts, its default control rate [Hz] and the
+    least rate of its fine integration grid [Hz] (per-field comments below)."""
+
     amplifier: Amplifier
     hysteresis: Hysteresis
     creep: Creep
@@ -214,6 +238,9 @@ class PEAParams:
 
 @dataclass(frozen=True)
 class StickSlipParams:
+    """A `StickSlipSimulator`: the stack and its driving object (``pea``), the LuGre
+    contact with the end-effector (``friction``), and the sensor on the end-effector."""
+
     pea: PEAParams
     friction: Friction
     end_effector_sensor: Sensor

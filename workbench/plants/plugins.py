@@ -21,6 +21,21 @@ def load_plugin(spec: str, kwargs: dict[str, Any], rate_hz: float | None):
     shadow numpy), so a ``my_plant.py`` beside the user works. Nothing is constructed until
     the class has every method of the Plant protocol: a spec naming any other callable
     (``py:subprocess:Popen``) is refused without being called.
+
+    Parameters
+    ----------
+    spec : str
+        ``py:MODULE:CLASS``.
+    kwargs : dict
+        Constructor arguments (``--plant-arg key=value``).
+    rate_hz : float or None
+        The control rate asked for, Hz, passed as ``rate_hz`` if the class takes it; a
+        plant that runs at another rate and takes none is refused.
+
+    Returns
+    -------
+    Plant
+        The constructed plant, checked by `check_protocol`.
     """
     _, _, target = spec.partition(":")
     module_name, sep, class_name = target.partition(":")

@@ -16,6 +16,10 @@ from workbench.plants.params import (Amplifier, Creep, Friction, Hysteresis, Mec
 
 @dataclass(frozen=True)
 class Preset:
+    """A simulator preset: its ``name`` (``p753``), a one-line ``summary``, its ``params``
+    and ``sources``, which says for each parameter (by dotted path) where its number comes
+    from."""
+
     name: str
     summary: str
     params: PEAParams | StickSlipParams

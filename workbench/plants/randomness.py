@@ -27,6 +27,8 @@ class RandomStreams:
         self.cursor = np.zeros(2, dtype=np.int64)
 
     def reserve(self, n_normal: int, n_uniform: int) -> None:
+        """Make at least ``n_normal`` normals and ``n_uniform`` uniforms readable from the
+        cursor on (drawn in blocks of `BLOCK`, so chunking does not change the sequence)."""
         self.normal = self._refill(self.normal, 0, n_normal, self._normal_gen.standard_normal)
         self.uniform = self._refill(self.uniform, 1, n_uniform, self._uniform_gen.random)
 
