@@ -133,7 +133,28 @@ def _weights(model) -> dict[str, np.ndarray]:
 def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any],
          force: bool = False) -> Path:
     """Write the artifact into a temporary folder beside ``folder`` and move it into place;
-    an existing folder is replaced only with ``force``, and only once the new one is whole."""
+    an existing folder is replaced only with ``force``, and only once the new one is whole.
+
+    Parameters
+    ----------
+    model
+        A model of one of the `FAMILIES` (its ``describe()`` goes into ``model.json``).
+    folder : Path
+        The artifact's folder (``models/NAME``): ``model.json``, ``weights.npz`` (float64,
+        pickle-free) and ``report.json``.
+    dataset : dict
+        What it was trained on: the version ``id`` and the columns' ``ranges`` (``command``
+        [V], ``displacement`` [µm]), which bound a twin's commands.
+    report : dict
+        The training report (errors, timings), stored as ``report.json``.
+    force : bool
+        Replace an existing ``folder``.
+
+    Returns
+    -------
+    Path
+        ``folder``.
+    """
     folder = Path(folder)
     if folder.exists() and not force:
         raise OutputExistsError(f"{folder} exists; choose another --out or pass --force to "
@@ -177,7 +198,20 @@ def _replace(new: Path, folder: Path) -> None:
 
 def load(folder: Path):
     """Rebuild a model from its artifact, after `workbench.models.integrity` has checked every
-    file, hash, shape and value."""
+    file, hash, shape and value.
+
+    Returns
+    -------
+    model
+        The model of the artifact's family (`NarmaxModel`, `ArxModel`, `SsModel`, …), with
+        ``model.artifact`` holding ``model.json`` as a dict.
+
+    Raises
+    ------
+    LogFormatError
+        The folder is not a model of this version, or a file changed since training (the
+        message names the file).
+    """
     folder = Path(folder)
     doc = read_manifest(folder)
     meta = folder / MANIFEST

@@ -16,6 +16,9 @@ from workbench.errors import ConfigError
 
 @dataclass(frozen=True)
 class ArxConfig:
+    """ARX structure: ``na`` output lags, ``nb`` input lags beyond the delay ``nk`` (all in
+    samples; nb + 1 input terms), and the input and output column names."""
+
     na: int = 3
     nb: int = 2
     nk: int = 0
@@ -28,10 +31,12 @@ class ArxConfig:
 
     @property
     def roles(self) -> tuple[str, str]:
+        """(input column, output column)."""
         return self.input, self.output
 
     @property
     def span(self) -> int:
+        """Samples of history a prediction needs (first predictable index)."""
         return max(self.na, self.nk + self.nb)
 
 
@@ -51,6 +56,23 @@ def _simulate(a, b, c, nk, u, y):
 
 @dataclass
 class ArxModel:
+    """An identified ARX model (module docstring); commands u (n,) and outputs y (n,) in the
+    record's units.
+
+    Attributes
+    ----------
+    config : ArxConfig
+        Its lags.
+    a : ndarray, shape (na,)
+        Output coefficients a_1 … a_na (dimensionless).
+    b : ndarray, shape (nb + 1,)
+        Input coefficients b_0 … b_nb, output unit per input unit (µm/V).
+    c : float
+        Offset, in the output's unit (µm).
+    rate_hz : float
+        The sample rate it was identified at, Hz.
+    """
+
     config: ArxConfig
     a: np.ndarray = field(repr=False)
     b: np.ndarray = field(repr=False)
@@ -61,6 +83,18 @@ class ArxModel:
     @classmethod
     def fit(cls, *, config: ArxConfig, segments: list[tuple[np.ndarray, np.ndarray]],
             rate_hz: float) -> ArxModel:
+        """Least squares over every segment's rows (no row spans two segments); warns when
+        the model is unstable (`spectral_radius` ≥ 1).
+
+        Parameters
+        ----------
+        config : ArxConfig
+            The lags.
+        segments : list of (u, y)
+            Each a pair of (n_i,) arrays: commands (V) and outputs (µm), one contiguous record.
+        rate_hz : float
+            Their sample rate, Hz (recorded, not used by the fit).
+        """
         from sklearn.linear_model import LinearRegression  # 0.5 s to import: fitting only
 
         terms = [("y", 0)] + narx_terms(output="y", inputs=["u"], na=config.na, nb=config.nb,
@@ -86,6 +120,20 @@ class ArxModel:
         return float(np.max(np.abs(np.roots(np.concatenate([[1.0], -self.a])))))
 
     def simulate(self, u: np.ndarray, *, y_init: np.ndarray) -> np.ndarray:
+        """Free run from the first ``span`` outputs of ``y_init``.
+
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            Commands, in the input's unit (V).
+        y_init : ndarray, shape (≥ span,)
+            Measured outputs (µm) whose first ``span`` start the run.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Outputs in the output's unit (µm); the first ``span`` are ``y_init``'s.
+        """
         u = np.ascontiguousarray(u, dtype=np.float64)
         y = np.zeros(u.size)
         span = self.config.span
@@ -93,6 +141,23 @@ class ArxModel:
         return _simulate(self.a, self.b, self.c, self.config.nk, u, y)
 
     def predict(self, u: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
+        """One-step-ahead predictions from measured history.
+
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            Commands in the record's input unit (V for ``command``).
+        y : ndarray, shape (n,)
+            Measured outputs in the record's output unit (µm for ``displacement``).
+        steps_ahead : int
+            Must be 1.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ŷ(k) from y(k−1…) and u(k−nk…) for every k ≥ span (µm); earlier samples are
+            ``y``'s.
+        """
         if steps_ahead != 1:
             raise ConfigError("ARX predicts one step ahead here; use simulate() for a free run")
         terms = narx_terms(output="y", inputs=["u"], na=self.config.na, nb=self.config.nb,
@@ -103,6 +168,7 @@ class ArxModel:
         return out
 
     def describe(self) -> dict:
+        """JSON-ready summary: family, config, rate (Hz), spectral radius, coefficients."""
         return {"family": self.family, "config": asdict(self.config), "rate_hz": self.rate_hz,
                 "spectral_radius": self.spectral_radius(),
                 "a": self.a.tolist(), "b": self.b.tolist(), "c": self.c}

@@ -34,7 +34,17 @@ MAX_LAG = 256
 
 @dataclass(frozen=True)
 class Scales:
-    """Normalisation: y_n = (y − y_mean)/y_std; increments by their own std."""
+    """Normalisation: y_n = (y − y_mean)/y_std; increments by their own std.
+
+    Attributes
+    ----------
+    u_mean, u_std : float
+        Mean and standard deviation of the input, in its unit (V for ``command``).
+    y_mean, y_std : float
+        The same of the output, in its unit (µm for ``displacement``).
+    du_std, dy_std : float
+        Standard deviations of the one-sample increments Δu (V) and Δy (µm).
+    """
 
     u_mean: float
     u_std: float
@@ -46,7 +56,20 @@ class Scales:
     @classmethod
     def fit(cls, u: np.ndarray, y: np.ndarray, stats: dict | None = None,
             roles: tuple[str, str] = ("command", "displacement")) -> Scales:
-        """From the dataset's training statistics where given, increments from the data."""
+        """From the dataset's training statistics where given, increments from the data.
+
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            Commands in the record's input unit (V for ``command``).
+        y : ndarray, shape (n,)
+            Measured outputs in the record's output unit (µm for ``displacement``).
+        stats : dict, optional
+            `DatasetVersion.statistics` (per column ``mean``, ``std``); used for the means and
+            standard deviations instead of ``u`` and ``y``.
+        roles : (str, str)
+            The input and output columns' names in ``stats``.
+        """
         inp, out = roles
         um = stats[inp]["mean"] if stats else float(u.mean())
         us = stats[inp]["std"] if stats else float(u.std())
@@ -61,11 +84,26 @@ class Scales:
         return cls(um, us, ym, ys, du, dy)
 
     def as_dict(self) -> dict[str, float]:
+        """The six fields by name (for an artifact's JSON)."""
         return asdict(self)
 
 
 @dataclass(frozen=True)
 class Lags:
+    """The lag window of a NARMAX regressor and its coordinates (module docstring).
+
+    Attributes
+    ----------
+    na : int
+        Output lags y(k−1) … y(k−na), samples.
+    nb : int
+        Input lags beyond the delay: u(k−nk) … u(k−nk−nb), samples.
+    nk : int
+        Input delay, samples.
+    form : str
+        ``hysteretic``, ``increment`` or ``paper`` (`FORMS`).
+    """
+
     na: int
     nb: int
     nk: int = 0
@@ -90,14 +128,17 @@ class Lags:
 
     @property
     def n_exogenous(self) -> int:
+        """Regressor columns computed from the command alone."""
         return 1 + 2 * self.nb if self.form == "hysteretic" else self.nb + 1
 
     @property
     def incremental(self) -> bool:
+        """Whether the coordinates are increments (every form but ``paper``)."""
         return self.form != "paper"
 
     @property
     def width(self) -> int:
+        """The regressor's length d = na + `n_exogenous` (the MLP's input size)."""
         return self.na + self.n_exogenous
 
     def output_map(self, s: Scales) -> np.ndarray:

@@ -20,6 +20,10 @@ from workbench.models.features import Lags, Scales
 
 @dataclass(frozen=True)
 class NarmaxConfig:
+    """NARMAX structure: ``na`` output lags, ``nb`` input lags beyond the delay ``nk`` (all
+    in samples, `Lags`), ``hidden`` tanh neurons, the regressor ``form``, the time constants
+    of the output creep bank (s), and the input and output column names."""
+
     na: int = 3
     nb: int = 2
     nk: int = 0
@@ -31,9 +35,11 @@ class NarmaxConfig:
 
     @property
     def roles(self) -> tuple[str, str]:
+        """(input column, output column)."""
         return self.input, self.output
 
     def lags(self) -> Lags:
+        """The lag window (`Lags`) of these lags and form."""
         return Lags(self.na, self.nb, self.nk, self.form)
 
     def __post_init__(self) -> None:
@@ -48,7 +54,20 @@ class NarmaxConfig:
 
 @dataclass
 class NarmaxModel:
-    """Shape conventions: commands u (n,) and outputs y (n,) in the record's units."""
+    """Shape conventions: commands u (n,) and outputs y (n,) in the record's units.
+
+    Attributes
+    ----------
+    config : NarmaxConfig
+        The structure.
+    scales : Scales
+        The normalisation (means and standard deviations in V and µm).
+    rate_hz : float
+        The sample rate it was identified at, Hz (sets the creep poles).
+    theta : ndarray, shape (n_params,)
+        W (hidden, d) row-major, b (hidden,), v (hidden,), c, then one gain per creep time
+        constant (`n_params`); in normalised units.
+    """
 
     config: NarmaxConfig
     scales: Scales
@@ -59,13 +78,18 @@ class NarmaxModel:
     # -- structure ------------------------------------------------------------------------
     @property
     def lags(self) -> Lags:
+        """The config's lag window."""
         return self.config.lags()
 
     @property
     def n_params(self) -> int:
+        """Length of ``theta``."""
         return n_params(self.config)
 
     def kernel_args(self) -> tuple:
+        """The structure arguments of the `narmax_kernels` calls, in their order: H, D, na,
+        A (na, na), the increment flag, the hysteretic flag, the static columns, the output
+        scale and the creep poles (n_creep,)."""
         c, lags = self.config, self.lags
         hysteretic, incremental = c.form == "hysteretic", lags.incremental
         return (c.hidden, lags.width, c.na, lags.output_map(self.scales),
@@ -75,13 +99,27 @@ class NarmaxModel:
 
     @property
     def creep_gains(self) -> np.ndarray:
+        """The creep bank's gains, shape (n_creep,), normalised units (a view of ``theta``)."""
         return self.theta[self.theta.size - len(self.config.creep_taus_s):]
 
     # -- inference ------------------------------------------------------------------------
     def simulate(self, u: np.ndarray, *, y_init: np.ndarray) -> np.ndarray:
         """Free run: the first na outputs are taken from ``y_init`` (measured), the rest are
         the model's own; the record is taken to start settled (at rest). Shape: u (n,),
-        y_init (≥ na,) -> (n,)."""
+        y_init (≥ na,) -> (n,).
+
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            Commands in the record's input unit (V), n > na.
+        y_init : ndarray, shape (≥ na,)
+            Measured outputs (µm); the first na start the run.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Outputs in the output's unit (µm); the first na are ``y_init``'s.
+        """
         u = np.ascontiguousarray(u, dtype=np.float64)
         na, n = self.config.na, u.size
         if n <= na:
@@ -101,7 +139,23 @@ class NarmaxModel:
                                out * s.y_std + s.y_mean])
 
     def predict(self, u: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
-        """k-step-ahead predictions from measured history (first ``span`` samples copied)."""
+        """k-step-ahead predictions from measured history.
+
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            Commands in the record's input unit (V for ``command``).
+        y : ndarray, shape (n,)
+            Measured outputs in the record's output unit (µm for ``displacement``).
+        steps_ahead : int
+            k ≥ 1: each prediction runs the model k steps from measured outputs.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ŷ(j) predicted from y up to j − k, for j ≥ na + k − 1 (µm); the first
+            na + k − 1 samples are ``y``'s.
+        """
         if steps_ahead < 1:
             raise ConfigError("steps_ahead must be ≥ 1 (use simulate() for a free run)")
         u = np.ascontiguousarray(u, dtype=np.float64)
@@ -122,17 +176,34 @@ class NarmaxModel:
         return pred
 
     def describe(self) -> dict:
+        """JSON-ready summary: family, config, scales, rate (Hz), creep gains, parameters."""
         return {"family": self.family, "config": asdict(self.config),
                 "scales": self.scales.as_dict(), "rate_hz": self.rate_hz,
                 "creep_gains": self.creep_gains.tolist(), "parameters": self.n_params}
 
 
 def n_params(config: NarmaxConfig) -> int:
+    """Length of θ: hidden·d input weights, hidden biases, hidden output weights, one output
+    bias and one gain per creep time constant (d = `Lags.width`)."""
     d = config.lags().width
     return config.hidden * d + 2 * config.hidden + 1 + len(config.creep_taus_s)
 
 
 def creep_poles(taus_s: tuple[float, ...], rate_hz: float) -> np.ndarray:
+    """Discrete poles exp(−1 / (τ·f_s)) of the creep bank's first-order stages.
+
+    Parameters
+    ----------
+    taus_s : tuple of float
+        Time constants τ, s.
+    rate_hz : float
+        Sample rate f_s, Hz.
+
+    Returns
+    -------
+    ndarray, shape (len(taus_s),)
+        The poles, in (0, 1).
+    """
     return np.exp(-1.0 / (np.asarray(taus_s, dtype=np.float64) * rate_hz)) if taus_s else \
         np.zeros(0)
 

@@ -182,7 +182,9 @@ def creep_states(Y, c, ca, start):
 
 def creep_start(Y, taus_samples, at_rest: bool):
     """Where each creep stage starts: at the first sample for a record that begins at rest,
-    else at the mean over the stage's own time constant (the best guess mid-stream)."""
+    else at the mean over the stage's own time constant (the best guess mid-stream).
+    Shape: Y (n,) normalised outputs, ``taus_samples`` (nc,) time constants in samples
+    -> (nc,) normalised output levels (`creep_states`' ``start``)."""
     if at_rest or Y.size == 0:
         return np.full(len(taus_samples), Y[0] if Y.size else 0.0)
     return np.array([Y[:max(1, min(Y.size, int(t)))].mean() for t in taus_samples])

@@ -65,6 +65,8 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
     ``upast[m]`` = u(k−1−m). With ``want`` = 1 fill dY (N2, Nu), with ``want`` = 2 also
     d2Y (N2, Nu, Nu). ``work`` comes from `workspace`. Causality keeps it cheap: ŷ(k+j)
     depends on Δu(k+l) for l ≤ j only, and the curvature is symmetric.
+    Units: U (Nu,) and ``upast`` in V (``u_mean``, ``u_std``, ``du_std`` normalise them);
+    yhat (≥ N2,), dY and d2Y in normalised output units (per V, per V²).
     """
     Nu = U.size
     nc = ca.size
@@ -232,6 +234,9 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
 
 @numba.njit(cache=True)
 def workspace(na, nc, D, Nu, N2, P):
+    """Scratch arrays for `predict` (allocated once per controller, reused every period):
+    na output lags, nc creep states, D regressor width, Nu decisions, N2 horizon samples,
+    P = ``upast.size``."""
     return (np.empty(na), np.empty(nc), np.zeros((na, Nu)), np.zeros((na, Nu, Nu)),
             np.zeros((nc, Nu)), np.zeros((nc, Nu, Nu)), np.zeros((D - na, Nu)), np.empty(Nu),
             np.empty(Nu), np.empty((Nu, Nu)), np.empty(P + N2))
@@ -253,6 +258,7 @@ class NarmaxState:
     """
 
     def __init__(self, model):
+        """Pack ``model``'s arguments; the state is zero until `reset`."""
         if getattr(model, "family", None) != "narmax":
             raise ConfigError(f"this controller predicts with a NARMAX model (`workbench train "
                               f"narmax`); {getattr(model, 'family', type(model).__name__)!r} "
@@ -291,7 +297,15 @@ class NarmaxState:
         return yn * self.s.y_std + self.s.y_mean
 
     def reset(self, measurement: float, command: float) -> None:
-        """At rest: every lag equals the rest values, creep settled there."""
+        """At rest: every lag equals the rest values, creep settled there.
+
+        Parameters
+        ----------
+        measurement : float
+            The displacement at rest, µm.
+        command : float
+            The command at rest, V (fills the command history).
+        """
         yn = self.normalise(measurement)
         total = 1.0 + float(np.sum(self.creep))
         self.z[:] = yn / total

@@ -22,6 +22,9 @@ from workbench.errors import ConfigError
 
 @dataclass(frozen=True)
 class SecondOrder:
+    """The ratios of eq. 9 to the input gain d, fitted by `fit_second_order` (units per
+    field; ``offset_v`` is the fit's constant c, V; ``smoothing_s`` the window used, s)."""
+
     m_over_d: float    # V·s²/µm
     b_over_d: float    # V·s/µm
     k_over_d: float    # V/µm
@@ -30,6 +33,7 @@ class SecondOrder:
     smoothing_s: float
 
     def as_dict(self) -> dict:
+        """The fields by name."""
         return asdict(self)
 
 
@@ -44,7 +48,23 @@ def _smooth(x: np.ndarray, n: int) -> np.ndarray:
 
 def fit_second_order(segments: list[tuple[np.ndarray, np.ndarray]], rate_hz: float, *,
                      smoothing_s: float = 1e-3) -> SecondOrder:
-    """``segments``: (displacement µm, command V) records at ``rate_hz``."""
+    """``segments``: (displacement µm, command V) records at ``rate_hz``.
+
+    Parameters
+    ----------
+    segments : list of (x, u)
+        Each a pair of (n_i,) arrays: displacement x [µm] and command u [V], one contiguous
+        record; one shorter than 4·n + 3 samples (n the window in samples) is skipped.
+    rate_hz : float
+        Their sample rate, Hz.
+    smoothing_s : float
+        Width of each of the two boxcar passes of the triangular window, s.
+
+    Returns
+    -------
+    SecondOrder
+        m/d [V·s²/µm], b/d [V·s/µm], k/d [V/µm], the offset [V] and the R² of the fit.
+    """
     dt = 1.0 / rate_hz
     n = max(1, round(smoothing_s * rate_hz))
     rows, targets = [], []

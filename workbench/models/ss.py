@@ -55,6 +55,7 @@ class SsConfig:
 
     @property
     def roles(self) -> tuple[str, str]:
+        """(input column, output column)."""
         return self.input, self.output
 
     @property
@@ -77,6 +78,9 @@ class SsConfig:
 
 @dataclass(frozen=True)
 class SsScales:
+    """Normalisation ū = (u − u_mean)/u_std, ȳ = (y − y_mean)/y_std; means and standard
+    deviations in the input's and output's units (V, µm)."""
+
     u_mean: float
     u_std: float
     y_mean: float
@@ -84,6 +88,15 @@ class SsScales:
 
     @classmethod
     def fit(cls, u: np.ndarray, y: np.ndarray) -> SsScales:
+        """Means and standard deviations of the training record.
+
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            Commands in the record's input unit (V for ``command``).
+        y : ndarray, shape (n,)
+            Measured outputs in the record's output unit (µm for ``displacement``).
+        """
         values = (float(u.mean()), float(u.std()), float(y.mean()), float(y.std()))
         if not (values[1] > 0 and values[3] > 0):
             raise ConfigError("the training data's input or output does not vary; a "
@@ -198,6 +211,13 @@ class SsModel:
     def simulate(self, u: np.ndarray, *, y_init: np.ndarray | None = None) -> np.ndarray:
         """Free run: the state from the first ``span`` samples of (u, y_init), then u alone.
 
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            Inputs in the record's unit (V), n > span.
+        y_init : ndarray, shape (≥ span,)
+            Measured outputs (µm) whose first ``span`` feed the encoder.
+
         Returns
         -------
         ndarray, shape (n,)
@@ -217,7 +237,17 @@ class SsModel:
 
     def predict(self, u: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
         """One step ahead: ȳ_k = h(ψ(window ending at k − 1)) for every k ≥ span; earlier
-        samples are returned as measured. Shape: (n,)."""
+        samples are returned as measured. Shape: (n,).
+
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            Commands in the record's input unit (V for ``command``).
+        y : ndarray, shape (n,)
+            Measured outputs in the record's output unit (µm for ``displacement``).
+        steps_ahead : int
+            Must be 1.
+        """
         self._check(u, y)
         if steps_ahead != 1:
             raise ConfigError("ss: only one-step prediction is offered (use simulate)")
@@ -229,6 +259,7 @@ class SsModel:
         return out
 
     def describe(self) -> dict:
+        """JSON-ready summary: family, config, scales, rate (Hz), roles, weight shapes."""
         return {"family": self.family, "config": asdict(self.config),
                 "scales": asdict(self.scales), "rate_hz": self.rate_hz,
                 "inputs": [self.config.input], "output": self.config.output,

@@ -67,11 +67,36 @@ class ModelPlant(PlantBase):
         return self.y
 
     def step(self, command_v: float) -> Sample:
+        """One control period of the model's free run.
+
+        Parameters
+        ----------
+        command_v : float
+            The command, V; clipped to the command range.
+
+        Returns
+        -------
+        Sample
+            At ``t_ns`` = k·period (ns): the command applied (V) and the model's
+            displacement (µm); no state channels.
+        """
         u = min(self.info.command_max_v, max(self.info.command_min_v, check_command(command_v)))
         y = self._advance(u)
         self.k += 1
         return Sample(self.k * self.info.period_ns, u, y, {})
 
     def simulate(self, commands_v: np.ndarray):
+        """`step` over every command.
+
+        Parameters
+        ----------
+        commands_v : ndarray, shape (n,)
+            Commands, V.
+
+        Returns
+        -------
+        Block
+            ``t_ns`` (int64, ns), ``command`` (V) and ``displacement`` (µm), each (n,).
+        """
         return block_from_samples([self.step(float(u)) for u in check_commands(commands_v)],
                                   self.info)
