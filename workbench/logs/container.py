@@ -41,7 +41,8 @@ def _bytes(record: McapRecord) -> bytes:
 class ContainerWriter:
     """Write an MCAP file to ``stream`` (binary, append-only: nothing is ever rewritten).
 
-    ``compression`` is ``"zstd"``, ``"lz4"`` or ``""``. Messages accumulate in the open
+    ``profile`` and ``library`` go into the MCAP header; ``compression`` is ``"zstd"``,
+    ``"lz4"`` or ``""``. Messages accumulate in the open
     chunk until `close_chunk`; `finish` closes it and writes the summary and footer.
     """
 

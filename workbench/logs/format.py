@@ -70,6 +70,7 @@ class Column:
                    channel.description, field)
 
     def as_dict(self) -> dict[str, str]:
+        """The six fields by name, as the channel metadata stores them."""
         return dict(self.__dict__)
 
 

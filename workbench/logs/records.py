@@ -143,6 +143,7 @@ class RecordWalker:
                 yield _parse(opcode, data[body_at:offset], where)
 
     def zstd(self):
+        """The walker's zstd decompressor, made on first use (zstandard is imported lazily)."""
         if self._zstd is None:
             import zstandard
 
