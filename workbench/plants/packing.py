@@ -62,7 +62,8 @@ def pack_pea(params: PEAParams, period_s: float) -> np.ndarray:
     -------
     ndarray, shape (kernels.PEA_P + kernels.SENSOR_P,)
         Addressed by the ``P_*`` offsets of `workbench.plants.kernels`, then the sensor's
-        ``SP_*`` block (`pack_sensor`); values in the kernels' units (V, V per period for the slew, µm/V, µm/N).
+        ``SP_*`` block (`pack_sensor`); values in the kernels' units (V, V per period for
+        the slew, µm/V, µm/N).
     """
     n_sub, dt = fine_grid(params, period_s)
     amp, hys, mech = params.amplifier, params.hysteresis, params.mechanics

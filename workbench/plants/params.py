@@ -89,7 +89,8 @@ class Hysteresis:
     """Bouc–Wen with n = 1: dh = α·d·dv − β|dv|h − γ·dv|h| (h in um, v in V).
 
     ``alpha`` (α) is dimensionless, ``beta_per_v`` (β) and ``gamma_per_v`` (γ) are in 1/V;
-    d is `Mechanics.gain_um_per_v`. ``rest`` is the state the stage rests in: ``virgin`` (h = 0, never driven) or ``cycled``
+    d is `Mechanics.gain_um_per_v`. ``rest`` is the state the stage rests in: ``virgin``
+    (h = 0, never driven) or ``cycled``
     (after full-range cycles ending at the rest command, with the sensor zeroed there — how a
     strain-gauge reader such as the KSG101 is zeroed on a stage that has been exercised). A
     cycled stage's steady loop starts at 0 µm instead of above it.
