@@ -14,11 +14,15 @@ import math
 import re
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 from urllib.parse import parse_qs
 
 import serial
 
 from workbench.errors import ConfigError, DeviceLost, GarbledAnswer, GcsError, LinkTimeout
+
+if TYPE_CHECKING:  # numpy is imported only where a DRR? record is parsed
+    import numpy as np
 
 PREFIX = "gcs:"
 BAUD_RANGE = (50, 10_000_000)
@@ -235,7 +239,7 @@ def finite(text: str, what: str, *, positive: bool = False) -> float:
     return value
 
 
-def parse_record(lines: list[str]) -> tuple[dict[str, str], "np.ndarray"]:
+def parse_record(lines: list[str]) -> tuple[dict[str, str], np.ndarray]:
     """A ``DRR?`` answer: the ``# KEY = VALUE`` header up to ``# END_HEADER``, then rows of
     space-separated values -> (header, array (rows, DIM)). Anything else is `GarbledAnswer`."""
     import numpy as np
