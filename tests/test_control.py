@@ -19,7 +19,7 @@ from workbench.models.features import Scales
 from workbench.models.narmax import NarmaxConfig, NarmaxModel, initial_theta
 from workbench.models.narmax_runtime import NarmaxState
 from workbench.trials import settling
-from workbench.tuning.pid import autotune_pid
+from workbench.tuning.pid import autotune_pid_iae
 
 
 @pytest.fixture(params=["hysteretic", "paper"])
@@ -149,7 +149,7 @@ def test_autotuned_pid_tracks_and_beats_its_starting_point():
     make = lambda: make_plant("p753", rate_hz=10_000)  # noqa: E731
     t = np.arange(1, 3001) / 10_000
     ref = 4 * np.sin(2 * np.pi * 20 * t - np.pi / 2) + 4
-    report = autotune_pid(make, ref, seed=2, max_evals=40)
+    report = autotune_pid_iae(make, ref, seed=2, max_evals=40)
     plant = make()
     pid = PidController(report.config, Limits.of(plant.info), 10_000)
     result = closed_loop(plant, pid, ref, seed=3)
@@ -173,7 +173,7 @@ def test_the_tuner_backs_off_an_unstable_start():
     track = 4 * np.sin(2 * np.pi * 10 * t - np.pi / 2) + 4
     settle = settling(make().reset(1).displacement_um, float(track[0]), 0.2, 10_000)
     ref = np.concatenate([settle, track])  # as a trial hands it to the tuner
-    report = autotune_pid(make, ref, seed=2, settle_n=settle.size, max_evals=40)
+    report = autotune_pid_iae(make, ref, seed=2, settle_n=settle.size, max_evals=40)
     result = closed_loop(make(), PidController(report.config, Limits.of(make().info), 10_000),
                          ref, seed=3)
     e = (ref - result.columns["displacement"][1:])[settle.size:]

@@ -6,8 +6,9 @@ limit, finite values only) is applied independently of the controller; the plant
 for one period and returns y(k). The loop knows only the `Plant` and `Controller` protocols.
 
 Nothing is lost on a bad ending: Ctrl-C, SIGTERM, a controller exception or the divergence
-detector (the tracking error beyond a bound for a sustained time, or a non-finite value)
-ramp the command to the plant's rest value within its slew limit, log that ramp, and end the
+detector (the tracking error beyond a bound for a sustained time, its envelope growing window
+after window — an oscillation building up long before it reaches the bound — or a non-finite
+value) ramp the command to the plant's rest value within its slew limit, log that ramp, and end the
 run with its status (``interrupted``, ``failed``, ``diverged``).
 
 The module also holds what acquisitions and trials share about a session's timeline: the block
@@ -60,10 +61,23 @@ class Diverged(Exception):
 
 @dataclass(frozen=True)
 class Divergence:
-    """Stop when |r − y| > ``bound`` [um] for ``samples`` periods in a row, or on NaN/inf."""
+    """Stop when |r − y| > ``bound`` [um] for ``samples`` periods in a row, or on NaN/inf; and,
+    with ``window`` > 0, when the error's envelope — half its peak-to-peak over each window
+    of ``window`` samples — grows by more than ``growth``× from each window to the next,
+    ``windows`` times in a row, and exceeds ``floor_um``: an oscillation building up."""
 
     bound: float
     samples: int
+    window: int = 0
+    growth: float = 1.5
+    windows: int = 3
+    floor_um: float = math.inf
+
+    def with_envelope(self, *, rate_hz: float, floor_um: float, window_s: float = 0.002,
+                      growth: float = 1.5, windows: int = 3) -> Divergence:
+        """This detector plus the envelope's: windows of ``window_s`` (at least 8 samples)."""
+        return Divergence(self.bound, self.samples, max(8, round(window_s * rate_hz)), growth,
+                          windows, floor_um)
 
     @classmethod
     def for_reference(cls, ref: np.ndarray, rate_hz: float, bound: float | None = None, *,
@@ -74,6 +88,29 @@ class Divergence:
         span = float(np.ptp(ref)) if ref.size else 0.0
         return cls(bound if bound is not None else span + slack_um,
                    max(1, round(0.005 * rate_hz)))
+
+
+class _Envelope:
+    """The envelope half of `Divergence`, sample by sample: a few comparisons per period."""
+
+    def __init__(self, d: Divergence):
+        self.on = d.window > 0
+        self.d, self.n, self.hi, self.lo = d, 0, -math.inf, math.inf
+        self.last, self.rising = math.inf, 0
+
+    def add(self, e: float, t_ns: int) -> None:
+        self.hi, self.lo = max(self.hi, e), min(self.lo, e)
+        self.n += 1
+        if self.n < self.d.window:
+            return
+        env = (self.hi - self.lo) / 2
+        growing = env > self.d.growth * self.last and env > self.d.floor_um
+        self.rising = self.rising + 1 if growing else 0
+        self.last, self.n, self.hi, self.lo = env, 0, -math.inf, math.inf
+        if self.rising >= self.d.windows:
+            raise Diverged(f"the error's envelope grew {self.d.growth:g}× per "
+                           f"{self.d.window}-sample window {self.d.windows} times in a row, to "
+                           f"{env:.4g} um (at t = {t_ns / 1e9:.4f} s): a growing oscillation")
 
 
 @dataclass
@@ -122,6 +159,7 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
     tracked, observes, step = controller.tracks, controller.observes, controller.step
     padded, preview, buf, row = run.padded, run.preview, run.buf, run.row
     u_prev, above = rest.command_v, 0
+    envelope = _Envelope(divergence) if divergence is not None else None
     timer = LoopTimer(plant.info.period_ns) if realtime else None
     try:
         for k in range(reference.size):
@@ -141,6 +179,8 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
                 if above >= divergence.samples:
                     raise Diverged(f"|r − y| stayed above {divergence.bound:.4g} um for "
                                    f"{divergence.samples} samples (at t = {s.t_ns / 1e9:.4f} s)")
+                if envelope.on:
+                    envelope.add(reference[k] - y, s.t_ns)
             if len(buf) >= run.block_n:
                 buf = run.flush()
             if timer is not None and timer.wait():

@@ -1,6 +1,16 @@
-"""Figures of merit computed the same way everywhere (tests, tools, reports)."""
+"""Figures of merit computed the same way everywhere (tests, tools, reports).
+
+The measured tracking error compares each reading with the reference at the instant the
+reading measured the stage: a reading with latency L that arrives at t_k is scored against
+r(t_k − L) (`reference_at_readings`, `ReadingInstants` for a stream of blocks), so that a
+late sensor neither hides a stage that runs ahead of the reference nor penalises one that
+follows it. The true error (a simulator's ``true_displacement`` at t_k) is scored against
+r(t_k).
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -72,6 +82,37 @@ def tracking(reference: np.ndarray, measured: np.ndarray, rate_hz: float) -> dic
             "final_error": _final(e, rate_hz), "samples": int(e.size)}
 
 
+def reference_at_readings(reference: np.ndarray, latency_periods: float) -> np.ndarray:
+    """r(t_k − L) for every sample k of ``reference`` (shape (n,) [um]): the reference
+    linearly interpolated ``latency_periods`` = L/T samples back, held at its first value
+    before the record starts. L = 0 returns ``reference`` itself."""
+    r = np.asarray(reference, dtype=np.float64)
+    if not latency_periods > 0 or r.size == 0:
+        return r
+    k = np.arange(r.size, dtype=np.float64)
+    return np.interp(k - latency_periods, k, r, left=r[0])
+
+
+class ReadingInstants:
+    """`reference_at_readings` over a stream of consecutive blocks: keeps the last
+    ⌈L⌉ + 1 reference samples of each block for the next."""
+
+    def __init__(self, latency_periods: float):
+        self.latency = max(0.0, float(latency_periods))
+        self.keep = int(math.ceil(self.latency)) + 1
+        self.tail: np.ndarray | None = None
+
+    def __call__(self, reference: np.ndarray) -> np.ndarray:
+        r = np.asarray(reference, dtype=np.float64)
+        if not self.latency > 0 or r.size == 0:
+            return r
+        if self.tail is None:
+            self.tail = np.full(self.keep, r[0])
+        ext = np.concatenate([self.tail, r])
+        self.tail = ext[-self.keep:]
+        return reference_at_readings(ext, self.latency)[self.keep:]
+
+
 class TrackingAccumulator:
     """`tracking` over a stream of blocks in constant memory (a trial of any length), plus
     percentiles of the controller's step time from a log-spaced histogram (0.1 µs … 10 s)."""
@@ -87,17 +128,21 @@ class TrackingAccumulator:
         self.hist = np.zeros(self.EDGES.size + 1, dtype=np.int64)
         self.tail = np.empty(0)  # the last FINAL_S of errors
 
-    def add(self, reference, measured, true=None, compute_us=None) -> None:
+    def add(self, reference, measured, true=None, compute_us=None, *, aimed=None) -> None:
+        """One block: ``reference`` r(t_k), the ``measured`` readings, the ``true`` position
+        (scored against r(t_k)) and, for a reading with latency, ``aimed`` = r(t_k − L)
+        (`ReadingInstants`) that the readings are scored against."""
         r = np.asarray(reference, dtype=np.float64)
         ok = np.isfinite(r)
         r = r[ok]
         if not r.size:
             return
-        e = r - np.asarray(measured, dtype=np.float64)[ok]
+        a = r if aimed is None else np.asarray(aimed, dtype=np.float64)[ok]
+        e = a - np.asarray(measured, dtype=np.float64)[ok]
         self.n += e.size
         self.abs += float(np.sum(np.abs(e)))
         self.sq += float(np.sum(e * e))
-        self.r2 += float(np.sum(r * r))
+        self.r2 += float(np.sum(a * a))
         self.max = max(self.max, float(np.max(np.abs(e))))
         self.tail = np.concatenate([self.tail, e])[-max(1, round(FINAL_S * self.rate_hz)):]
         if true is not None:

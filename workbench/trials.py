@@ -21,17 +21,19 @@ from typing import Any
 import numpy as np
 
 from workbench.composition.controllers import BuildContext, build_controller, entry
+from workbench.composition.latency import ReadingLatency, reading_latency
 from workbench.composition.plants import MODEL, build_plant
 from workbench.composition.request import TrialRequest
 from workbench.errors import ConfigError
 from workbench.logs import SessionWriter, prepare_output
 from workbench.loop import COMPUTE, Divergence, LoopResult, closed_loop, phase_spans, \
     raised_cosine
-from workbench.metrics import TrackingAccumulator
+from workbench.metrics import ReadingInstants, TrackingAccumulator
 from workbench.provenance import stamp
 from workbench.signals import DISPLACEMENT, REFERENCE, SAMPLE_TOPIC, T_NS
 
 RAMP_S = 0.05  # settling: raised-cosine ramp of the reference to its first value
+ENVELOPE_FLOOR = 0.1  # a growing oscillation stops a trial once past this share of the bound
 
 
 def settling(rest_y: float, first: float, settle_s: float, rate_hz: float) -> np.ndarray:
@@ -43,7 +45,9 @@ def settling(rest_y: float, first: float, settle_s: float, rate_hz: float) -> np
 @dataclass
 class TrialSummary:
     """What a trial reports: its log, how it ended, the metrics of the tracking phase on the
-    measured (and, where the plant knows it, the true) position, timings, the controller."""
+    measured (and, where the plant knows it, the true) position, timings, the controller.
+    The measured metrics compare each reading with the reference at the instant it measured
+    (``reading_latency``: how late the readings are, and where that figure comes from)."""
 
     path: Path
     status: str
@@ -57,6 +61,7 @@ class TrialSummary:
     overruns: int
     compute_us: dict[str, float]
     controller: dict[str, Any]
+    reading_latency: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -74,6 +79,7 @@ class _Built:
     track: np.ndarray
     model: Any
     tuning: dict | None
+    latency: ReadingLatency
 
 
 def run_trial(request: TrialRequest, *, resolve: Callable[[str], Path] = Path,
@@ -140,14 +146,31 @@ def _build(request: TrialRequest, plant, model, resolve) -> _Built:
         track = _render(request, info, start, model)
         settle = settling(start, float(track[0]), request.settle_s, info.rate_hz)
     reference = np.concatenate([settle, track])
-    ctx = BuildContext(plant=plant, reference=reference,
+    latency = reading_latency(info, model, tracked)
+    ctx = BuildContext(plant=plant, reference=reference, latency_periods=latency.periods(
+                       info.rate_hz),
                        settle_n=round(request.settle_s * info.rate_hz) if request.replayed is None
                        else settle.size, model=model, options=dict(request.options),
                        twin=_twin(request, plant, model, reference, resolve),
                        tune_seed=None if request.seed is None else request.seed + 1,
-                       load=lambda p: _load(resolve(p)))
+                       load=lambda p: _load(resolve(p)),
+                       model_residual_um=_residual(request.model, model))
     controller = build_controller(request.controller, ctx)
-    return _Built(plant, controller, settle, track, model, ctx.tuning)
+    return _Built(plant, controller, settle, track, model, ctx.tuning, latency)
+
+
+def _residual(path: Path | None, model) -> float | None:
+    """The model's free-run error on its validation split [um] (its training report), what a
+    robust tuner puts on its twins as noise; None when it does not say."""
+    if path is None or model is None:
+        return None
+    try:
+        report = json.loads((Path(path) / "report.json").read_text())
+    except (OSError, ValueError):
+        return None
+    value = report.get("best_val_free_run_rmse") if isinstance(report, dict) else None
+    ok = isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
+    return float(value) if ok else None
 
 
 def _render(request: TrialRequest, info, start: float, model) -> np.ndarray:
@@ -193,6 +216,8 @@ def _run(request: TrialRequest, built: _Built, on_progress, on_block) -> TrialSu
     reference = np.concatenate([built.settle, built.track])
     divergence = Divergence.for_reference(reference, info.rate_hz, request.divergence_um,
                                           slack_um=controller.divergence_slack_um)
+    divergence = divergence.with_envelope(rate_hz=info.rate_hz,
+                                          floor_um=ENVELOPE_FLOOR * divergence.bound)
     channels = (*info.all_channels(), REFERENCE, *controller.channels, COMPUTE)
     session = trial_session(request, info, built)
     started = time.perf_counter()
@@ -206,7 +231,8 @@ def _run(request: TrialRequest, built: _Built, on_progress, on_block) -> TrialSu
                              divergence=divergence, on_block=scorer, realtime=request.realtime,
                              keep=False)
         summary = summarise(request.out, result, scorer.acc, scorer.done, info.rate_hz,
-                            time.perf_counter() - started, controller, built.tuning)
+                            time.perf_counter() - started, controller, built.tuning,
+                            built.latency.as_dict(info.rate_hz))
         log.close(result.status, **{k: v for k, v in summary.as_dict().items()
                                     if k not in ("path", "status")})
     if result.status == "interrupted":
@@ -222,6 +248,7 @@ class _Scorer:
         self.log, self.tracked, self.total = log, tracked, total
         self.on_progress, self.on_block = on_progress, on_block
         self.acc = TrackingAccumulator(rate_hz)
+        self.instants = ReadingInstants(built.latency.periods(rate_hz))
         self.first = 1 + built.settle.size
         self.last = self.first + built.track.size
         self.done = 0
@@ -233,17 +260,19 @@ class _Scorer:
         lo = max(self.first - self.done, 0)
         hi = min(self.last - self.done, block[T_NS.name].size)
         truth = f"true_{self.tracked}"
+        aimed = self.instants(block[REFERENCE.name])  # r at the instants the readings measured
         if hi > lo:
             self.acc.add(block[REFERENCE.name][lo:hi], block[self.tracked][lo:hi],
                          block[truth][lo:hi] if truth in block else None,
-                         block[COMPUTE.name][lo:hi])
+                         block[COMPUTE.name][lo:hi], aimed=aimed[lo:hi])
         self.done += block[T_NS.name].size
         if self.on_progress is not None:
             self.on_progress(min(self.done, self.total), self.total)
 
 
 def summarise(path, result: LoopResult, acc: TrackingAccumulator, samples: int,
-              rate_hz: float, elapsed: float, controller, tuning: dict | None) -> TrialSummary:
+              rate_hz: float, elapsed: float, controller, tuning: dict | None,
+              latency: dict | None = None) -> TrialSummary:
     """The summary of a finished loop from its accumulated metrics."""
     metrics = acc.result()
     compute = ({"p50": acc.percentile(50), "p99": acc.percentile(99),
@@ -253,7 +282,8 @@ def summarise(path, result: LoopResult, acc: TrackingAccumulator, samples: int,
                         metrics_true=acc.true.result() if acc.true is not None else None,
                         samples=samples, tracking_samples=metrics["samples"], rate_hz=rate_hz,
                         elapsed_s=elapsed, overruns=result.overruns, compute_us=compute,
-                        controller={**controller.describe(), "tuning": tuning})
+                        controller={**controller.describe(), "tuning": tuning},
+                        reading_latency=latency)
 
 
 def trial_session(request: TrialRequest, info, built: _Built) -> dict:
@@ -282,5 +312,6 @@ def trial_session(request: TrialRequest, info, built: _Built) -> dict:
         "phases_ns": phase_spans(info.period_ns, built.settle.size, built.track.size,
                                  "tracking"),
         "tracks": built.controller.tracks, **extra,
+        "reading_latency": built.latency.as_dict(info.rate_hz),
         "setup": {"name": request.controller, "tuning": built.tuning}, **stamp(),
     }

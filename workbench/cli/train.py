@@ -132,6 +132,9 @@ def run(args) -> int:
         if "best_val" in rep:
             print(f"  validation RMSE {rep['best_val']:.4g} at iteration {rep['best_iteration']} "
                   f"({rep['reason']})")
+        if result.get("latency"):
+            lat = result["latency"]
+            print(f"  reading latency {lat['s'] * 1e3:.4g} ms, {lat['source']}: {lat['detail']}")
         print(f"  evaluate: workbench evaluate {args.out} --log FILE.mcap")
     if rep.get("diverged"):
         print(f"error: {rep['diverged']}", file=sys.stderr)

@@ -32,7 +32,10 @@ from workbench.models.narmax import NarmaxModel
 from workbench.signals import DISPLACEMENT
 from workbench.tuning.iae import static_gain
 from workbench.tuning.iftsmc import autotune_iftsmc
-from workbench.tuning.pid import autotune_pid, rule_pid
+from workbench.tuning.ensemble import EnsembleSpec
+from workbench.tuning.pid import autotune_pid, autotune_pid_iae, rule_pid
+from workbench.tuning.relay import relay_pid
+from workbench.tuning.verify import verify_pid
 
 
 @dataclass
@@ -41,7 +44,8 @@ class BuildContext:
 
     ``twin()`` makes a plant to tune on (another simulator instance, or the model of a real
     stage; None for a real stage without a model); the builder records how it tuned in
-    ``tuning``.
+    ``tuning``. ``latency_periods`` is the readings' latency in control periods
+    (`workbench.composition.latency`): the controllers that aim the stage take it.
     """
 
     plant: Any
@@ -54,6 +58,8 @@ class BuildContext:
     progress: Callable | None = None
     load: Callable[[str], Any] | None = None  # a model named by an option (pea_model, mfnn2)
     tuning: dict[str, Any] | None = None
+    latency_periods: float = 0.0
+    model_residual_um: float | None = None  # the model's free-run error on its validation
 
     @property
     def info(self):
@@ -114,42 +120,103 @@ def sensor_noise_um(info) -> float | None:
 
 
 PID_GAINS = ("kp", "ki")
+TUNERS = ("robust", "iae", "relay")
+VERIFY = ("auto", "true", "false")
+
+
+@dataclass(frozen=True)
+class PidTuning:
+    """How the PID gets its gains (``--set tuner=… verify=… gain_margin=…
+    phase_margin_deg=…``): ``robust`` (the ensemble tuner with margins), ``iae`` (the twin's
+    IAE alone, no margins) or ``relay`` (an Åström–Hägglund relay experiment on the plant
+    itself); ``verify`` runs a low-amplitude check with the gains ramped up on the plant
+    before the trial (``auto``: on a real device)."""
+
+    tuner: str = "robust"
+    verify: str = "auto"
+    gain_margin: float = 2.0
+    phase_margin_deg: float = 40.0
+
+    def __post_init__(self) -> None:
+        if self.tuner not in TUNERS:
+            raise ConfigError(f"pid tuner={self.tuner!r}: choose {', '.join(TUNERS)}")
+        if str(self.verify).lower() not in VERIFY:
+            raise ConfigError(f"pid verify={self.verify!r}: choose {', '.join(VERIFY)}")
+        if not (self.gain_margin >= 1.0 and 0.0 <= self.phase_margin_deg < 90.0):
+            raise ConfigError(f"pid margins: gain_margin ≥ 1 and 0 ≤ phase_margin_deg < 90, "
+                              f"got {self.gain_margin}, {self.phase_margin_deg}")
+
+    def verifies(self, simulated: bool) -> bool:
+        v = str(self.verify).lower()
+        return v == "true" or (v == "auto" and not simulated)
+
+
+def _pid_tuning(ctx: BuildContext) -> PidTuning:
+    """The tuning options, taken out of ``ctx.options`` (the rest configure the PID)."""
+    names = {f.name for f in dataclasses.fields(PidTuning)}
+    mine = {k: ctx.options.pop(k) for k in list(ctx.options) if k in names}
+    return override(PidTuning(), mine, what="pid") if mine else PidTuning()
+
+
+def _tune_pid(ctx: BuildContext, how: PidTuning, config: PidConfig, derivative: bool
+              ) -> tuple[PidConfig, dict]:
+    """Gains from the chosen tuner (or the safe rule where nothing can be tuned on)."""
+    if how.tuner == "relay":
+        return relay_pid(ctx.plant, ctx.reference[ctx.settle_n:], seed=ctx.tune_seed,
+                         latency_periods=ctx.latency_periods)
+    if ctx.twin is None:  # a real stage and no model to tune on: a safe rule instead
+        return rule_pid(ctx.plant, seed=ctx.tune_seed)
+    on_model = not ctx.info.simulated  # a real stage, tuned on its model
+    common = dict(seed=ctx.tune_seed, settle_n=ctx.settle_n, progress=ctx.progress,
+                  derivative=derivative, on_model=on_model, lookahead=config.lookahead,
+                  latency_periods=ctx.latency_periods)
+    if how.tuner == "iae":
+        report = autotune_pid_iae(ctx.twin, ctx.reference, **common)
+    else:
+        # what the twin does not know, as noise on the members' readings: a model twin's own
+        # free-run error; a simulator twin's declared sensor noise (it has no model error)
+        noise = ctx.model_residual_um if on_model else (sensor_noise_um(ctx.info) or 0.0)
+        spec = EnsembleSpec(gain_margin=how.gain_margin, phase_margin_deg=how.phase_margin_deg)
+        report = autotune_pid(ctx.twin, ctx.reference, noise_um=noise, spec=spec, **common)
+    if report is None:  # the model twin tracks nothing: fall back to the safe rule
+        tuned, tuning = rule_pid(ctx.plant, seed=ctx.tune_seed)
+        tuning["method"] = ("rule: the model twin could not be tuned on (no gains tracked 5× "
+                            "better than holding still); an integral loop from the stage's "
+                            "measured gain instead")
+        return tuned, tuning
+    return report.config, report.as_dict()
 
 
 def _pid(ctx: BuildContext) -> Controller:
+    how = _pid_tuning(ctx)
     given = dict(ctx.options)
     config = ctx.config(PidConfig(), "pid")
     if set(PID_GAINS) & set(given):
-        return PidController(config, ctx.limits, ctx.info.rate_hz)
-    derivative = given.get("kd") != 0.0
-    if ctx.twin is None:  # a real stage and no model to tune on: a safe rule instead
-        tuned, ctx.tuning = rule_pid(ctx.plant, seed=ctx.tune_seed)
+        tuned, ctx.tuning = config, None
     else:
-        on_model = not ctx.info.simulated  # a real stage, tuned on its model
-        report = autotune_pid(ctx.twin, ctx.reference, seed=ctx.tune_seed,
-                              settle_n=ctx.settle_n, progress=ctx.progress,
-                              derivative=derivative, on_model=on_model,
-                              lookahead=config.lookahead)
-        if report is None:  # the model twin tracks nothing: fall back to the safe rule
-            tuned, ctx.tuning = rule_pid(ctx.plant, seed=ctx.tune_seed)
-            ctx.tuning["method"] = ("rule: the model twin could not be tuned on (no gains "
-                                    "tracked 5× better than holding still); an integral "
-                                    "loop from the stage's measured gain instead")
-        else:
-            tuned, ctx.tuning = report.config, report.as_dict()
-    keep = {k: getattr(config, k) for k in ("n", "tracking_periods", "lookahead") if k in given}
-    return PidController(dataclasses.replace(tuned, **keep), ctx.limits, ctx.info.rate_hz)
+        tuned, ctx.tuning = _tune_pid(ctx, how, config, derivative=given.get("kd") != 0.0)
+        keep = {k: getattr(config, k) for k in ("n", "tracking_periods", "lookahead")
+                if k in given}
+        tuned = dataclasses.replace(tuned, **keep)
+    if how.verifies(ctx.info.simulated):
+        tuned, check = verify_pid(ctx.plant, tuned, ctx.reference[ctx.settle_n:],
+                                  seed=ctx.tune_seed, latency_periods=ctx.latency_periods)
+        ctx.tuning = {**(ctx.tuning or {"kp": tuned.kp, "ki": tuned.ki, "kd": tuned.kd,
+                                        "method": "given"}), "verified": check}
+    return PidController(tuned, ctx.limits, ctx.info.rate_hz,
+                         latency_periods=ctx.latency_periods)
 
 
 def _nmpc(ctx: BuildContext) -> Controller:
     check_narmax(ctx.model, ctx.info, "nmpc")
     config = ctx.config(NmpcConfig(noise_um=sensor_noise_um(ctx.info)), "nmpc")
-    return NmpcController(ctx.model, ctx.limits, config)
+    return NmpcController(ctx.model, ctx.limits, config, latency_periods=ctx.latency_periods)
 
 
 def _dlmpc(ctx: BuildContext) -> Controller:
     check_narmax(ctx.model, ctx.info, "dlmpc")
-    return DlmpcController(ctx.model, ctx.limits, ctx.config(DlmpcConfig(), "dlmpc"))
+    return DlmpcController(ctx.model, ctx.limits, ctx.config(DlmpcConfig(), "dlmpc"),
+                           latency_periods=ctx.latency_periods)
 
 
 def _feedforward(ctx: BuildContext) -> Controller:

@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
+from workbench.control.aim import StageAim
 from workbench.control.base import ControllerBase, Limits, internal
 from workbench.models.narmax_runtime import NarmaxState, creep_free, predict, workspace
 from workbench.errors import ConfigError
@@ -92,8 +93,10 @@ class DlmpcController(ControllerBase):
     name = "dlmpc"
     channels = CHANNELS
 
-    def __init__(self, model, limits: Limits, config: DlmpcConfig = DlmpcConfig()):
+    def __init__(self, model, limits: Limits, config: DlmpcConfig = DlmpcConfig(), *,
+                 latency_periods: float = 0.0):
         self.config, self.limits = config, limits
+        self.aim = StageAim(latency_periods)
         self.state = NarmaxState(model)
         self.preview = config.ny
         st = self.state
@@ -108,9 +111,12 @@ class DlmpcController(ControllerBase):
         self.dp[:] = 0.0
         self._prev = float(self.state.hist[0]) if self.state.na else 0.0
         self.u = command
+        self.aim.reset(measurement)
 
     def step(self, *, reference, measurement: float) -> float:
         st, c = self.state, self.config
+        if self.aim.active:  # aim the stage: r at the instants the readings measure
+            reference = self.aim.shift(np.asarray(reference[:c.ny], dtype=np.float64))
         st.measured(measurement)
         if st.na:
             self.dp[1:] = self.dp[:-1]
@@ -156,4 +162,5 @@ class DlmpcController(ControllerBase):
         return u
 
     def describe(self) -> dict:
-        return {"controller": self.name, "config": asdict(self.config)}
+        return {"controller": self.name, "config": asdict(self.config),
+                "latency_periods": self.aim.latency}

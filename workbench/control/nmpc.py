@@ -36,6 +36,12 @@ tracks a 10 Hz sine to 9.2 nm with no payload and with 760 g alike (Table V's ro
 about Table IV's 8.7 nm), where the measured state reaches 0.8 nm unloaded but 2.4 µm with
 260 g.
 
+Aim. A reading with latency L measured the stage at t − L; the predictor's targets are then
+r(t_{k+j} − L), the reference at the instants the predicted readings measure
+(`workbench.control.aim.StageAim`, in Python around the kernel), so that the *stage* follows r.
+Aimed at r(t_{k+j}) instead, the late reading follows r and the stage runs L ahead of it: on
+`p753` (L = 15.9 µs) at 10 Hz that was 0.70 nm on the reading and 3.05 nm on the stage.
+
 Algorithm 2's stopping threshold ε is taken relative to J, since J's scale follows ρ and the
 units: |ΔJ| < 10⁻⁴·J. Iterations past that change nothing measurable (on `p753`: the same RMS
 to 0.02 nm at 10 and 50 Hz, with ρ = 0.05 and with ρ = 50) and cost 5–10 µs each.
@@ -48,6 +54,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from workbench.control.aim import StageAim
 from workbench.control.base import ControllerBase, Limits, internal
 from workbench.control.nmpc_filter import ALPHA, DISTURBANCE, state_vector
 from workbench.control.nmpc_kernels import control_step, pack
@@ -119,7 +126,9 @@ def horizon_channels(n2: int):
 class NmpcController(ControllerBase):
     name = "nmpc"
 
-    def __init__(self, model, limits: Limits, config: NmpcConfig = NmpcConfig()):
+    def __init__(self, model, limits: Limits, config: NmpcConfig = NmpcConfig(), *,
+                 latency_periods: float = 0.0):
+        self.aim = StageAim(latency_periods)
         if config.state == "auto":
             config = replace(config, state="measured" if config.noise_um is None else "filtered")
         self.config = config
@@ -145,6 +154,7 @@ class NmpcController(ControllerBase):
         self.U[:] = 0.0
         self.lam = self.config.lam0
         self.u = command
+        self.aim.reset(measurement)
         c = self.config
         self._dist = state_vector(MODES[c.state], self.state.normalise(measurement),
                                   pole=c.disturbance_pole,
@@ -154,6 +164,8 @@ class NmpcController(ControllerBase):
     def step(self, *, reference, measurement: float) -> float:
         st, o = self.state, self.out
         o[2] = self.lam
+        if self.aim.active:
+            reference = self.aim.shift(np.asarray(reference[:self.preview], dtype=np.float64))
         u = control_step(st.theta, st.Wh, st.ca, st.creep, self._ints, self._floats, self._sf,
                          st.hist, st.z, st.upast, reference, self.R, self.U, self.yhat, o,
                          float(measurement), self.u, self._dist)
@@ -177,4 +189,5 @@ class NmpcController(ControllerBase):
 
     def describe(self) -> dict:
         return {"controller": self.name, "config": asdict(self.config),
+                "latency_periods": self.aim.latency,
                 "model": getattr(self.state.model, "artifact", {}).get("dataset", {}).get("id")}

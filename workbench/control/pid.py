@@ -19,6 +19,11 @@ filter of time constant Tf = kd / (kp N). The anti-windup tracking time Tt defau
 ``lookahead = 1`` uses e(k) = r(t_{k+1}) − y(t_k) instead: a one-period reference feedforward,
 for an inner loop whose target is a planned trajectory (the stick–slip controller's stack).
 ``autotune_pid`` (`workbench.tuning.pid`) picks kp, ki, kd by minimising the IAE.
+
+A reading with latency L (``latency_periods`` = L/Ts) measured the stage at t_k − L, so "the
+same instant" is r(t_k − L): the error is e(k) = r(t_k − L) − y(t_k), the reference
+interpolated between its samples (`workbench.control.aim.StageAim`); with L = 0 it is the
+error above, bit for bit.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+from workbench.control.aim import StageAim
 from workbench.control.base import ControllerBase, Limits, internal
 from workbench.errors import ConfigError
 
@@ -52,7 +58,8 @@ class PidConfig:
 
 
 CHANNELS = (
-    internal("error", "um", "r(t_k) − y(t_k), the reference at the measurement's instant"),
+    internal("error", "um", "r(t_k − L) − y(t_k), the reference at the instant the reading "
+             "measured (L its latency)"),
     internal("integral", "V", "integral state after anti-windup"),
     internal("derivative", "V", "filtered derivative term"),
     internal("saturated", "", "1 when the output hit a limit"),
@@ -64,14 +71,23 @@ class PidController(ControllerBase):
     channels = CHANNELS
     preview = 1
 
-    def __init__(self, config: PidConfig, limits: Limits, rate_hz: float):
+    def __init__(self, config: PidConfig, limits: Limits, rate_hz: float, *,
+                 latency_periods: float = 0.0):
         self.config, self.limits = config, limits
         self.ts = 1.0 / rate_hz
+        self.aim = StageAim(latency_periods)
         c = config
         tf = c.kd / (c.kp * c.n) if c.kd > 0 and c.kp > 0 else 0.0
         self.a = tf / (tf + self.ts)
         self.kt = 1.0 / c.tracking_periods
         self.internals = {ch.name[4:]: 0.0 for ch in CHANNELS}
+        self.set_scale(1.0)
+
+    def set_scale(self, scale: float) -> None:
+        """Use ``scale`` × the configured kp, ki, kd from the next step on (a gain ramp; the
+        derivative filter, set by kd/kp, is unchanged). 1 gives the configured gains."""
+        c = self.config
+        self.kp, self.ki, self.kd = c.kp * scale, c.ki * scale, c.kd * scale
 
     def reset(self, *, measurement: float, command: float) -> None:
         self.u0 = command  # bumpless: start from the rest command
@@ -80,19 +96,21 @@ class PidController(ControllerBase):
         self.y_prev = measurement
         self.r_prev = measurement  # the rest sample's reference is its measurement
         self.u = command
+        self.aim.reset(measurement)
 
     def step(self, *, reference, measurement: float) -> float:
         c = self.config
-        ahead = float(reference[0])  # the target of the coming measurement, r(t_{k+1})
+        aim = self.aim  # the target of the coming measurement, r(t_{k+1} − L)
+        ahead = aim.first(float(reference[0])) if aim.active else float(reference[0])
         e = (ahead if c.lookahead else self.r_prev) - measurement
         self.r_prev = ahead
         dy = (measurement - self.y_prev) / self.ts
         self.y_prev = measurement
-        self.d = self.a * self.d - c.kd * (1.0 - self.a) * dy
-        raw = self.u0 + c.kp * e + self.i + self.d
+        self.d = self.a * self.d - self.kd * (1.0 - self.a) * dy
+        raw = self.u0 + self.kp * e + self.i + self.d
         u = self.limits.clamp(raw, self.u)
         pushing = (u != raw) and ((raw > u) == (e > 0))
-        self.i += (0.0 if pushing else c.ki * self.ts * e) + self.kt * (u - raw)
+        self.i += (0.0 if pushing else self.ki * self.ts * e) + self.kt * (u - raw)
         self.u = u
         it = self.internals
         it["error"], it["integral"], it["derivative"] = e, self.i, self.d
@@ -100,4 +118,5 @@ class PidController(ControllerBase):
         return u
 
     def describe(self) -> dict:
-        return {"controller": self.name, "config": asdict(self.config)}
+        return {"controller": self.name, "config": asdict(self.config),
+                "latency_periods": self.aim.latency}

@@ -119,9 +119,11 @@ def _weights(model) -> dict[str, np.ndarray]:
 
 
 def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any],
-         force: bool = False) -> Path:
+         force: bool = False, latency: dict[str, Any] | None = None) -> Path:
     """Write the artifact into a temporary folder beside ``folder`` and move it into place;
-    an existing folder is replaced only with ``force``, and only once the new one is whole."""
+    an existing folder is replaced only with ``force``, and only once the new one is whole.
+    ``latency`` is the reading latency the model was identified with (``s`` [s], ``source``
+    declared or identified, ``detail``), for the controllers that aim the stage."""
     folder = Path(folder)
     if folder.exists() and not force:
         raise OutputExistsError(f"{folder} exists; choose another --out or pass --force to "
@@ -134,6 +136,7 @@ def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any]
         np.savez(tmp / WEIGHTS, **weights)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json))
         doc = {"format": FORMAT, **model.describe(), "dataset": dataset,
+               **({"latency": latency} if latency is not None else {}),
                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                "software": software(), "files": listing(tmp, [WEIGHTS, "report.json"]),
                "arrays": {k: {"shape": list(v.shape), "dtype": "float64"}

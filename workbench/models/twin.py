@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from workbench.errors import ConfigError
+from workbench.models.delay import model_latency
 from workbench.models.narmax_runtime import NarmaxState, predict, workspace
 from workbench.plants.protocol import PlantBase, PlantInfo, Sample, block_from_samples, \
     check_command, check_commands
@@ -43,7 +44,8 @@ class ModelPlant(PlantBase):
         self.info = PlantInfo(kind="model", name=name, rate_hz=float(model.rate_hz),
                               command_min_v=float(lo), command_max_v=float(hi),
                               rest_v=float(rest[0]), simulated=True,
-                              parameters={"model": name, "family": model.family})
+                              parameters={"model": name, "family": model.family},
+                              latency_s=(model_latency(model) or {}).get("s"))
         st = self.state
         self._work = workspace(st.na, st.ca.size, st.D, 1, 1, st.upast.size)
         self._U, self._y = np.zeros(1), np.zeros(1)

@@ -4,12 +4,14 @@ and ``step`` / ``simulate`` through one numba kernel."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from workbench.config import to_dict
 import workbench.plants.kernels as K
 from workbench.plants.packing import fine_grid, pack_pea, quantise
-from workbench.plants.params import PEAParams
+from workbench.plants.params import PEAParams, Sensor
 from workbench.plants.protocol import (Block, PlantBase, PlantInfo, Sample, check_command,
                                        check_commands, period_ns)
 from workbench.plants.randomness import RandomStreams
@@ -92,7 +94,13 @@ class KernelPlant(PlantBase):
             kind=kind, name=name, rate_hz=1e9 / self._period_ns,
             command_min_v=amp.command_min_v, command_max_v=amp.command_max_v,
             slew_v_per_s=amp.slew_v_per_s, rest_v=amp.rest_v, simulated=True,
-            channels=self._channels, parameters=self._parameters(params, pea))
+            channels=self._channels, parameters=self._parameters(params, pea),
+            latency_s=sensor_latency_s(pea.sensor, self._dt, self._n_sub),
+            latencies_s=self._latencies(params))
+
+    def _latencies(self, params) -> dict[str, float]:
+        """Latencies of measured channels other than the displacement (none here)."""
+        return {}
 
     def _parameters(self, params, pea: PEAParams) -> dict:
         """Everything that rebuilds this plant, plus the grid and loaded figures it implies."""
@@ -105,8 +113,25 @@ class KernelPlant(PlantBase):
                 "sensor_rate_hz": float(fine_hz / self._P[K.PEA_P + K.SP_EVERY]),
                 "loaded_resonance_hz": f_loaded, "loaded_damping": zeta_loaded,
                 "effective_mass_g": pea.mechanics.effective_mass_kg() * 1e3,
+                "reading_latency_s": sensor_latency_s(pea.sensor, self._dt, self._n_sub),
             },
         }
+
+
+def sensor_latency_s(sensor: Sensor, dt: float, n_sub: int) -> float:
+    """How long before a control instant the sensor's reading measured the stage, on average
+    [s]: the low-pass's group delay 1/(2π f_c) (exact at low frequency: its phase is
+    −atan(f/f_c)), the sample-and-hold's mean age at the control instants, the delay in
+    sensor periods, and the jitter's extra period times its probability.
+
+    The sensor samples every ``every`` fine steps of ``dt`` and the controller reads at every
+    ``n_sub``-th: the age of the held sample cycles through the multiples of
+    g = gcd(every, n_sub) below ``every``, mean (every − g)/2 steps (0 when the sensor samples at
+    each period's end)."""
+    every = max(1, round(1.0 / (sensor.rate_hz * dt))) if sensor.rate_hz > 0 else n_sub
+    hold = (every - math.gcd(every, n_sub)) / 2 * dt
+    delay = (sensor.delay_periods + sensor.jitter_probability) * every * dt
+    return 1.0 / (2 * math.pi * sensor.bandwidth_hz) + hold + delay
 
 
 def pea_rest_state(params: PEAParams, P: np.ndarray, size: int) -> np.ndarray:

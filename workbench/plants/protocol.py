@@ -7,7 +7,10 @@ it). Row ``k`` of a simulated block is the sample returned by the ``k``-th step.
 
 Timing convention (also the session-log convention, docs/log-format.md): a sample at ``t_ns``
 carries the measurement available at ``t_ns`` and the command that was held over the period
-ending at ``t_ns``.
+ending at ``t_ns``. A reading may have measured the stage earlier than ``t_ns``: its *latency*
+(a sensor's filter and delay, a link's transport) is what a plant declares in
+``PlantInfo.latency_s``, so that controllers aim the stage, not the reading, at the reference
+and metrics compare each reading with the reference at the instant it measured.
 """
 
 from __future__ import annotations
@@ -47,6 +50,13 @@ class PlantInfo:
 
     ``channels`` lists the state channels beyond command and displacement, in the order
     ``simulate`` returns them. ``parameters`` holds everything needed to rebuild the plant.
+
+    ``latency_s`` is the displacement reading's latency [s]: how long before ``t_ns`` the
+    reading measured the stage (a sensor's group delay, sample-and-hold and delay). ``None``
+    means the plant does not say (a plugin that leaves it out, a real stage): then a model
+    identified from its data supplies it (`workbench train narmax` records the input delay it
+    finds), or it is taken as 0. ``latencies_s`` holds the same for other measured channels
+    by name (a stick–slip positioner's end-effector sensor).
     """
 
     kind: str
@@ -59,6 +69,19 @@ class PlantInfo:
     simulated: bool = True
     channels: tuple[Channel, ...] = ()
     parameters: dict[str, Any] = field(default_factory=dict)
+    latency_s: float | None = None
+    latencies_s: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, value in (("latency_s", self.latency_s), *self.latencies_s.items()):
+            if value is not None and not (isinstance(value, (int, float))
+                                          and math.isfinite(value)):
+                raise PlantError(f"plant {self.name}: the reading latency of {name} must be a "
+                                 f"finite number of seconds (or None), got {value!r}")
+
+    def reading_latency_s(self, channel: str = DISPLACEMENT.name) -> float | None:
+        """The declared latency [s] of the reading of ``channel`` (None: not declared)."""
+        return self.latency_s if channel == DISPLACEMENT.name else self.latencies_s.get(channel)
 
     @property
     def period_ns(self) -> int:
@@ -72,7 +95,8 @@ class PlantInfo:
         return {"spec": spec, "kind": self.kind, "name": self.name, "simulated": self.simulated,
                 "args": args, "command_range_v": [self.command_min_v, self.command_max_v],
                 "slew_v_per_s": self.slew_v_per_s if math.isfinite(self.slew_v_per_s) else None,
-                "rest_v": self.rest_v, "parameters": self.parameters}
+                "rest_v": self.rest_v, "parameters": self.parameters,
+                "latency_s": self.latency_s, "latencies_s": dict(self.latencies_s)}
 
 
 @runtime_checkable

@@ -14,7 +14,7 @@ import numpy as np
 import workbench.plants.kernels as K
 from workbench.plants.packing import pack_friction, pack_pea, pack_sensor
 from workbench.plants.params import StickSlipParams
-from workbench.plants.pea import KernelPlant, pea_rest_state
+from workbench.plants.pea import KernelPlant, pea_rest_state, sensor_latency_s
 from workbench.signals import END_EFFECTOR, PIEZO_VOLTAGE, TRUE_DISPLACEMENT, TRUE_END_EFFECTOR
 
 # layout after the stack's own parameters / states
@@ -47,6 +47,10 @@ class StickSlipSimulator(KernelPlant):
         r = self._rand
         K.stickslip_run(self._P, self._S, commands, out, r.normal, r.uniform, r.cursor,
                         PO2, SO2, FO, EO)
+
+    def _latencies(self, params: StickSlipParams) -> dict[str, float]:
+        return {END_EFFECTOR.name: sensor_latency_s(params.end_effector_sensor, self._dt,
+                                                    self._n_sub)}
 
     def _sensor_offsets(self) -> list[tuple[int, int]]:
         return [(K.PEA_P, K.PEA_S), (PO2, SO2)]

@@ -1,8 +1,14 @@
 """A GCS controller as a Plant: ``--plant gcs:/dev/ttyUSB0[?baud=115200&axis=1&rate=HZ]``.
 
-Host-paced: each step waits for its tick of the control clock, sets the open-loop voltage
-(``SVA``) and reads the position (``POS?``); the measurement therefore arrives one link round
-trip after the command — the delayed feedback of `000_…`. The default rate is the largest of
+Host-paced: each step sets the open-loop voltage (``SVA``) at once, waits for the period's
+tick of the control clock, then reads the position (``POS?``): the reading measures the stage
+under the command held over the whole period, as the log's convention says (u(k) held over
+period k, y(k) at its end). Sending ``SVA`` and ``POS?`` back to back at the tick instead
+read the stage a few milliseconds after the new command — at 100 Hz behind the emulated
+`duhem_stage` the readings correlated 0.44 with u(k) and 0.75 with u(k−1), a mixture no model
+identifies (2.7 µm free run against 13 nm simulated). The reading is taken when the device
+parses ``POS?``, the query's wire time after the tick (0.6 ms at 115200 baud), and is
+available one answer later; the next command leaves right after it. The default rate is the largest of
 a few round numbers that leaves 40 % margin over what the baud rate can carry for one step
 (a fixed number, so models identified on one session fit the next); every step's round trip
 is logged (``round_trip_us``) and late ticks are counted. Limits come from the device
@@ -23,7 +29,7 @@ from workbench.signals import Channel, Role
 
 PREFIX = "gcs:"
 ROUND_TRIP = Channel("round_trip_us", "us", Role.STATE,
-                     "host-paced step: SVA sent to POS? answered, wall clock")
+                     "host-paced step: POS? sent at the tick to its answer, wall clock")
 STEP_BYTES = 40  # "SVA 1 xx.xxxxxx\n" + "POS? 1\n" + "1=xx.xxxxxx\n", with room
 RATES = (5000, 2000, 1000, 500, 250, 200, 100, 50, 20, 10)
 
@@ -85,16 +91,17 @@ class GcsPlant(SteppedPlant):
         return Sample(0, self.info.rest_v, y, {ROUND_TRIP.name: 0.0})
 
     def step(self, command_v: float) -> Sample:
+        """Send u(k) now, wait for the end of period k, read y(k) (see the module docstring)."""
         u = self._clamp(command_v)
         self.k += 1
+        self.client._write(f"SVA {self.axis} {u:.6f}")  # not ERR?-checked: one trip per step
         period = 1.0 / self.info.rate_hz
-        wait = self.t0 + (self.k - 1) * period - time.perf_counter()
+        wait = self.t0 + self.k * period - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
         elif wait < -period:
             self.late += 1
         t0 = time.perf_counter()
-        self.client._write(f"SVA {self.axis} {u:.6f}")  # not ERR?-checked: one trip per step
         y = self.client.values("POS?", self.axis)
         rtt = (time.perf_counter() - t0) * 1e6
         return Sample(self.k * self.info.period_ns, u, y, {ROUND_TRIP.name: rtt})

@@ -19,6 +19,7 @@ from workbench.datasets import DatasetVersion
 from workbench.errors import ConfigError
 from workbench.models import artifacts
 from workbench.models.arx import ArxConfig, ArxModel
+from workbench.models.delay import input_delay
 from workbench.models.gru import GruConfig
 from workbench.models.narmax import NarmaxConfig
 from workbench.training.adam import AdamConfig
@@ -205,6 +206,9 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
         if progress is not None:
             progress(stage, it, train_loss, val_loss)
 
+    latency = None
+    if config.family == "narmax":
+        parsed, latency = _narmax_delay(parsed, config.options, ds, train_records)
     model, report = fit(ds, train_records, val_records, parsed, record, **extra)
     report = {**report, "history": history, "seconds": time.perf_counter() - started,
               "seed": config.seed,
@@ -213,5 +217,31 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
                "columns": ds.columns, "path": workspace.relative(ds.ref.path),
                "ranges": {name: [st["min"], st["max"]] for name, st in
                           ds.manifest["statistics"]["columns"].items() if "min" in st}}
-    artifacts.save(model, out, dataset=dataset, report=report, force=config.force)
-    return {"out": str(out), "family": config.family, "dataset": ds.id, "report": report}
+    artifacts.save(model, out, dataset=dataset, report=report, force=config.force,
+                   latency=latency)
+    return {"out": str(out), "family": config.family, "dataset": ds.id, "report": report,
+            **({"latency": latency} if latency else {})}
+
+
+def _narmax_delay(parsed, options: dict, ds, train_records) -> tuple[tuple, dict]:
+    """The NARMAX's input delay nk, from the data unless ``--nk`` is given
+    (`workbench.models.delay.input_delay`), and the reading latency the model is identified
+    with: the one the dataset's plant declared, else the delay found, taken as the reading's
+    (the module docstring of `workbench.models.delay` says why)."""
+    config = parsed[0]
+    residuals = None
+    if "nk" not in options:
+        nk, residuals = input_delay(list(zip(train_records.inputs, train_records.outputs)))
+        config = dataclasses.replace(config, nk=nk)
+        parsed = (config, *parsed[1:])
+    declared = {s.get("session", {}).get("plant", {}).get("latency_s")
+                for s in ds.manifest.get("sources", [])}
+    if len(declared) == 1 and None not in declared:
+        seconds = float(declared.pop())
+        return parsed, {"s": seconds, "source": "declared", "nk": config.nk,
+                        "detail": "declared by the plant the dataset was acquired on"}
+    how = (f"ARX residuals {', '.join(f'{r:.4g}' for r in residuals)} for nk = 0…"
+           f"{len(residuals) - 1}" if residuals else "--nk given")
+    return parsed, {"s": config.nk / ds.rate_hz, "source": "identified", "nk": config.nk,
+                    "detail": f"input delay nk = {config.nk} taken as the reading's latency "
+                              f"({how})"}
