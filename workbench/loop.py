@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -62,9 +63,13 @@ class Diverged(Exception):
 @dataclass(frozen=True)
 class Divergence:
     """Stop when |r − y| > ``bound`` [um] for ``samples`` periods in a row, or on NaN/inf; and,
-    with ``window`` > 0, when the error's envelope — half its peak-to-peak over each window
-    of ``window`` samples — grows by more than ``growth``× from each window to the next,
-    ``windows`` times in a row, and exceeds ``floor_um``: an oscillation building up."""
+    with ``window`` > 0, on an oscillation of the error e = r − y: its envelope (half its
+    peak-to-peak over a window of ``window`` samples) above ``floor_um`` and either grown past
+    ``growth``^``windows`` × its least over the `HISTORY` windows before, or swinging — e
+    crossing the band around the last window's middle, from one side to the other, three
+    times or more — for ``windows`` windows in a row. An error that merely grows does not
+    swing; a limit cycle the command range bounds swings without ever tripping the span
+    bound (a rail-to-rail cycle crosses it for a sample or two at a time)."""
 
     bound: float
     samples: int
@@ -73,10 +78,10 @@ class Divergence:
     windows: int = 3
     floor_um: float = math.inf
 
-    def with_envelope(self, *, rate_hz: float, floor_um: float, window_s: float = 0.002,
+    def with_envelope(self, *, rate_hz: float, floor_um: float, window_s: float = 0.004,
                       growth: float = 1.5, windows: int = 3) -> Divergence:
-        """This detector plus the envelope's: windows of ``window_s`` (at least 8 samples)."""
-        return Divergence(self.bound, self.samples, max(8, round(window_s * rate_hz)), growth,
+        """This detector plus the envelope's: windows of ``window_s`` (at least 16 samples)."""
+        return Divergence(self.bound, self.samples, max(16, round(window_s * rate_hz)), growth,
                           windows, floor_um)
 
     @classmethod
@@ -90,27 +95,42 @@ class Divergence:
                    max(1, round(0.005 * rate_hz)))
 
 
+HISTORY = 20  # windows of envelope the growth is measured against
+SWINGS = 3  # band crossings in a window that make it an oscillating one
+
+
 class _Envelope:
     """The envelope half of `Divergence`, sample by sample: a few comparisons per period."""
 
     def __init__(self, d: Divergence):
         self.on = d.window > 0
         self.d, self.n, self.hi, self.lo = d, 0, -math.inf, math.inf
-        self.last, self.rising = math.inf, 0
+        self.ratio = d.growth ** d.windows
+        self.past: deque[float] = deque(maxlen=HISTORY)
+        self.mid, self.half, self.side, self.swings, self.swinging = 0.0, math.inf, 0, 0, 0
 
     def add(self, e: float, t_ns: int) -> None:
         self.hi, self.lo = max(self.hi, e), min(self.lo, e)
+        side = 1 if e > self.mid + self.half else -1 if e < self.mid - self.half else 0
+        if side and side != self.side:
+            self.swings += self.side != 0
+            self.side = side
         self.n += 1
         if self.n < self.d.window:
             return
         env = (self.hi - self.lo) / 2
-        growing = env > self.d.growth * self.last and env > self.d.floor_um
-        self.rising = self.rising + 1 if growing else 0
-        self.last, self.n, self.hi, self.lo = env, 0, -math.inf, math.inf
-        if self.rising >= self.d.windows:
-            raise Diverged(f"the error's envelope grew {self.d.growth:g}× per "
-                           f"{self.d.window}-sample window {self.d.windows} times in a row, to "
-                           f"{env:.4g} um (at t = {t_ns / 1e9:.4f} s): a growing oscillation")
+        base = min(self.past) if self.past else math.inf
+        big = env > self.d.floor_um
+        self.swinging = self.swinging + 1 if big and self.swings >= SWINGS else 0
+        grown = big and env > self.ratio * base and self.swings >= 1
+        self.past.append(env)
+        self.mid, self.half = (self.hi + self.lo) / 2, env / 2
+        self.n, self.hi, self.lo, self.swings, self.side = 0, -math.inf, math.inf, 0, 0
+        if grown or self.swinging >= self.d.windows:
+            how = (f"{env / base:.3g}× its least over the {len(self.past) - 1} windows before"
+                   if grown else f"swinging for {self.swinging} windows")
+            raise Diverged(f"the error oscillates: its envelope reached {env:.4g} um, {how} "
+                           f"({self.d.window}-sample windows, at t = {t_ns / 1e9:.4f} s)")
 
 
 @dataclass

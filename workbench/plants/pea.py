@@ -5,13 +5,14 @@ and ``step`` / ``simulate`` through one numba kernel."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from workbench.config import to_dict
 import workbench.plants.kernels as K
 from workbench.plants.packing import fine_grid, pack_pea, quantise
-from workbench.plants.params import PEAParams, Sensor
+from workbench.plants.params import PEAParams
 from workbench.plants.protocol import (Block, PlantBase, PlantInfo, Sample, check_command,
                                        check_commands, period_ns)
 from workbench.plants.randomness import RandomStreams
@@ -90,12 +91,14 @@ class KernelPlant(PlantBase):
 
     def _info(self, kind: str, name: str, params, pea: PEAParams) -> PlantInfo:
         amp = pea.amplifier
+        latency = sensor_latency_s(pea, self._period_ns * 1e-9)
+        parameters = self._parameters(params, pea)
+        parameters["derived"]["reading_latency_s"] = latency
         return PlantInfo(
             kind=kind, name=name, rate_hz=1e9 / self._period_ns,
             command_min_v=amp.command_min_v, command_max_v=amp.command_max_v,
             slew_v_per_s=amp.slew_v_per_s, rest_v=amp.rest_v, simulated=True,
-            channels=self._channels, parameters=self._parameters(params, pea),
-            latency_s=sensor_latency_s(pea.sensor, self._dt, self._n_sub),
+            channels=self._channels, parameters=parameters, latency_s=latency,
             latencies_s=self._latencies(params))
 
     def _latencies(self, params) -> dict[str, float]:
@@ -113,25 +116,48 @@ class KernelPlant(PlantBase):
                 "sensor_rate_hz": float(fine_hz / self._P[K.PEA_P + K.SP_EVERY]),
                 "loaded_resonance_hz": f_loaded, "loaded_damping": zeta_loaded,
                 "effective_mass_g": pea.mechanics.effective_mass_kg() * 1e3,
-                "reading_latency_s": sensor_latency_s(pea.sensor, self._dt, self._n_sub),
             },
         }
 
 
-def sensor_latency_s(sensor: Sensor, dt: float, n_sub: int) -> float:
-    """How long before a control instant the sensor's reading measured the stage, on average
-    [s]: the low-pass's group delay 1/(2π f_c) (exact at low frequency: its phase is
-    −atan(f/f_c)), the sample-and-hold's mean age at the control instants, the delay in
-    sensor periods, and the jitter's extra period times its probability.
+def sensor_latency_s(params: PEAParams, period_s: float) -> float:
+    """How long before a control instant the displacement reading measured the stage, on
+    average [s] — the latency `PlantInfo.latency_s` declares.
 
-    The sensor samples every ``every`` fine steps of ``dt`` and the controller reads at every
-    ``n_sub``-th: the age of the held sample cycles through the multiples of
-    g = gcd(every, n_sub) below ``every``, mean (every − g)/2 steps (0 when the sensor samples at
-    each period's end)."""
+    What a sensor's low-pass costs depends on how the stage moves across the sample instant:
+    a stage that settles within each period under the held command (`pk4fyc2` at 1 kHz: a
+    1 kHz amplifier, 1 ms periods) is nearly still there and its 5 kHz sensor lags it by
+    0.5 µs, not 1/(2π·5 kHz) = 32 µs; one that is still moving (`p753` at 10 kHz) shows most
+    of the group delay. So the filter's and the delay's share is measured on the plant's own
+    kernel, noise, hysteresis and creep off: for a small command step, the area between the
+    sampled true and measured step responses over the final value, times the period — the
+    difference of the two responses' mean delays (the DC group delay). To it are added the
+    sample-and-hold's mean age at the control instants (the sensor samples every ``every``
+    fine steps and the controller reads at every ``n_sub``-th: the held sample's age cycles
+    through the multiples of g = gcd(every, n_sub) below ``every``, mean (every − g)/2 steps)
+    and the jitter's extra sensor period times its probability."""
+    n_sub, dt = fine_grid(params, period_s)
+    sensor = params.sensor
     every = max(1, round(1.0 / (sensor.rate_hz * dt))) if sensor.rate_hz > 0 else n_sub
     hold = (every - math.gcd(every, n_sub)) / 2 * dt
-    delay = (sensor.delay_periods + sensor.jitter_probability) * every * dt
-    return 1.0 / (2 * math.pi * sensor.bandwidth_hz) + hold + delay
+    jitter = sensor.jitter_probability * every * dt
+    quiet = replace(params, hysteresis=replace(params.hysteresis, alpha=0.0, beta_per_v=0.0,
+                                               gamma_per_v=0.0, rest="virgin"),
+                    creep=replace(params.creep, per_decade=0.0),
+                    sensor=replace(sensor, noise_nm_rms=0.0, lsb_nm=0.0, rate_hz=0.0,
+                                   jitter_probability=0.0))
+    P = pack_pea(quiet, period_s)
+    S = pea_rest_state(quiet, P, K.PEA_S + K.SENSOR_S)
+    x0 = S[K.S_X]
+    amp = quiet.amplifier
+    step_v = 0.01 * (amp.command_max_v - amp.command_min_v)
+    n = max(200, 20 * (sensor.delay_periods + 1), round(0.02 / period_s))
+    out = np.empty((n, 4))
+    zeros, cursor = np.zeros(n * n_sub + 1), np.zeros(2, dtype=np.int64)
+    K.pea_run(P, S, np.full(n, amp.rest_v + step_v), out, zeros, zeros, cursor)
+    rise = out[-1, 2] - x0
+    lag = float(np.sum(out[:, 2] - out[:, 1])) / rise * period_s if rise else 0.0
+    return max(0.0, lag) + hold + jitter
 
 
 def pea_rest_state(params: PEAParams, P: np.ndarray, size: int) -> np.ndarray:

@@ -9,6 +9,8 @@ measured (capacitive sensor on the stack, inductive sensor on the end-effector).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 import workbench.plants.kernels as K
@@ -49,8 +51,10 @@ class StickSlipSimulator(KernelPlant):
                         PO2, SO2, FO, EO)
 
     def _latencies(self, params: StickSlipParams) -> dict[str, float]:
-        return {END_EFFECTOR.name: sensor_latency_s(params.end_effector_sensor, self._dt,
-                                                    self._n_sub)}
+        """The end-effector sensor's latency: as the stack's would be with its parameters
+        (the end-effector moves with the stack while they stick)."""
+        stack = dataclasses.replace(params.pea, sensor=params.end_effector_sensor)
+        return {END_EFFECTOR.name: sensor_latency_s(stack, self._period_ns * 1e-9)}
 
     def _sensor_offsets(self) -> list[tuple[int, int]]:
         return [(K.PEA_P, K.PEA_S), (PO2, SO2)]

@@ -5,12 +5,19 @@ wall-clock time at the plant's own servo rate: every command first brings the si
 now, holding the output voltage set last (open loop, ``SVO 1 0``), or closing a PI loop on the
 position at the servo rate (``SVO 1 1``, ``MOV``). Bytes take the time the configured baud rate
 gives them, in both directions, so a client meets the latency a real RS-232 link has.
+
+While the link is quiet a ticker thread keeps the simulation up to date (every 2 ms), as a
+real device runs whether asked or not. Without it a plugin plant stepped in Python (the
+`duhem_stage` example: 0.14 ms of CPU per 1 kHz step, 0.8 ms on a loaded machine) caught up
+on the whole idle time inside the first command after a pause — 8 s of silence became 1–6 s
+of simulation before ``*IDN?`` was answered, past the client's timeout.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 import tty
 from pathlib import Path
@@ -276,8 +283,12 @@ def segment(kind: str, seg: float, amp: float, offset: float, length: float, sta
 class PtyServer:
     """Serve a `Device` on a new pseudo-terminal; ``link`` becomes a symlink to its tty."""
 
+    TICK_S = 0.002
+
     def __init__(self, device: Device, *, baud: int = 115200, link: Path | None = None):
         self.device, self.baud = device, baud
+        self.lock = threading.Lock()
+        self._open = True
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)  # no echo, no CR/LF translation: bytes as a UART passes them
         self.tty = os.ttyname(self.slave)
@@ -295,8 +306,16 @@ class PtyServer:
     def _wire(self, n: int) -> None:
         time.sleep(n * BITS_PER_BYTE / self.baud)
 
+    def _tick(self) -> None:
+        """Keep the simulation up to date while no command arrives."""
+        while self._open:
+            with self.lock:
+                self.device.advance()
+            time.sleep(self.TICK_S)
+
     def serve_forever(self) -> None:
         buf = b""
+        threading.Thread(target=self._tick, daemon=True).start()
         try:
             while True:
                 chunk = os.read(self.master, 4096)
@@ -306,7 +325,8 @@ class PtyServer:
                 while b"\n" in buf:
                     line, buf = buf.split(b"\n", 1)
                     self._wire(len(line) + 1)  # the command's own time on the wire
-                    answer = self.device.handle(line.decode("ascii", errors="replace"))
+                    with self.lock:
+                        answer = self.device.handle(line.decode("ascii", errors="replace"))
                     if answer is not None:  # streamed as a UART would: 1 KiB at a time
                         data = (answer + "\n").encode("ascii")
                         for i in range(0, len(data), 1024):
@@ -317,6 +337,7 @@ class PtyServer:
             self.close()
 
     def close(self) -> None:
+        self._open = False
         for fd in (self.master, self.slave):
             try:
                 os.close(fd)
