@@ -22,6 +22,7 @@ import bench_memory  # noqa: E402
 import bench_paper_controllers  # noqa: E402
 import bench_rig  # noqa: E402
 import bench_simulation  # noqa: E402
+import bench_tuning  # noqa: E402
 import bench_viz  # noqa: E402
 
 
@@ -31,7 +32,7 @@ def main() -> int:
     args = parser.parse_args()
     suites = [bench_simulation, bench_logs, bench_datasets, bench_viz, bench_rig, bench_cli]
     suites += [] if args.quick else [bench_memory, bench_identification, bench_control,
-                                    bench_paper_controllers]
+                                    bench_paper_controllers, bench_tuning]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}")
     print(f"{'benchmark':<38} {'value':>14}  {'budget':<13} {'ratio':>8}  baseline")

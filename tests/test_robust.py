@@ -80,8 +80,8 @@ def test_robust_gains_hold_where_the_nominal_tuner_shakes_the_stage():
         pid = PidController(report.config, Limits.of(stage.info), 1000.0)
         run = closed_loop(stage, pid, ref, seed=2, divergence=Divergence.for_reference(
             ref, 1000.0).with_envelope(rate_hz=1000.0, floor_um=0.7))
-        y = run.columns["displacement"][1:]
-        runs[name] = (run.status, float(np.sqrt(np.mean((ref[:y.size] - y)[300:] ** 2))))
+        e = (ref[:run.columns["t_ns"].size - 1] - run.columns["displacement"][1:])[300:]
+        runs[name] = (run.status, float(np.sqrt(np.mean(e ** 2))) if e.size else np.inf)
     assert runs["robust"][0] == "completed" and runs["robust"][1] < 0.1
     assert runs["nominal"][0] == "diverged" or runs["nominal"][1] > 1.0
     m = robust.robust["margins"]

@@ -3,7 +3,10 @@
 One `TrialRequest` per (reference, controller) on the same plant and seed; each is an
 independent trial logged under the output folder, so the cells can run in any order or
 anywhere. The table holds RMS / MAX (or other metrics) per row (reference) and column
-(controller), with the ratio of the first controller's figure to each other's.
+(controller), with the ratio of the first controller's figure to each other's — on the
+measured displacement (each reading against the reference at the instant it measured) and,
+where the plant knows its truth (a simulator), on the true position beside it, each column
+saying which.
 """
 
 from __future__ import annotations
@@ -86,7 +89,10 @@ def run_compare(request: CompareRequest, *, resolve: Callable[[str], Path] = Pat
     for i, ctl, trial in cells(request):
         s = run_trial(trial, resolve=resolve)
         results[i]["controllers"][ctl] = {**{k: s.metrics[k] for k in METRICS},
-                                          "status": s.status, "log": str(trial.out)}
+                                          "status": s.status, "log": str(trial.out),
+                                          "true": ({k: s.metrics_true[k] for k in METRICS}
+                                                   if s.metrics_true else None),
+                                          "reading_latency_s": (s.reading_latency or {}).get("s")}
         if on_cell is not None:
             on_cell(*request.rows[i], ctl, s)
     return results
@@ -94,22 +100,32 @@ def run_compare(request: CompareRequest, *, resolve: Callable[[str], Path] = Pat
 
 def markdown(results: list[dict], controllers: list[str],
              metrics: list[str] = ("rmse", "max")) -> str:
-    """The table: one row per reference, each controller's ``metrics`` (the first one gives
-    the ratios of the baseline, the first controller, to each other)."""
+    """The table: one row per reference, each controller's ``metrics`` on the measured
+    displacement (the first one gives the ratios of the baseline, the first controller, to
+    each other), then — where every cell knows the truth — the same on the true position."""
+    truth = all(r["controllers"][c].get("true") for r in results for c in controllers)
+    parts = [("measured", lambda r: r)] + ([("true", lambda r: r["true"])] if truth else [])
     base, first = controllers[0], metrics[0]
     names = " / ".join(METRICS[m] for m in metrics)
-    head = "| reference | " + " | ".join(f"{c} {names} (um)" for c in controllers)
-    head += "".join(f" | {base}/{c}" for c in controllers[1:]) + " |\n"
-    head += "|---" * (1 + len(controllers) + len(controllers) - 1) + "|\n"
-    lines = []
+    head, rule = "| reference", "|---"
+    for label, _ in parts:
+        head += "".join(f" | {c} {names} (um, {label})" for c in controllers)
+        head += "".join(f" | {base}/{c} ({label})" for c in controllers[1:])
+        rule += "|---" * (2 * len(controllers) - 1)
+    lines = [head + " |", rule + "|"]
     for row in results:
         cells_ = [f"{row['reference']} {row['frequency_hz']:g} Hz"]
-        for c in controllers:
-            r = row["controllers"][c]
-            mark = "" if r["status"] == "completed" else f" ({r['status']})"
-            cells_.append(" / ".join(f"{r[m]:.4g}" for m in metrics) + mark)
-        for c in controllers[1:]:
-            b, r = row["controllers"][base][first], row["controllers"][c][first]
-            cells_.append(f"{b / r:.1f}×" if r > 0 else "—")
+        for _, pick in parts:
+            for c in controllers:
+                r = row["controllers"][c]
+                mark = "" if r["status"] == "completed" else f" ({r['status']})"
+                cells_.append(" / ".join(f"{pick(r)[m]:.4g}" for m in metrics) + mark)
+            for c in controllers[1:]:
+                b, r = pick(row["controllers"][base])[first], pick(row["controllers"][c])[first]
+                cells_.append(f"{b / r:.1f}×" if r > 0 else "—")
         lines.append("| " + " | ".join(cells_) + " |")
-    return head + "\n".join(lines) + "\n"
+    note = ("\nMeasured: each reading against the reference at the instant it measured the "
+            "stage (its latency); true: the simulator's stage position at t against r(t).\n"
+            if truth else "\nMeasured: each reading against the reference at the instant it "
+            "measured the stage (its latency); this plant reports no true position.\n")
+    return "\n".join(lines) + "\n" + note

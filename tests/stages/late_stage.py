@@ -1,11 +1,12 @@
 """A stage whose reading is late and whose timing jitters (``--plant py:late_stage:LateJitterStage``).
 
-Not a preset: the reading is two periods old (one more than ``duhem_stage``), 15 % of
-readings a third period late; each command takes effect 0–2 sub-steps (up to 25 % of the
-period) into its period, at random, as a jittering host clock would apply it. It declares no
-latency: `workbench train narmax` has to find it as the input delay. Prandtl–Ishlinskii
-hysteresis, two creep stages, a 1.5 kHz mode (ζ = 0.04), 3 nm of noise, 1 kHz. Put this folder
-on ``PYTHONPATH``.
+Not a preset: the reading is two periods old (one more than ``duhem_stage``) and 5 % of
+readings a third period late; the sensor samples up to a sub-step (1/8 period) before or after
+the period's end, and each command takes effect 0–2 sub-steps (up to 25 % of the period) into
+its period, at random — the timing jitter of a host clock. It declares no latency:
+`workbench train narmax` has to find it as the input delay. Prandtl–Ishlinskii hysteresis,
+two creep stages, a 1.5 kHz mode (ζ = 0.04), 3 nm of noise, 1 kHz. Put this folder on
+``PYTHONPATH``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ TRUE = Channel("true_displacement", "um", Role.TRUTH, "position of the stage now
 
 class LateJitterStage(SteppedPlant):
     def __init__(self, rate_hz: float = 1000.0, noise_nm: float = 3.0, substeps: int = 8,
-                 delay_periods: int = 2, late_probability: float = 0.15):
+                 delay_periods: int = 2, late_probability: float = 0.05):
         self.rate_hz, self.n = float(rate_hz), int(substeps)
         dt = 1.0 / (self.rate_hz * self.n)
         self.amp = lag(2500.0, dt)
@@ -56,12 +57,18 @@ class LateJitterStage(SteppedPlant):
         u = min(max(u, self.u - slew), self.u + slew)
         held, self.u = self.u, u
         lag_steps = int(self.rng.integers(0, 3))  # the command lands 0–2 sub-steps late
-        x = self.mode.x
+        x = early = self.mode.x
         for i in range(self.n):
             self.v += self.amp * ((held if i < lag_steps else u) - self.v)
             xs = self.play.step(self.v)
             x = self.mode.step(xs + self.creep.step(xs))
-        self.past = [x] + self.past[:-1]
+            if i == self.n - 2:
+                early = x
+        # the sample instant jitters by a sub-step around the period's end (before it: the
+        # previous sub-step; after it: blended towards the next period's start, held here)
+        jitter = self.rng.integers(-1, 2)
+        sampled = early if jitter < 0 else x
+        self.past = [sampled] + self.past[:-1]
         extra = 1 if self.rng.random() < self.late else 0
         self.k += 1
         return Sample(round(self.k * 1e9 / self.rate_hz), u, self._noisy(self.past[self.delay + extra]),

@@ -2,9 +2,11 @@
 
 Not a preset: the sensor samples the stage half a period before the reading is delivered at
 the period's end (a converter triggered at mid-period), so every reading is T/2 old — the
-latency it declares. Prandtl–Ishlinskii hysteresis (six play operators), one creep stage
-(3 % over 1 s), a 3 kHz mode (ζ = 0.05), 3 nm of noise, 1 kHz. Put this folder on
-``PYTHONPATH``.
+latency it declares. That is its latency only because the stage is still moving at the sample
+instant: a large stack on a 60 Hz amplifier (τ = 2.7 ms against a 1 ms period), where a fast
+stage would have settled within the period and its reading at mid-period would equal the one
+at the end. Prandtl–Ishlinskii hysteresis (six play operators), one creep stage (3 % over
+1 s), a 3 kHz mode (ζ = 0.05), 3 nm of noise, 1 kHz. Put this folder on ``PYTHONPATH``.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ class MidPeriodStage(SteppedPlant):
         if self.n % 2:
             raise ValueError("substeps must be even: the sensor samples at the period's middle")
         dt = 1.0 / (self.rate_hz * self.n)
-        self.amp = lag(3000.0, dt)
+        self.amp = lag(60.0, dt)
         self.play = Play((0.0, 10.0, 20.0, 30.0, 45.0, 60.0), (0.15, 0.06, 0.04, 0.03, 0.02, 0.01))
         self.creep = Creep(((0.03, 1.0),), dt)
         self.mode = Mode(3000.0, 0.05, dt)

@@ -78,8 +78,9 @@ def run(args) -> int:
         seed=args.seed if args.seed is not None else secrets.randbelow(2**31))
 
     def printed(kind, f, ctl, s):
-        print(f"  {kind} {f:g} Hz  {ctl:<8} RMS {s.metrics['rmse']:.4g} um  [{s.status}]",
-              flush=True)
+        true = f", true {s.metrics_true['rmse']:.4g} um" if s.metrics_true else ""
+        print(f"  {kind} {f:g} Hz  {ctl:<8} RMS {s.metrics['rmse']:.4g} um measured{true}  "
+              f"[{s.status}]", flush=True)
 
     results = run_compare(request, resolve=ws.input, on_cell=printed)
     table = markdown(results, controllers, metrics)

@@ -1,7 +1,9 @@
 """``workbench rig``: talk to a real controller, or emulate one.
 
-``rig check gcs:PORT`` prints the controller's identity, limits, servo state and a histogram
-of the host round-trip latency. ``rig emulate --plant p753 [--link PATH]`` serves GCS 2.0 on a
+``rig check gcs:PORT`` prints the controller's identity, limits, servo state, a histogram
+of the host round-trip latency, and the stage's response delay: how long a small open-loop
+voltage step takes to show in the reading (``--no-step`` skips it; it moves the stage by 1 %
+of the voltage range and back). ``rig emulate --plant p753 [--link PATH]`` serves GCS 2.0 on a
 pseudo-terminal backed by a simulator, so every rig path runs without hardware; point
 ``--plant gcs:PATH`` at it.
 """
@@ -20,6 +22,9 @@ def add(sub, parents) -> None:
     c = verbs.add_parser("check", help="identity, limits, servo state, round-trip latency")
     c.add_argument("spec", metavar="gcs:PORT[?baud=…]")
     c.add_argument("--trips", type=int, default=200, help="round trips to time")
+    c.add_argument("--no-step", action="store_true",
+                   help="do not measure the response delay (it steps the stage by 1 %% of the "
+                        "voltage range, open loop, and back)")
     c.add_argument("--json", action="store_true")
     c.set_defaults(run=check)
     e = verbs.add_parser("emulate", help="serve GCS 2.0 on a pseudo-terminal")
@@ -43,12 +48,16 @@ def check(args) -> int:
         voltage = c.values("VOL?", axis)
         trips = np.array([c.round_trip_s(f"POS? {axis}") for _ in range(args.trips)]) * 1e6
         info = plant.info
+        response = None if args.no_step or servo.strip().endswith("=1") else \
+            plant.response_delay_s()
         result = {"identity": plant.identity, "axis": axis,
                   "voltage_range_v": [info.command_min_v, info.command_max_v],
                   "travel_um": list(plant.travel), "servo": servo, "voltage_v": voltage,
                   "default_rate_hz": info.rate_hz,
                   "round_trip_us": {q: float(np.percentile(trips, p)) for q, p in
-                                    (("p50", 50), ("p90", 90), ("p99", 99), ("max", 100))}}
+                                    (("p50", 50), ("p90", 90), ("p99", 99), ("max", 100))},
+                  "query_wire_us": len(f"POS? {axis}\n") * 10 / c.baud * 1e6,
+                  "response": response, "latency_s": info.latency_s}
     finally:
         plant.close()
     if args.json:
@@ -63,6 +72,17 @@ def check(args) -> int:
     print(f"  round trip    POS? over {args.trips} trips, us:")
     for n, a, b in zip(counts, bins[:-1], bins[1:]):
         print(f"    {a:8.0f} – {b:8.0f}  {'#' * max(1, round(40 * n / max(counts.max(), 1)))} {n}")
+    q = result["query_wire_us"]
+    print(f"  sampling      host-paced: SVA at once, the tick, then POS?; the reading is taken "
+          f"when the device parses POS?, {q:.0f} us after the tick")
+    if response and response.get("delay_s") is not None:
+        d = response["delay_s"]
+        print(f"  response      a {response['step_v']:.3g} V step shows in the reading after "
+              f"{d * 1e3:.3g} ms (median of {response['steps']}, spread "
+              f"{response['spread_s'] * 1e3:.2g} ms): declare a latency the stage has with "
+              f"gcs:…?latency=S, or let `train narmax` find the input delay")
+    elif response is not None:
+        print("  response      the reading did not follow a 1 % step within 30 ms")
     return 0
 
 

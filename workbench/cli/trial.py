@@ -165,7 +165,12 @@ def report(summary, as_json: bool) -> None:
           f"IAE {m['iae']:.4g} um·s  RRMSE {m['rrmse']:.3g} %")
     if s.metrics_true:
         t = s.metrics_true
-        print(f"  true          RMS {t['rmse']:.4g}  MAX {t['max']:.4g} um (simulator truth)")
+        print(f"  true          RMS {t['rmse']:.4g}  MAE {t['mae']:.4g}  MAX {t['max']:.4g} um  "
+              f"IAE {t['iae']:.4g} um·s (the simulator's stage position against r(t))")
+    lat = s.reading_latency
+    if lat:
+        print(f"  latency       readings {lat['s'] * 1e6:.4g} us late ({lat['source']}: "
+              f"{lat['detail']}); measured = each reading against r at the instant it measured")
     if s.compute_us:
         c = s.compute_us
         print(f"  step time     p50 {c['p50']:.1f} us, p99 {c['p99']:.1f} us, max "
@@ -182,4 +187,13 @@ def report(summary, as_json: bool) -> None:
             gains = ", ".join(f"{k} {v:.4g}" for k, v in tuning.items()
                               if k not in skip and isinstance(v, (int, float)))
         print(f"  tuned         {gains} ({how})")
+        margins = tuning.get("margins")
+        if margins:
+            print(f"  margins       gain {margins['gain_margin']:.3g}, phase "
+                  f"{margins['phase_margin_deg']:.3g}°, crossover {margins['crossover_hz']:.4g} "
+                  f"Hz on the linearised twin; stable on {len(tuning['members'])} members")
+        check = tuning.get("verified")
+        if check:
+            print(f"  verified      on the device: {len(check['attempts'])} attempt(s), passed "
+                  f"at ×{check['attempts'][-1]['scale']:g} of the tuned gains")
     print(f"  inspect       workbench metrics {s.path}")

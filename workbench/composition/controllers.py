@@ -130,7 +130,8 @@ class PidTuning:
     phase_margin_deg=…``): ``robust`` (the ensemble tuner with margins), ``iae`` (the twin's
     IAE alone, no margins) or ``relay`` (an Åström–Hägglund relay experiment on the plant
     itself); ``verify`` runs a low-amplitude check with the gains ramped up on the plant
-    before the trial (``auto``: on a real device)."""
+    before the trial (``auto``: tuned gains on a real device; gains the user gives with
+    ``--set kp=… ki=…`` are taken as given unless ``verify=true``)."""
 
     tuner: str = "robust"
     verify: str = "auto"
@@ -146,9 +147,9 @@ class PidTuning:
             raise ConfigError(f"pid margins: gain_margin ≥ 1 and 0 ≤ phase_margin_deg < 90, "
                               f"got {self.gain_margin}, {self.phase_margin_deg}")
 
-    def verifies(self, simulated: bool) -> bool:
+    def verifies(self, simulated: bool, tuned: bool) -> bool:
         v = str(self.verify).lower()
-        return v == "true" or (v == "auto" and not simulated)
+        return v == "true" or (v == "auto" and tuned and not simulated)
 
 
 def _pid_tuning(ctx: BuildContext) -> PidTuning:
@@ -191,18 +192,21 @@ def _pid(ctx: BuildContext) -> Controller:
     how = _pid_tuning(ctx)
     given = dict(ctx.options)
     config = ctx.config(PidConfig(), "pid")
-    if set(PID_GAINS) & set(given):
+    tuned_here = not set(PID_GAINS) & set(given)
+    if not tuned_here:
         tuned, ctx.tuning = config, None
     else:
         tuned, ctx.tuning = _tune_pid(ctx, how, config, derivative=given.get("kd") != 0.0)
         keep = {k: getattr(config, k) for k in ("n", "tracking_periods", "lookahead")
                 if k in given}
         tuned = dataclasses.replace(tuned, **keep)
-    if how.verifies(ctx.info.simulated):
+    if how.verifies(ctx.info.simulated, tuned_here):
+        before = tuned
         tuned, check = verify_pid(ctx.plant, tuned, ctx.reference[ctx.settle_n:],
                                   seed=ctx.tune_seed, latency_periods=ctx.latency_periods)
-        ctx.tuning = {**(ctx.tuning or {"kp": tuned.kp, "ki": tuned.ki, "kd": tuned.kd,
-                                        "method": "given"}), "verified": check}
+        check["tuned"] = {"kp": before.kp, "ki": before.ki, "kd": before.kd}
+        ctx.tuning = {**(ctx.tuning or {"method": "given"}), "kp": tuned.kp, "ki": tuned.ki,
+                      "kd": tuned.kd, "verified": check}
     return PidController(tuned, ctx.limits, ctx.info.rate_hz,
                          latency_periods=ctx.latency_periods)
 

@@ -79,6 +79,7 @@ class NmpcConfig:
     disturbance_pole: float = 0.0  # α of the "model" state's disturbance filter, 0 ≤ α < 1
     noise_um: float | None = None  # "filtered": the sensor's noise RMS (default: the plant's)
     innovation_window: int = 300  # "filtered": samples the innovations' mean square averages
+    aim: str = "stage"  # "stage": the readings' targets are r at their instants; "reading": r(k)
 
     def __post_init__(self) -> None:
         if not (1 <= self.n1 <= self.n2 and 1 <= self.nu <= self.n2 <= 64):
@@ -95,6 +96,9 @@ class NmpcConfig:
         if self.innovation_window < 1:
             raise ConfigError(f"NMPC innovation_window is a number of samples ≥ 1, got "
                               f"{self.innovation_window}")
+        if self.aim not in ("stage", "reading"):
+            raise ConfigError(f"NMPC aim is stage (the stage follows r through the reading's "
+                              f"latency) or reading (the reading follows r); got {self.aim!r}")
         if not 0.0 <= self.disturbance_pole < 1.0:
             raise ConfigError(f"NMPC disturbance_pole must be in [0, 1), got "
                               f"{self.disturbance_pole}")
@@ -128,7 +132,7 @@ class NmpcController(ControllerBase):
 
     def __init__(self, model, limits: Limits, config: NmpcConfig = NmpcConfig(), *,
                  latency_periods: float = 0.0):
-        self.aim = StageAim(latency_periods)
+        self.aim = StageAim(latency_periods if config.aim == "stage" else 0.0)
         if config.state == "auto":
             config = replace(config, state="measured" if config.noise_um is None else "filtered")
         self.config = config

@@ -10,7 +10,11 @@ While the link is quiet a ticker thread keeps the simulation up to date (every 2
 real device runs whether asked or not. Without it a plugin plant stepped in Python (the
 `duhem_stage` example: 0.14 ms of CPU per 1 kHz step, 0.8 ms on a loaded machine) caught up
 on the whole idle time inside the first command after a pause — 8 s of silence became 1–6 s
-of simulation before ``*IDN?`` was answered, past the client's timeout.
+of simulation before ``*IDN?`` was answered, past the client's timeout. A plant the machine
+cannot simulate in real time (that plugin on a loaded machine) would still fall ever further
+behind: the emulator then lets the simulated clock slip — never more than `MAX_BEHIND_S`
+behind the wall clock, the excess skipped as if the device had paused — and says so on its
+console, so that it keeps answering; a record taken while it slips is not a real-time one.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from workbench.rigs.gcs import ERRORS
 
 IDN = "(c)2026 workbench GCS emulator, E-7xx emulated ({plant}), 0000000000, 1.0.0"
 BITS_PER_BYTE = 10  # start + 8 data + stop
+MAX_BEHIND_S = 0.05  # the simulated clock slips rather than fall further behind the wall clock
 
 
 class Device:
@@ -54,6 +59,7 @@ class Device:
         self.u, self.y = s.command_v, s.displacement_um
         self.t0 = time.perf_counter()
         self.k = 0
+        self.slipped_s = 0.0
         self.servo = False
         self.target = self.y
         self.error = 0
@@ -72,6 +78,11 @@ class Device:
         n = due - self.k
         if n <= 0:
             return
+        most = max(1, round(MAX_BEHIND_S * self.rate))
+        if n > most:  # cannot keep up: skip the excess (see the module docstring)
+            self.slipped_s += (n - most) / self.rate
+            self.t0 += (n - most) / self.rate
+            due, n = self.k + most, most
         if self.wave is not None and not self.servo:
             self._play(n)
         elif self.servo:
@@ -307,10 +318,17 @@ class PtyServer:
         time.sleep(n * BITS_PER_BYTE / self.baud)
 
     def _tick(self) -> None:
-        """Keep the simulation up to date while no command arrives."""
+        """Keep the simulation up to date while no command arrives; report a slipping clock."""
+        told = 0.0
         while self._open:
             with self.lock:
                 self.device.advance()
+                slipped = self.device.slipped_s
+            if slipped - told >= max(0.1, told):  # at each doubling: a note, not a flood
+                print(f"warning: the emulator is {slipped:.2f} s behind real time in all: the "
+                      "plant simulates slower than the wall clock on this machine (its clock "
+                      "slips; records taken now are not real-time)", flush=True)
+                told = slipped
             time.sleep(self.TICK_S)
 
     def serve_forever(self) -> None:

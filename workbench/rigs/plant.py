@@ -45,11 +45,26 @@ def parse_spec(spec: str) -> tuple[str, dict[str, str]]:
     if not port:
         raise ConfigError(f"plant {spec!r}: name the port, e.g. gcs:/dev/ttyUSB0?baud=115200")
     options = {k: v[-1] for k, v in parse_qs(query).items()}
-    unknown = set(options) - {"baud", "axis", "rate", "timeout"}
+    unknown = set(options) - {"baud", "axis", "rate", "timeout", "latency"}
     if unknown:
         raise ConfigError(f"plant {spec!r}: unknown option(s) {', '.join(sorted(unknown))}; "
-                          "gcs: takes baud, axis, rate, timeout")
+                          "gcs: takes baud, axis, rate, timeout, latency")
     return port, options
+
+
+def declared_latency(spec: str, options: dict[str, str]) -> float | None:
+    """``?latency=S``: the reading latency [s] the user declares (`workbench rig check`
+    measures the stage's response delay), None when not given."""
+    if "latency" not in options:
+        return None
+    try:
+        value = float(options["latency"])
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0 <= value < 1.0):
+        raise ConfigError(f"plant {spec!r}: latency={options['latency']!r} is not a latency in "
+                          "seconds (0 ≤ s < 1), e.g. ?latency=0.0012")
+    return value
 
 
 class GcsPlant(SteppedPlant):
@@ -73,7 +88,8 @@ class GcsPlant(SteppedPlant):
                               channels=(ROUND_TRIP,),
                               parameters={"identity": self.identity, "port": port,
                                           "baud": baud, "axis": self.axis,
-                                          "travel_um": list(self.travel)})
+                                          "travel_um": list(self.travel), "paced": "host"},
+                              latency_s=declared_latency(spec, options))
         self.late = 0
         self._up = True
 
@@ -105,6 +121,43 @@ class GcsPlant(SteppedPlant):
         y = self.client.values("POS?", self.axis)
         rtt = (time.perf_counter() - t0) * 1e6
         return Sample(self.k * self.info.period_ns, u, y, {ROUND_TRIP.name: rtt})
+
+    def response_delay_s(self, *, steps: int = 6, window_s: float = 0.03) -> dict:
+        """How long the stage's reading takes to show a command: ``steps`` small voltage steps
+        (1 % of the range, alternately up and down from the present voltage, open loop), each
+        followed by back-to-back ``POS?`` for ``window_s``; the delay is from the ``SVA``'s
+        arrival (sent + its wire time) to the first reading past half the step's final change
+        as the device parsed it (sent + the query's wire time). Resolution: one round trip,
+        dithered by a random pause before each step. Leaves the stage at the voltage it found."""
+        import random
+
+        c, ax = self.client, self.axis
+        u0 = c.values("SVA?", ax)
+        span = self.info.command_max_v - self.info.command_min_v
+        du = 0.01 * span * (1 if u0 + 0.01 * span <= self.info.command_max_v else -1)
+        bits = 10 / c.baud
+        delays = []
+        for i in range(steps):
+            target = u0 + du if i % 2 == 0 else u0
+            before = c.values("POS?", ax)
+            time.sleep(random.uniform(0.0, 0.003))
+            sent = time.perf_counter()
+            c._write(f"SVA {ax} {target:.6f}")
+            landed = sent + len(f"SVA {ax} {target:.6f}\n") * bits
+            polls = []
+            while time.perf_counter() - sent < window_s:
+                t = time.perf_counter() + len(f"POS? {ax}\n") * bits
+                polls.append((t, c.values("POS?", ax)))
+            final = polls[-1][1]
+            half = before + (final - before) / 2
+            moved = [t for t, y in polls if (y - half) * (final - before) > 0]
+            if moved and abs(final - before) > 0:
+                delays.append(moved[0] - landed)
+        c.command(f"SVA {ax} {u0:.6f}")
+        if not delays:
+            return {"steps": steps, "delay_s": None}
+        return {"steps": steps, "delay_s": float(sorted(delays)[len(delays) // 2]),
+                "spread_s": float(max(delays) - min(delays)), "step_v": abs(du)}
 
     # -- device-paced: the controller's wave generator and data recorder ---------------------
     def servo_rate_hz(self) -> float:

@@ -240,8 +240,9 @@ def _narmax_delay(parsed, options: dict, ds, train_records) -> tuple[tuple, dict
         seconds = float(declared.pop())
         return parsed, {"s": seconds, "source": "declared", "nk": config.nk,
                         "detail": "declared by the plant the dataset was acquired on"}
-    how = (f"ARX residuals {', '.join(f'{r:.4g}' for r in residuals)} for nk = 0…"
-           f"{len(residuals) - 1}" if residuals else "--nk given")
+    how = (f"prewhitened response of lags 0…{len(residuals) - 1}: "
+           f"{', '.join(f'{r:.2f}' for r in residuals)} of its peak" if residuals
+           else "--nk given")
     return parsed, {"s": config.nk / ds.rate_hz, "source": "identified", "nk": config.nk,
                     "detail": f"input delay nk = {config.nk} taken as the reading's latency "
                               f"({how})"}

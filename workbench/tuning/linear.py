@@ -6,9 +6,8 @@ white noise of a tenth of the span (in volts, through the measured static gain) 
 
     A(q) y(k) = B(q) u(k) + c,   A = 1 + a₁q⁻¹ + … + a_na q⁻ⁿᵃ,   B = q⁻ⁿᵏ (b₀ + … + b_nb q⁻ⁿᵇ)
 
-by least squares, choosing the input delay nk (0–3 periods) as the largest whose residual is
-within 2 % of the best: a delay the record shows costs nothing to drop the earlier commands,
-and it matters for the margins. The model is of the *reading* the controller gets (latency
+by least squares (`workbench.models.delay.fit_arx`), with the input delay nk the record shows
+(`workbench.models.delay.input_delay`): it matters for the margins. The model is of the *reading* the controller gets (latency
 included), sampled as the loop samples it: u(k) held over period k, y(k) at its end. Hysteresis
 makes the small-signal gain differ from the large-signal one (a reversal starts on the
 steeper branch); the ensemble's ±50 % gain covers that.
@@ -22,10 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from workbench.errors import ConfigError
+from workbench.models.delay import fit_arx, input_delay
 
 ORDERS = (3, 3)  # na, nb: the amplifier, sensor and (aliased) resonance of the presets
-MAX_DELAY = 3
-DELAY_TOLERANCE = 0.02
 EXCITE_SAMPLES = 2000
 SETTLE_SAMPLES = 300
 
@@ -69,33 +67,6 @@ class LinearModel:
                 "operating_v": self.operating_v, "operating_um": self.operating_um}
 
 
-def fit_arx(u: np.ndarray, y: np.ndarray, *, na: int, nb: int, nk: int
-            ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Least-squares ARX with an intercept; returns (a, b, residual RMS). Shapes: u, y (n,)."""
-    start = max(na, nk + nb)
-    n = y.size - start
-    if n <= 4 * (na + nb + 2):
-        raise ConfigError(f"an ARX fit needs more than {4 * (na + nb + 2) + start} samples, "
-                          f"got {y.size}")
-    cols = [-y[start - i:start - i + n] for i in range(1, na + 1)]
-    cols += [u[start - nk - j:start - nk - j + n] for j in range(nb + 1)]
-    X = np.column_stack(cols + [np.ones(n)])
-    theta, *_ = np.linalg.lstsq(X, y[start:], rcond=None)
-    residual = float(np.sqrt(np.mean((X @ theta - y[start:]) ** 2)))
-    a = np.concatenate([[1.0], theta[:na]])
-    b = np.concatenate([np.zeros(nk), theta[na:na + nb + 1]])
-    return a, b, residual
-
-
-def choose_delay(u: np.ndarray, y: np.ndarray, *, na: int, nb: int
-                 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """`fit_arx` at the largest nk ≤ MAX_DELAY whose residual is within DELAY_TOLERANCE of
-    the best one's."""
-    fits = [fit_arx(u, y, na=na, nb=nb, nk=nk) for nk in range(MAX_DELAY + 1)]
-    best = min(f[2] for f in fits)
-    return next(f for f in reversed(fits) if f[2] <= (1 + DELAY_TOLERANCE) * best)
-
-
 def linearise(twin, reference: np.ndarray, gain_um_per_v: float, *, seed: int | None,
               orders: tuple[int, int] = ORDERS) -> LinearModel:
     """Fit the small-signal model of ``twin`` (a fresh plant) around the middle of
@@ -119,7 +90,8 @@ def linearise(twin, reference: np.ndarray, gain_um_per_v: float, *, seed: int | 
         raise ConfigError(f"{info.name}: the twin's reading did not respond to the small-signal "
                           "test; it cannot be linearised for the margins")
     na, nb = orders
-    a, b, residual = choose_delay(u - u.mean(), y - y.mean(), na=na, nb=nb)
+    nk = input_delay([(u, y)])[0]
+    a, b, residual = fit_arx([(u - u.mean(), y - y.mean())], na=na, nb=nb, nk=nk)
     if not math.isfinite(residual):
         raise ConfigError(f"{info.name}: the small-signal fit failed")
     return LinearModel(a, b, info.rate_hz, residual, float(u_op), float(np.mean(y)))

@@ -1,0 +1,132 @@
+"""Stages that are not presets (`tests/stages/`, behind the ``py:`` plugin door): each conforms
+and declares its latency or leaves it to identification; the robust PID tuned on a twin holds
+every one of them; and one goes the whole way through `rig emulate` on a pty — acquire,
+identify, then a PID and an NMPC trial host-paced over the link.
+
+The full demonstration (every stage simulated and emulated, default models, NMPC against the
+robust PID) is ``tools/foreign_stages.py``; these tests keep to seconds."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import ROOT, run_cli
+
+from workbench.composition import make_plant
+from workbench.control.base import Limits
+from workbench.control.pid import PidController
+from workbench.loop import Divergence, closed_loop
+from workbench.models.delay import input_delay
+from workbench.plants import check_conformance
+from workbench.tuning.pid import autotune_pid
+
+STAGES = ROOT / "tests" / "stages"
+sys.path.insert(0, str(STAGES))
+
+FOREIGN = {  # spec: the latency it declares (None: left to identification)
+    "py:pi_stage:PrandtlIshlinskiiStage": 0.0,
+    "py:creep_stage:CreepResonanceStage": 1 / (2 * np.pi * 3000.0),
+    "py:midperiod_stage:MidPeriodStage": 0.5e-3,
+    "py:late_stage:LateJitterStage": None,
+}
+
+
+def _reference(rate: float, seconds: float = 1.2) -> np.ndarray:
+    t = np.arange(1, round(seconds * rate) + 1) / rate
+    ramp = np.minimum(t / 0.1, 1.0)  # from rest to the sine's trough, then the sine
+    return ramp * (10.0 - 6.0 * np.cos(2 * np.pi * 1.0 * np.maximum(t - 0.1, 0.0)))
+
+
+@pytest.mark.parametrize("spec", FOREIGN)
+def test_a_foreign_stage_conforms_and_declares_its_latency(spec):
+    plant = make_plant(spec)
+    check_conformance(plant)
+    assert plant.info.latency_s == (pytest.approx(FOREIGN[spec]) if FOREIGN[spec] is not None
+                                    else None)
+    plant.reset(0)
+    block = plant.simulate(np.linspace(0, 100, 200))
+    assert np.ptp(block["true_displacement"]) > 10  # a stage of tens of µm
+
+
+def test_identification_finds_the_late_stage_two_periods_and_the_duhem_one():
+    rng = np.random.default_rng(4)
+    u = np.clip(np.repeat(rng.uniform(10, 90, 1500), 4), 0, 100)  # 6 s of 250 Hz steps
+    late = make_plant("py:late_stage:LateJitterStage")
+    late.reset(1)
+    assert input_delay([(u, late.simulate(u)["displacement"])])[0] == 2
+    shared = [p / "shared" / "stages" for p in (ROOT.parent, ROOT.parent.parent)]
+    found = [p for p in shared if (p / "duhem_stage.py").exists()]
+    if not found:
+        pytest.skip("../shared/stages/duhem_stage.py is not beside this checkout")
+    sys.path.insert(0, str(found[0]))
+    duhem = make_plant("py:duhem_stage:DuhemStage")
+    duhem.reset(1)
+    assert input_delay([(u * 1.5, duhem.simulate(u * 1.5)["displacement"])])[0] == 1
+
+
+@pytest.mark.parametrize("spec", FOREIGN)
+def test_the_robust_pid_tuned_on_a_twin_holds_the_stage(spec):
+    """Tuned on another instance (another noise seed), run on the stage with a trial's
+    detectors (span and envelope): it completes and tracks a 1 Hz sine."""
+    stage = make_plant(spec)
+    rate = stage.info.rate_hz
+    ref = _reference(rate)
+    report = autotune_pid(lambda: make_plant(spec), ref, seed=5, settle_n=round(0.1 * rate),
+                          derivative=False, noise_um=0.003)
+    divergence = Divergence.for_reference(ref, rate).with_envelope(rate_hz=rate,
+                                                                   floor_um=0.1 * 13.0)
+    pid = PidController(report.config, Limits.of(stage.info), rate)
+    run = closed_loop(stage, pid, ref, seed=6, divergence=divergence)
+    assert run.status == "completed", run.reason
+    n0 = round(0.3 * rate)
+    e = ref[n0:] - run.columns["true_displacement"][1 + n0:]
+    assert float(np.sqrt(np.mean(e ** 2))) < 1.2  # a tenth of the sine's 12 µm peak to peak
+    assert report.robust["margins"]["gain_margin"] >= 2.0
+
+
+@pytest.fixture
+def emulated_pi_stage(tmp_path):
+    """`rig emulate` with the Prandtl–Ishlinskii stage at 2 kHz on a pty at 921600 baud."""
+    link = tmp_path / "stage0"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(STAGES)])}
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", "rig", "emulate", "--plant",
+                             "py:pi_stage:PrandtlIshlinskiiStage", "--plant-arg", "rate_hz=2000",
+                             "--link", str(link), "--baud", "921600"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, env=env)
+    for _ in range(600):
+        if link.exists():
+            break
+        time.sleep(0.05)
+    yield link
+    proc.kill()
+    proc.wait()
+
+
+def test_a_foreign_stage_end_to_end_through_the_emulator(emulated_pi_stage, tmp_path):
+    """Host-paced at 500 Hz over the link: the record identifies, the tuned PID passes its
+    check on the device and completes, and the NMPC tracks it closer."""
+    spec = f"gcs:{emulated_pi_stage}?baud=921600&rate=500"
+    ws = tmp_path / "ws"
+    run_cli("acquire", "--plant", spec, "--excitation", "multisine", "--band", "0.5:40",
+            "--duration", "6", "--seed", "3", "--out", "runs/id.mcap", "--workspace", ws,
+            timeout=120)
+    run_cli("datasets", "create", "id", "--from", "runs/id.mcap", "--workspace", ws)
+    out = run_cli("train", "narmax", "--dataset", "id", "--out", "models/m", "--hidden", "6",
+                  "--windows", "200,1000", "--max-iter", "25", "--json", "--workspace", ws,
+                  timeout=600)
+    assert json.loads(out.stdout)["latency"]["source"] == "identified"
+    trials = {}
+    for controller in ("pid", "nmpc"):
+        out = run_cli("trial", "--plant", spec, "--controller", controller, "--model",
+                      "models/m", "--reference", "sine", "--frequency", "1", "--amplitude", "6",
+                      "--offset", "10", "--duration", "2", "--out", f"runs/{controller}.mcap",
+                      "--json", "--workspace", ws, timeout=300)
+        trials[controller] = json.loads(out.stdout)
+    pid, nmpc = trials["pid"], trials["nmpc"]
+    assert pid["status"] == nmpc["status"] == "completed"
+    assert pid["controller"]["tuning"]["verified"]["passed"]
+    assert nmpc["rmse"] * 3 <= pid["rmse"]
