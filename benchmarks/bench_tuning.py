@@ -13,7 +13,7 @@ import numpy as np
 
 from workbench.composition import make_plant
 from workbench.composition.controllers import sensor_noise_um
-from workbench.trials import settling
+from workbench.loop import raised_cosine
 from workbench.tuning.pid import autotune_pid, autotune_pid_iae
 
 
@@ -25,7 +25,9 @@ def _cpu() -> float:
 def _reference(rate: float = 10_000.0) -> tuple[np.ndarray, int]:
     t = np.arange(1, round(1.0 * rate) + 1) / rate
     track = 4 * np.sin(2 * np.pi * 10 * t - np.pi / 2) + 4
-    settle = settling(make_plant("p753").reset(2).displacement_um, float(track[0]), 0.2, rate)
+    n = round(0.2 * rate)  # a trial's settling: a 50 ms raised-cosine ramp from rest, a hold
+    settle = raised_cosine(make_plant("p753").reset(2).displacement_um, float(track[0]), n,
+                           round(0.05 * rate))
     return np.concatenate([settle, track]), settle.size
 
 

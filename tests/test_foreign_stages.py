@@ -17,6 +17,7 @@ import pytest
 from conftest import ROOT, run_cli
 
 from workbench.composition import make_plant
+from workbench.logs import read_log
 from workbench.control.base import Limits
 from workbench.control.pid import PidController
 from workbench.loop import Divergence, closed_loop
@@ -30,7 +31,7 @@ sys.path.insert(0, str(STAGES))
 FOREIGN = {  # spec: the latency it declares (None: left to identification)
     "py:pi_stage:PrandtlIshlinskiiStage": 0.0,
     "py:creep_stage:CreepResonanceStage": 1 / (2 * np.pi * 3000.0),
-    "py:midperiod_stage:MidPeriodStage": 0.5e-3,
+    "py:midperiod_stage:MidPeriodStage": 0.377e-3,  # its step response's (see the stage)
     "py:late_stage:LateJitterStage": None,
 }
 
@@ -44,9 +45,9 @@ def _reference(rate: float, seconds: float = 1.2) -> np.ndarray:
 @pytest.mark.parametrize("spec", FOREIGN)
 def test_a_foreign_stage_conforms_and_declares_its_latency(spec):
     plant = make_plant(spec)
-    check_conformance(plant)
-    assert plant.info.latency_s == (pytest.approx(FOREIGN[spec]) if FOREIGN[spec] is not None
-                                    else None)
+    assert check_conformance(plant) == []
+    assert plant.info.latency_s == (pytest.approx(FOREIGN[spec], rel=0.01)
+                                    if FOREIGN[spec] is not None else None)
     plant.reset(0)
     block = plant.simulate(np.linspace(0, 100, 200))
     assert np.ptp(block["true_displacement"]) > 10  # a stage of tens of µm
@@ -88,22 +89,48 @@ def test_the_robust_pid_tuned_on_a_twin_holds_the_stage(spec):
     assert report.robust["margins"]["gain_margin"] >= 2.0
 
 
-@pytest.fixture
-def emulated_pi_stage(tmp_path):
-    """`rig emulate` with the Prandtl–Ishlinskii stage at 2 kHz on a pty at 921600 baud."""
-    link = tmp_path / "stage0"
+def _emulate(link, *args):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(STAGES)])}
-    proc = subprocess.Popen([sys.executable, "-m", "workbench", "rig", "emulate", "--plant",
-                             "py:pi_stage:PrandtlIshlinskiiStage", "--plant-arg", "rate_hz=2000",
-                             "--link", str(link), "--baud", "921600"], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", "rig", "emulate", *args,
+                             "--link", str(link)], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, env=env)
     for _ in range(600):
         if link.exists():
             break
         time.sleep(0.05)
-    yield link
+    time.sleep(0.3)  # the link exists a moment before the device serves it
+    return proc
+
+
+@pytest.fixture
+def emulated_pi_stage(tmp_path):
+    """`rig emulate` with the Prandtl–Ishlinskii stage at 2 kHz on a pty at 921600 baud."""
+    proc = _emulate(tmp_path / "stage0", "--plant", "py:pi_stage:PrandtlIshlinskiiStage",
+                    "--plant-arg", "rate_hz=2000", "--baud", "921600")
+    yield tmp_path / "stage0"
     proc.kill()
     proc.wait()
+
+
+def test_a_host_paced_reading_measures_the_command_of_its_own_period(tmp_path):
+    """Behind the emulator a stage that is y = 0.2·u within its own 1 kHz step, host-paced at
+    100 Hz over 115200 baud: every reading is 0.2 × the command of its own period. (Sending
+    SVA and POS? back to back at the tick, most readings came before the emulated stage had
+    taken the new command: a mixture of u(k) and u(k − 1).)"""
+    link = tmp_path / "lag0"
+    proc = _emulate(link, "--plant", "py:lagged_stage:LaggedStage", "--plant-arg", "delay=0",
+                    "--plant-arg", "pole=0", "--plant-arg", "noise_um=0")
+    try:
+        ws = tmp_path / "ws"
+        run_cli("acquire", "--plant", f"gcs:{link}", "--excitation", "aprbs", "--duration",
+                "1.5", "--settle", "0.1", "--seed", "2", "--out", "runs/a.mcap", "--workspace",
+                ws, timeout=120)
+    finally:
+        proc.kill()
+        proc.wait()
+    frame = read_log(ws / "runs" / "a.mcap").frame()
+    u, y = frame["command"].to_numpy()[1:], frame["displacement"].to_numpy()[1:]
+    assert np.ptp(u) > 20 and np.max(np.abs(y - 0.2 * u)) < 1e-5
 
 
 def test_a_foreign_stage_end_to_end_through_the_emulator(emulated_pi_stage, tmp_path):

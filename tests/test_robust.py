@@ -17,7 +17,8 @@ from workbench.errors import ConfigError
 from workbench.loop import Divergence, closed_loop
 from workbench.metrics import ReadingInstants, reference_at_readings
 from workbench.models.delay import input_delay
-from workbench.tuning.ensemble import EnsembleSpec, Member, build_members, member_iae
+from workbench.tuning.ensemble import (EnsembleSpec, Member, build_members, member_iae,
+                                       perturbed_twins)
 from workbench.tuning.linear import LinearModel
 from workbench.tuning.margins import margins, pid_polynomials
 from workbench.tuning.pid import autotune_pid, autotune_pid_iae
@@ -214,3 +215,21 @@ def test_members_span_gain_delay_and_a_declared_resonance():
     assert not notes
     _, notes = build_members(model, EnsembleSpec(), noise_um=0.0, resonance=None)
     assert notes == ["the plant declares no resonance: not shifted"]
+
+
+def test_the_ensemble_as_nonlinear_twins_for_other_tuners():
+    """`perturbed_twins` (for the IFTSMC's tuner): the reading scaled around rest, delayed,
+    or filtered through the resonance shift, which keeps the DC gain."""
+    twins = dict(perturbed_twins(lambda: Lagged(gain=0.2, delay=0, pole=0.5, noise_um=0.0),
+                                 resonance=(300.0, 0.05)))
+    u = np.full(400, 50.0)
+    ys = {}
+    for name, make in twins.items():
+        plant = make()
+        plant.reset(0)
+        ys[name] = plant.simulate(u)["displacement"]
+    nominal = ys["nominal"]
+    np.testing.assert_allclose(ys["gain ×1.5"], 1.5 * nominal, atol=1e-12)
+    np.testing.assert_allclose(ys["+2 delay"][2:], nominal[:-2], atol=1e-12)
+    assert ys["resonance"][-1] == pytest.approx(nominal[-1], rel=1e-6)
+    assert np.max(np.abs(ys["resonance"] - nominal)) > 0.05  # it rings where the stage did not

@@ -11,51 +11,34 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-from stageparts import Creep, Mode, lag
+from stageparts import Creep, Mode, Stage, lag
 
-from workbench.plants.protocol import PlantInfo, Sample, SteppedPlant
-from workbench.signals import Channel, Role
-
-TRUE = Channel("true_displacement", "um", Role.TRUTH, "position of the stage now")
 SENSOR_HZ = 3000.0
 
 
-class CreepResonanceStage(SteppedPlant):
+class CreepResonanceStage(Stage):
     def __init__(self, rate_hz: float = 2000.0, noise_nm: float = 5.0, substeps: int = 6,
                  resonance_hz: float = 220.0, damping: float = 0.05,
                  gain_um_per_v: float = 0.2):
-        self.rate_hz, self.n = float(rate_hz), int(substeps)
-        dt = 1.0 / (self.rate_hz * self.n)
+        dt = self.setup(name="creep_stage", rate_hz=rate_hz, substeps=substeps,
+                        noise_nm=noise_nm, max_v=120.0,
+                        latency_s=1.0 / (2 * math.pi * SENSOR_HZ),
+                        parameters={"hysteresis": "Bouc–Wen",
+                                    "creep": "5 %, 4 %, 3 % at 0.05, 1, 20 s",
+                                    "resonance_hz": resonance_hz, "damping": damping})
         self.amp, self.sensor = lag(5000.0, dt), lag(SENSOR_HZ, dt)
         self.d, self.alpha, self.beta = gain_um_per_v, 0.25, 0.015
         self.creep = Creep(((0.05, 0.05), (0.04, 1.0), (0.03, 20.0)), dt)
         self.mode = Mode(resonance_hz, damping, dt)
-        self.noise = noise_nm * 1e-3
-        self.info = PlantInfo(
-            kind="plugin", name="creep_stage", rate_hz=self.rate_hz, command_min_v=0.0,
-            command_max_v=120.0, slew_v_per_s=2e5, rest_v=0.0, simulated=True, channels=(TRUE,),
-            parameters={"hysteresis": "Bouc–Wen", "creep": "5 %, 4 %, 3 % at 0.05, 1, 20 s",
-                        "resonance_hz": resonance_hz, "damping": damping, "noise_nm": noise_nm},
-            latency_s=1.0 / (2 * math.pi * SENSOR_HZ))
         self.reset()
 
-    def reset(self, seed: int | None = None) -> Sample:
-        self.rng = np.random.default_rng(seed)
-        self.v = self.u = self.h = self.f = 0.0
+    def _reset_parts(self) -> None:
+        self.h = self.f = 0.0
         self.creep.reset(0.0)
         self.mode.reset(0.0)
-        self.k = 0
-        return Sample(0, 0.0, self._read(), {TRUE.name: 0.0})
 
-    def _read(self) -> float:
-        return self.f + self.noise * float(self.rng.standard_normal())
-
-    def step(self, command_v: float) -> Sample:
-        u = min(max(float(command_v), 0.0), 120.0)
-        slew = 2e5 / self.rate_hz
-        u = min(max(u, self.u - slew), self.u + slew)
-        self.u = u
+    def step(self, command_v: float):
+        _, u = self._applied(command_v)
         x = self.mode.x
         for _ in range(self.n):
             v0 = self.v
@@ -66,5 +49,4 @@ class CreepResonanceStage(SteppedPlant):
             xs = self.d * self.v - self.h
             x = self.mode.step(xs + self.creep.step(xs))
             self.f += self.sensor * (x - self.f)
-        self.k += 1
-        return Sample(round(self.k * 1e9 / self.rate_hz), u, self._read(), {TRUE.name: x})
+        return self._sample(self.f, x)

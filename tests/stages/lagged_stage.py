@@ -24,6 +24,8 @@ class LaggedStage(SteppedPlant):
         return Sample(0, 0.0, 0.0, {})
 
     def step(self, command_v):
+        if not np.isfinite(command_v):
+            raise ValueError(f"command {command_v!r} is not a finite voltage")
         u = min(max(float(command_v), 0.0), 100.0)
         self.x = self.p * self.x + (1 - self.p) * self.g * u
         self.past = [self.x] + self.past[:-1]

@@ -11,6 +11,11 @@ import math
 
 import numpy as np
 
+from workbench.plants.protocol import PlantInfo, Sample, SteppedPlant
+from workbench.signals import Channel, Role
+
+TRUE = Channel("true_displacement", "um", Role.TRUTH, "position of the stage now")
+
 
 def lag(f_hz: float, dt: float) -> float:
     """The ZOH gain of a first-order low-pass: x += k (u − x), k = 1 − e^{−2π f dt}."""
@@ -89,3 +94,49 @@ class Play:
             self.p[i] = p
             out += w * p
         return out
+
+
+class Stage(SteppedPlant):
+    """What the foreign stages share: a command range from 0 V, a slew limit, white noise on the
+    reading and a ``true_displacement`` channel. A subclass builds its parts in ``__init__``
+    (then calls `setup`), resets them in `_reset_parts` and steps them in ``step``."""
+
+    def setup(self, *, name: str, rate_hz: float, substeps: int, noise_nm: float,
+              max_v: float, parameters: dict, latency_s: float | None) -> float:
+        """Set the common state and `info`; returns the sub-step [s]."""
+        self.rate_hz, self.n, self.max_v = float(rate_hz), int(substeps), float(max_v)
+        self.noise, self.slew = noise_nm * 1e-3, 2e5 / self.rate_hz
+        self.info = PlantInfo(kind="plugin", name=name, rate_hz=self.rate_hz,
+                              command_min_v=0.0, command_max_v=self.max_v, slew_v_per_s=2e5,
+                              rest_v=0.0, simulated=True, channels=(TRUE,),
+                              parameters={**parameters, "noise_nm": noise_nm},
+                              latency_s=latency_s)
+        return 1.0 / (self.rate_hz * self.n)
+
+    def _reset_parts(self) -> None:
+        raise NotImplementedError
+
+    def reset(self, seed: int | None = None) -> Sample:
+        self.rng = np.random.default_rng(seed)
+        self.v = self.u = 0.0
+        self.k = 0
+        self._reset_parts()
+        return Sample(0, 0.0, self._noisy(0.0), {TRUE.name: 0.0})
+
+    def _applied(self, command_v: float) -> tuple[float, float]:
+        """(the command held before, the one applied now: clipped and slew-limited) [V]; a
+        non-finite command is refused."""
+        if not math.isfinite(command_v):
+            raise ValueError(f"command {command_v!r} is not a finite voltage")
+        u = min(max(float(command_v), 0.0), self.max_v)
+        u = min(max(u, self.u - self.slew), self.u + self.slew)
+        held, self.u = self.u, u
+        return held, u
+
+    def _noisy(self, x: float) -> float:
+        return x + self.noise * float(self.rng.standard_normal())
+
+    def _sample(self, reading_um: float, true_um: float) -> Sample:
+        self.k += 1
+        return Sample(round(self.k * 1e9 / self.rate_hz), self.u, self._noisy(reading_um),
+                      {TRUE.name: true_um})

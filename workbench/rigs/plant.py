@@ -8,7 +8,9 @@ read the stage a few milliseconds after the new command — at 100 Hz behind the
 `duhem_stage` the readings correlated 0.44 with u(k) and 0.75 with u(k−1), a mixture no model
 identifies (2.7 µm free run against 13 nm simulated). The reading is taken when the device
 parses ``POS?``, the query's wire time after the tick (0.6 ms at 115200 baud), and is
-available one answer later; the next command leaves right after it. The default rate is the largest of
+available one answer later; the next command leaves right after it. A host that falls behind
+its clock (counted in ``late``) still holds each command half a period before reading it. The
+default rate is the largest of
 a few round numbers that leaves 40 % margin over what the baud rate can carry for one step
 (a fixed number, so models identified on one session fit the next); every step's round trip
 is logged (``round_trip_us``) and late ticks are counted. Limits come from the device
@@ -111,12 +113,13 @@ class GcsPlant(SteppedPlant):
         u = self._clamp(command_v)
         self.k += 1
         self.client._write(f"SVA {self.axis} {u:.6f}")  # not ERR?-checked: one trip per step
-        period = 1.0 / self.info.rate_hz
-        wait = self.t0 + self.k * period - time.perf_counter()
-        if wait > 0:
-            time.sleep(wait)
-        elif wait < -period:
+        sent, period = time.perf_counter(), 1.0 / self.info.rate_hz
+        wait = self.t0 + self.k * period - sent
+        if wait < -period:
             self.late += 1
+        # a late host still lets the stage take the command before reading it: at least half a
+        # period (reading at once would mix u(k) and u(k − 1) again)
+        time.sleep(max(wait, 0.5 * period))
         t0 = time.perf_counter()
         y = self.client.values("POS?", self.axis)
         rtt = (time.perf_counter() - t0) * 1e6

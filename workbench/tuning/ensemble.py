@@ -13,17 +13,22 @@ forever) and the nominal one meets GM ≥ 2 and PM ≥ 40° (`workbench.tuning.m
 tuner minimises the worst member's IAE.
 
 Everything here is a pure function of (gains, member, reference, seed) — `member_iae`,
-`member_radius` — so that the members can be farmed out to processes.
+`member_radius` — so that the members can be farmed out to processes. A controller that is
+not a linear filter (the IFTSMC) cannot be checked on polynomials; `perturbed_twins` gives the
+same members as nonlinear twins (`PerturbedTwin`: the twin's reading scaled, filtered and
+delayed) for its tuner to score a candidate's worst IAE on.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import numba
 import numpy as np
 
+from workbench.plants.protocol import SteppedPlant
 from workbench.tuning.linear import LinearModel
 from workbench.tuning.margins import closed_loop_radius, margins, pid_polynomials, response
 
@@ -206,3 +211,58 @@ def _pid_arx_iae(a, b, kp, ki, kd, nf, ts, r, noise, settle_n):
         if not np.isfinite(y) or abs(y) > 1e12:
             return np.inf
     return iae
+
+
+class PerturbedTwin(SteppedPlant):
+    """A twin with the ensemble's perturbations applied to its reading, for tuners of
+    controllers that are not linear filters (the IFTSMC's): the reading's deviation from rest
+    scaled by ``gain``, passed through the filter ``num``/``den`` (powers of q⁻¹, unit DC gain;
+    a shifted resonance) and delayed by ``delay`` periods. Shape: one plant, stepped."""
+
+    def __init__(self, plant, *, gain: float = 1.0, delay: int = 0,
+                 num: np.ndarray | None = None, den: np.ndarray | None = None, name: str = ""):
+        self.plant, self.gain, self.delay = plant, float(gain), int(delay)
+        self.num = np.array([1.0]) if num is None else np.asarray(num, dtype=np.float64)
+        self.den = np.array([1.0]) if den is None else np.asarray(den, dtype=np.float64)
+        self.info = dataclasses.replace(plant.info, name=f"{plant.info.name} ({name})")
+
+    def reset(self, seed=None):
+        rest = self.plant.reset(seed)
+        self.rest_y = rest.displacement_um
+        self.x = np.zeros(self.num.size)  # filter input history (deviations), newest first
+        self.f = np.zeros(self.den.size)  # filter output history
+        self.past = [0.0] * (self.delay + 1)
+        return rest
+
+    def step(self, command_v):
+        s = self.plant.step(command_v)
+        self.x = np.concatenate([[self.gain * (s.displacement_um - self.rest_y)], self.x[:-1]])
+        out = (float(self.num @ self.x) - float(self.den[1:] @ self.f[:-1])) / self.den[0]
+        self.f = np.concatenate([[out], self.f[:-1]])
+        self.past = [out] + self.past[:-1]
+        return s._replace(displacement_um=self.rest_y + self.past[self.delay])
+
+    def close(self):
+        self.plant.close()
+
+
+def perturbed_twins(make_twin, spec: EnsembleSpec = EnsembleSpec(), *,
+                    resonance: tuple[float, float] | None = None) -> list:
+    """Factories of the ensemble's members as nonlinear twins (`PerturbedTwin` around
+    ``make_twin()``): the nominal one, each gain, each extra delay and the shifted resonance
+    (where ``resonance`` = (f [Hz], ζ) is declared) — what a tuner of a nonlinear controller
+    scores a candidate's worst IAE on. Returns [(name, factory)]."""
+    rate = make_twin().info.rate_hz
+    out = [("nominal", make_twin)]
+    out += [(f"gain ×{g:g}", lambda g=g: PerturbedTwin(make_twin(), gain=g, name=f"×{g:g}"))
+            for g in spec.gains]
+    out += [(f"+{d} delay", lambda d=d: PerturbedTwin(make_twin(), delay=d, name=f"+{d}"))
+            for d in spec.delays]
+    if resonance is not None:
+        f, zeta = resonance
+        n0, d0 = second_order_zoh(f, zeta, rate)
+        n1, d1 = second_order_zoh(spec.resonance_scale * f, spec.damping_scale * zeta, rate)
+        num, den = np.convolve(n1, d0), np.convolve(d1, n0)
+        out.append(("resonance", lambda: PerturbedTwin(make_twin(), num=num, den=den,
+                                                       name="resonance shifted")))
+    return out
