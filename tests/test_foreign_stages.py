@@ -122,8 +122,8 @@ def test_a_host_paced_reading_measures_the_command_of_its_own_period(tmp_path):
                     "--plant-arg", "pole=0", "--plant-arg", "noise_um=0")
     try:
         ws = tmp_path / "ws"
-        run_cli("acquire", "--plant", f"gcs:{link}", "--excitation", "aprbs", "--duration",
-                "1.5", "--settle", "0.1", "--seed", "2", "--out", "runs/a.mcap", "--workspace",
+        run_cli("acquire", "--plant", f"gcs:{link}", "--excitation", "aprbs", "--hold", "0.02",
+                "--max-hold", "0.1", "--duration", "1.5", "--settle", "0.1", "--seed", "2", "--out", "runs/a.mcap", "--workspace",
                 ws, timeout=120)
     finally:
         proc.kill()
