@@ -208,7 +208,9 @@ def test_nmpc_tracks_a_50hz_sine_better_than_the_tuned_pid(ws):
     assert pid["status"] == nmpc["status"] == "completed"
     assert nmpc["rmse"] < 0.5 * pid["rmse"]  # measured, as the rig reports it
     assert nmpc["metrics_true"]["rmse"] < 0.03
-    assert pid["controller"]["tuning"]["evaluations"] > 10
+    tuning = pid["controller"]["tuning"]  # the robust tuner searched, and within its margins
+    assert tuning["linear_evaluations"] > 10 and tuning["twin_evaluations"] > 5
+    assert tuning["margins"]["gain_margin"] >= 2.0 and tuning["margins"]["phase_margin_deg"] >= 40
     log = read_log(ws / "runs" / "nmpc.mcap")
     frame = log.frame()
     assert {"reference", "ctl.iterations", "ctl.damping", "ctl.predicted",
