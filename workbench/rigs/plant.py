@@ -21,6 +21,7 @@ Closing sets the rest voltage while the link is up.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from urllib.parse import parse_qs
 
@@ -92,7 +93,7 @@ class GcsPlant(SteppedPlant):
                                           "baud": baud, "axis": self.axis,
                                           "travel_um": list(self.travel), "paced": "host"},
                               latency_s=declared_latency(spec, options))
-        self.late = 0
+        self.late = self.steps = 0  # over the plant's life (a trial's check, then its run)
         self._up = True
 
     def _clamp(self, u: float) -> float:
@@ -112,6 +113,7 @@ class GcsPlant(SteppedPlant):
         """Send u(k) now, wait for the end of period k, read y(k) (see the module docstring)."""
         u = self._clamp(command_v)
         self.k += 1
+        self.steps += 1
         self.client._write(f"SVA {self.axis} {u:.6f}")  # not ERR?-checked: one trip per step
         sent, period = time.perf_counter(), 1.0 / self.info.rate_hz
         wait = self.t0 + self.k * period - sent
@@ -200,6 +202,12 @@ class GcsPlant(SteppedPlant):
     def close(self) -> None:
         if self._up:
             self._up = False
+            if self.late:  # the record's instants are the clock's, not when the steps were
+                print(f"warning: {self.late} of {self.steps} host-paced steps on {self.info.name} "
+                      f"came more than a period late (the host, the link or the device was "
+                      f"slower than {self.info.rate_hz:g} Hz): their commands were held "
+                      "shorter than the log says; on a loaded machine, acquire again",
+                      file=sys.stderr)
             try:  # leave the stage at rest while the link is still there
                 self.client._write(f"SVA {self.axis} {self.info.rest_v:.6f}")
                 self.client.raise_error("SVA (rest on close)")
