@@ -11,6 +11,8 @@ saying which.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,9 +54,15 @@ def parse_references(items: list[str]) -> list[tuple[str, float]]:
         if not sep or not freqs:
             raise ConfigError(f"--references {item!r}: expected KIND:F1,F2,… e.g. sine:1,10,50")
         try:
-            rows += [(kind, float(f)) for f in freqs.split(",")]
-        except ValueError as exc:
-            raise ConfigError(f"--references {item!r}: frequencies must be numbers") from exc
+            freqs_hz = [float(f) for f in freqs.split(",")]
+        except ValueError:
+            raise ConfigError(f"--references {item!r}: frequencies must be numbers, e.g. "
+                              "sine:1,10,50") from None
+        bad = [f for f in freqs_hz if not (math.isfinite(f) and f > 0)]
+        if bad:
+            raise ConfigError(f"--references {item!r}: {bad[0]:g} is not a positive frequency "
+                              "in Hz")
+        rows += [(kind, f) for f in freqs_hz]
     return rows
 
 
@@ -64,8 +72,8 @@ def cells(request: CompareRequest) -> list[tuple[int, str, TrialRequest]]:
 
     out = []
     for i, (kind, f) in enumerate(request.rows):
-        spec = ReferenceSpec.parse(kind, {"frequency_hz": f, "amplitude_v": request.amplitude_um,
-                                          "offset_v": request.offset_um})
+        spec = ReferenceSpec.parse(kind, {"frequency_hz": f, "amplitude": request.amplitude_um,
+                                          "offset": request.offset_um})
         for ctl in request.controllers:
             trial = TrialRequest(plant=request.plant, controller=ctl,
                                  out=request.out_dir / f"{ctl}_{kind}{f:g}.mcap",

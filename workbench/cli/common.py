@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
 from typing import Any
 
@@ -29,14 +30,54 @@ def workspace(args):
     return Workspace.resolve(args.workspace)
 
 
-def positive_float(text: str) -> float:
+def finite_float(text: str) -> float:
+    """An argparse type: a number that is not NaN or ±inf (no bound check catches those)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0):
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    value = finite_float(text)
+    if not value > 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
     return value
+
+
+def nonnegative_float(text: str) -> float:
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {text}")
+    return value
+
+
+MAX_SETTLE_S = 600.0  # a settling phase is rendered whole: bound it (10 min settles any creep)
+
+
+def settle_seconds(text: str) -> float:
+    value = nonnegative_float(text)
+    if value > MAX_SETTLE_S:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_SETTLE_S:g} s, got {text}")
+    return value
+
+
+def count(minimum: int, maximum: int | None = None):
+    """An argparse type: an integer in [minimum, maximum]."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            span = f"≥ {minimum}" if maximum is None else f"in {minimum}…{maximum}"
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {value}")
+        return value
+    parse.__name__ = "integer"
+    return parse
 
 
 def band(text: str) -> tuple[float, float]:
@@ -44,9 +85,12 @@ def band(text: str) -> tuple[float, float]:
     try:
         if not sep:
             raise ValueError
-        return float(lo), float(hi)
+        lo_hz, hi_hz = float(lo), float(hi)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected LO:HI in Hz, e.g. 1:200, got {text!r}") from None
+    if not (math.isfinite(lo_hz) and math.isfinite(hi_hz) and 0 < lo_hz < hi_hz):
+        raise argparse.ArgumentTypeError(f"need finite 0 < LO < HI in Hz, e.g. 1:200, got {text!r}")
+    return lo_hz, hi_hz
 
 
 def seed(text: str) -> int:
@@ -54,8 +98,8 @@ def seed(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"seed must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"seed must be ≥ 0, got {value}")
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"seed must be in 0…2^63−1, got {value}")
     return value
 
 
@@ -110,17 +154,26 @@ def print_json(data: Any) -> None:
 
 def add_viewer_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viewer", default="off", metavar="MODE",
-                        help="watch it in Rerun: off (default), save=FILE.rrd, serve (a viewer "
-                             "connects to 127.0.0.1:9876; see --bind), connect[=URL] (a running "
-                             "viewer) or spawn (a native viewer; needs a display)")
+                        help="watch it in Rerun: off (default), save=FILE.rrd, web[=PORT] (in a "
+                             "browser, offline: the web viewer bundled with rerun on PORT, "
+                             "default 9090, the stream on PORT+1; prints the URL), serve[=PORT] "
+                             "(a native viewer connects to PORT, default 9876), connect[=URL] (a "
+                             "running viewer) or spawn (a native viewer; needs a display)")
     parser.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
-                        help="address --viewer serve listens on (default: %(default)s)")
+                        help="address --viewer web/serve listen on (default: %(default)s, this "
+                             "machine only; another address opens the session's data to that "
+                             "network)")
 
 
 class LiveView:
     """A session streamed to Rerun block by block while it runs (``--viewer``)."""
 
     def __init__(self, args, *, name: str, session: dict | None = None):
+        self.args, self.name, self.session = args, name, session
+        self.rec = self.sink = None
+        self.mode = "off"
+        if (args.viewer or "off").strip() == "off":
+            return  # rerun is not even imported (seconds at start-up)
         from workbench.viz import stream
 
         spec = stream.ViewerSpec.parse(args.viewer)  # refuse a bad --viewer before any work
@@ -128,12 +181,12 @@ class LiveView:
             spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)),
                                      force=getattr(args, "force", False))
             stream.check_save(spec)
-        self.spec, self.args, self.name, self.session = spec, args, name, session
-        self.rec = self.sink = None
+        stream.prepare(spec, args.bind)  # and a bad --bind or a taken port
+        self.spec, self.mode = spec, spec.mode
 
     @property
     def on(self) -> bool:
-        return self.spec.mode != "off"
+        return self.mode != "off"
 
     def __call__(self, block) -> None:
         if self.sink is None:  # the channels are known with the first block
@@ -153,11 +206,18 @@ class LiveView:
         self.sink.block(block)
 
     def close(self) -> None:
-        from workbench.viz import stream
-
         if self.rec is None:
             return
+        from workbench.viz import stream
+
         stream.close(self.rec)
         if self.spec.mode == "save":
             print(f"  rerun         {self.spec.target} — open it: rerun {self.spec.target}",
                   file=sys.stderr)
+        elif self.spec.mode in ("web", "serve") and getattr(self.args, "out", None):
+            again = [str(self.args.out), f"--{self.spec.mode}"]
+            again += ["--port", str(self.spec.port)] if self.spec.port else []
+            again += ["--bind", self.args.bind] if self.args.bind != "127.0.0.1" else []
+            again += ["--workspace", self.args.workspace] if self.args.workspace else []
+            print(f"  rerun         the viewer's servers stopped with the run; look again: "
+                  f"{shlex.join(['workbench', 'view', *again])}", file=sys.stderr)

@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from workbench.cli.common import (add_viewer_option, positive_float, print_json, progress, seed,
-                                  workspace)
+from workbench.cli.common import (add_viewer_option, count, nonnegative_float, positive_float,
+                                  print_json, progress, seed, workspace)
 from workbench.errors import ConfigError
 
 FAMILY_HELP = """families:
@@ -47,23 +47,24 @@ def add(sub, parents) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--json", action="store_true", help="print the training summary as JSON")
     g = p.add_argument_group("model")
-    g.add_argument("--na", type=int, help="output lags")
-    g.add_argument("--nb", type=int, help="input lags (nb + 1 input terms)")
-    g.add_argument("--nk", type=int, help="input delay")
-    g.add_argument("--nx", type=int, help="ss: state dimension (default 4)")
-    g.add_argument("--encoder-hidden", type=int, help="ss: encoder hidden neurons (default 32)")
-    g.add_argument("--output-hidden", type=int,
+    g.add_argument("--na", type=count(0), help="output lags")
+    g.add_argument("--nb", type=count(0), help="input lags (nb + 1 input terms)")
+    g.add_argument("--nk", type=count(0), help="input delay")
+    g.add_argument("--nx", type=count(1), help="ss: state dimension (default 4)")
+    g.add_argument("--encoder-hidden", type=count(1),
+                   help="ss: encoder hidden neurons (default 32)")
+    g.add_argument("--output-hidden", type=count(0),
                    help="ss: output map hidden neurons (default 16; 0 is a linear map)")
-    g.add_argument("--hidden", type=int, help="hidden neurons / GRU units")
+    g.add_argument("--hidden", type=count(1), help="hidden neurons / GRU units")
     g.add_argument("--form", choices=["hysteretic", "increment", "paper"],
                    help="NARMAX regressor form")
     g.add_argument("--creep", metavar="TAU,…|none",
                    help="NARMAX output creep bank time constants in s (default 0.1,1,10)")
     g.add_argument("--inverse", action="store_true", default=None,
                    help="GRU: displacement -> command")
-    g.add_argument("--horizon", type=int, help="multistep: predicted steps np (000_: 3)")
-    g.add_argument("--ny", type=int, help="feedforward: displacement lags")
-    g.add_argument("--nu", type=int, help="feedforward: command lags")
+    g.add_argument("--horizon", type=count(1), help="multistep: predicted steps np (000_: 3)")
+    g.add_argument("--ny", type=count(0), help="feedforward: displacement lags")
+    g.add_argument("--nu", type=count(0), help="feedforward: command lags")
     g.add_argument("--hysteresis-dataset", metavar="NAME[@vN]",
                    help="cascade: fixed-frequency data for the hysteresis submodel")
     t = p.add_argument_group("training")
@@ -74,22 +75,22 @@ def add(sub, parents) -> None:
                         "inverse: simulation after a one-step start, the default, or one-step "
                         "only); the others name the one they train on, or refuse with why")
     t.add_argument("--windows", metavar="N,N,…", help="NARMAX simulation windows in samples")
-    t.add_argument("--max-iter", type=int)
-    t.add_argument("--patience", type=int)
+    t.add_argument("--max-iter", type=count(1), help="iterations (per stage); ≥ 1")
+    t.add_argument("--patience", type=count(1))
     t.add_argument("--lr", type=positive_float)
-    t.add_argument("--l2", type=float, help="L2 weight penalty (000_ eq. 6)")
-    t.add_argument("--window", type=int, help="GRU / Adam window length in samples")
-    t.add_argument("--burn-in", type=int, help="GRU burn-in samples per window")
-    t.add_argument("--batch", type=int)
-    t.add_argument("--sections", type=int,
+    t.add_argument("--l2", type=nonnegative_float, help="L2 weight penalty (000_ eq. 6)")
+    t.add_argument("--window", type=count(1), help="GRU / Adam window length in samples")
+    t.add_argument("--burn-in", type=count(0), help="GRU burn-in samples per window")
+    t.add_argument("--batch", type=count(1))
+    t.add_argument("--sections", type=count(1),
                    help="ss: steps per truncated-simulation section T (default 40)")
-    t.add_argument("--stride", type=int,
+    t.add_argument("--stride", type=count(1),
                    help="ss (lbfgs): a section starts every N samples (default 40)")
     t.add_argument("--time-budget", type=positive_float, metavar="S",
                    help="ss: wall-clock training budget in s; the best model so far is kept "
                         "(default 420)")
     s = p.add_argument_group("model selection")
-    s.add_argument("--search", type=int, metavar="N",
+    s.add_argument("--search", type=count(1), metavar="N",
                    help="train N candidates (the defaults, then random points of the family's "
                         "grid of size, lags and regularisation), keep the best validation free "
                         "run, report every candidate; needs --search-budget")
@@ -112,10 +113,10 @@ def options(args) -> dict:
     if args.time_budget is not None:
         out["time_budget_s"] = args.time_budget
     if args.creep is not None:
-        out["creep_taus_s"] = () if args.creep == "none" else tuple(
-            float(t) for t in args.creep.split(","))
+        out["creep_taus_s"] = () if args.creep == "none" else _numbers(args.creep, "--creep",
+                                                                       float)
     if args.windows is not None:
-        out["windows"] = tuple(int(w) for w in args.windows.split(",") if w)
+        out["windows"] = _numbers(args.windows, "--windows", int)
     return out
 
 
@@ -140,6 +141,15 @@ def _search(args):
     if args.search is None:
         raise ConfigError("--search-budget needs --search N (the number of candidates)")
     return SearchConfig(args.search, args.search_budget, args.seed)
+
+
+def _numbers(text: str, option: str, kind) -> tuple:
+    try:
+        return tuple(kind(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        example = "0.1,1,10 or none" if kind is float else "200,2000"
+        raise ConfigError(f"{option} {text!r}: expected comma-separated "
+                          f"{'numbers' if kind is float else 'integers'}, e.g. {example}") from None
 
 
 def run(args) -> int:

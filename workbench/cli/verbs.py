@@ -9,15 +9,69 @@ records its arguments as they are added and each verb declares its files right b
 from __future__ import annotations
 
 import argparse
+import difflib
 
 from workbench.pipeline.recipe import Io, Verb
 
 RUNNER_OWNED = frozenset({"help", "workspace", "force"})  # a recipe never sets these itself
 
 
-class VerbParser(argparse.ArgumentParser):
-    """An `argparse.ArgumentParser` that records its actions, its sub-commands and the files
-    its command reads and writes."""
+class Parser(argparse.ArgumentParser):
+    """argparse, except that an unknown option is reported by the verb it was given to (its
+    usage, not the top level's) with the closest known option, and a mistyped choice (a verb,
+    a family) with the closest known choice."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self._subparsers is None and args is not None:  # a verb: before "required" errors
+            unknown = [a for a in _options_in(args) if not self._known(a)]
+            if unknown:
+                self.error(unrecognized(self, unknown))
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:  # a verb's parser sees its own extras first: the error names that verb
+            self.error(unrecognized(self, extras))
+        return namespace, extras
+
+    def _known(self, token: str) -> bool:
+        name = token.split("=", 1)[0]
+        return name in self._option_string_actions or (self.allow_abbrev and any(
+            o.startswith(name) for o in self._option_string_actions))
+
+    def _check_value(self, action, value):
+        if action.choices is not None and value not in action.choices:
+            choices = [str(c) for c in action.choices]
+            close = difflib.get_close_matches(str(value), choices, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise argparse.ArgumentError(action, f"invalid choice: {value!r}{hint} (choose "
+                                                 f"from {', '.join(choices)})")
+
+
+def _options_in(args: list[str]) -> list[str]:
+    """The ``--long`` tokens of an argument list, up to a bare ``--``."""
+    out = []
+    for token in args:
+        if token == "--":
+            break
+        if token.startswith("--"):
+            out.append(token)
+    return out
+
+
+def unrecognized(parser: argparse.ArgumentParser, extras: list[str]) -> str:
+    """``unrecognized arguments: --durationn 1; did you mean --duration?``"""
+    known = [o for a in parser._actions for o in a.option_strings if o.startswith("--")]
+    hints = []
+    for token in extras:
+        if token.startswith("--"):
+            close = difflib.get_close_matches(token.split("=", 1)[0], known, n=1, cutoff=0.6)
+            hints += [c for c in close if c not in hints]
+    message = f"unrecognized arguments: {' '.join(extras)}"
+    return message + (f"; did you mean {' or '.join(hints)}?" if hints else "")
+
+
+
+class VerbParser(Parser):
+    """The house `Parser` (errors name the verb and the closest option) that also records its
+    actions, its sub-commands and the files its command reads and writes."""
 
     def __init__(self, *args, **kwargs):
         self.recorded: list[tuple[argparse.Action, bool]] = []  # (action, repeats)

@@ -39,6 +39,9 @@ _PARSERS = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read,
 
 
 class RawMessage(NamedTuple):
+    """One MCAP Message record, undecoded: its channel, log time (ns since the plant's reset
+    for a workbench log) and a zero-copy view of its payload."""
+
     channel_id: int
     log_time: int
     data: memoryview
@@ -140,6 +143,7 @@ class RecordWalker:
                 yield _parse(opcode, data[body_at:offset], where)
 
     def zstd(self):
+        """The walker's zstd decompressor, made on first use (zstandard is imported lazily)."""
         if self._zstd is None:
             import zstandard
 

@@ -134,8 +134,30 @@ def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any]
          force: bool = False, latency: dict[str, Any] | None = None) -> Path:
     """Write the artifact into a temporary folder beside ``folder`` and move it into place;
     an existing folder is replaced only with ``force``, and only once the new one is whole.
-    ``latency`` is the reading latency the model was identified with (``s`` [s], ``source``
-    declared or identified, ``detail``), for the controllers that aim the stage."""
+
+    Parameters
+    ----------
+    model
+        A model of one of the `FAMILIES` (its ``describe()`` goes into ``model.json``).
+    folder : Path
+        The artifact's folder (``models/NAME``): ``model.json``, ``weights.npz`` (float64,
+        pickle-free) and ``report.json``.
+    dataset : dict
+        What it was trained on: the version ``id`` and the columns' ``ranges`` (``command``
+        [V], ``displacement`` [µm]), which bound a twin's commands.
+    report : dict
+        The training report (errors, timings), stored as ``report.json``.
+    force : bool
+        Replace an existing ``folder``.
+    latency : dict, optional
+        The reading latency the model was identified with (``s`` [s], ``source`` declared or
+        identified, ``detail``), for the controllers that aim the stage.
+
+    Returns
+    -------
+    Path
+        ``folder``.
+    """
     folder = Path(folder)
     if folder.exists() and not force:
         raise OutputExistsError(f"{folder} exists; choose another --out or pass --force to "
@@ -180,7 +202,20 @@ def _replace(new: Path, folder: Path) -> None:
 
 def load(folder: Path):
     """Rebuild a model from its artifact, after `workbench.models.integrity` has checked every
-    file, hash, shape and value."""
+    file, hash, shape and value.
+
+    Returns
+    -------
+    model
+        The model of the artifact's family (`NarmaxModel`, `ArxModel`, `SsModel`, …), with
+        ``model.artifact`` holding ``model.json`` as a dict.
+
+    Raises
+    ------
+    LogFormatError
+        The folder is not a model of this version, or a file changed since training (the
+        message names the file).
+    """
     folder = Path(folder)
     doc = read_manifest(folder)
     meta = folder / MANIFEST

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -112,18 +112,6 @@ def _validation(model: NarmaxModel, val: Records, L: int):
         e, _ = fn(theta, False)
         return float(np.sqrt(np.mean(e**2)) * y_std) if np.all(np.isfinite(e)) else np.inf
     return score
-
-
-def free_run_rmse(model: NarmaxModel, records: Records) -> float:
-    """RMS free-run error over the records, each simulated from its start [output unit]."""
-    se, n = 0.0, 0
-    for u, y in zip(records.inputs, records.outputs):
-        if u.size <= model.config.na + 1:
-            continue
-        e = model.simulate(u, y_init=y)[model.config.na:] - y[model.config.na:]
-        se += float(e @ e) if np.all(np.isfinite(e)) else np.inf
-        n += e.size
-    return float(np.sqrt(se / n)) if n else float("nan")
 
 
 def fit_narmax(config: NarmaxConfig, fit: NarmaxFitConfig, train: Records, val: Records, *,

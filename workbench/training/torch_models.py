@@ -19,7 +19,7 @@ class TorchNarmax(torch.nn.Module):
     def __init__(self, model: NarmaxModel):
         super().__init__()
         c, d = model.config, model.lags.width
-        h, nc = c.hidden, len(c.creep_taus_s)
+        h = c.hidden
         t = torch.as_tensor(model.theta, dtype=torch.float64)
         self.W1 = torch.nn.Parameter(t[:h * d].reshape(h, d).clone())
         self.b1 = torch.nn.Parameter(t[h * d:h * d + h].clone())
