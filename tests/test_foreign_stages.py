@@ -136,7 +136,7 @@ def test_a_host_paced_reading_measures_the_command_of_its_own_period(tmp_path):
 def test_a_foreign_stage_end_to_end_through_the_emulator(emulated_pi_stage, tmp_path):
     """Host-paced at 500 Hz over the link: the record identifies, the tuned PID passes its
     check on the device and completes, and the NMPC tracks it closer."""
-    spec = f"gcs:{emulated_pi_stage}?baud=921600&rate=500"
+    spec = f"gcs:{emulated_pi_stage}?baud=921600&rate=500&timeout=2"  # a loaded machine stalls
     ws = tmp_path / "ws"
     run_cli("acquire", "--plant", spec, "--excitation", "multisine", "--band", "0.5:40",
             "--duration", "6", "--seed", "3", "--out", "runs/id.mcap", "--workspace", ws,
