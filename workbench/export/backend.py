@@ -29,6 +29,8 @@ class CController(ControllerBase):
         self.tracks, self.divergence_slack_um = twin.tracks, twin.divergence_slack_um
         self.channels = twin.channels
         self.limits = twin.limits
+        aim = getattr(twin, "aim", None)  # `workbench.control.aim.StageAim`, in Python
+        self._aim = aim if aim is not None and aim.active else None
         self.internals = {c.name[4:]: 0.0 for c in self.channels}
         self._keys = list(self.internals)
         self._gen, self._binding = generated, binding
@@ -44,8 +46,12 @@ class CController(ControllerBase):
 
     def reset(self, *, measurement: float, command: float) -> None:
         self._reset(self._c, measurement, command)
+        if self._aim is not None:
+            self._aim.reset(measurement)
 
     def step(self, *, reference, measurement: float) -> float:
+        if self._aim is not None:  # aim the stage, as the twin does around its kernel
+            reference = self._aim.shift(np.asarray(reference[:self.preview], dtype=np.float64))
         self._ref[:] = reference[:self.preview]
         u = self._step(self._c, self._ref_p, measurement)
         self._read(self._c, self._out_p)

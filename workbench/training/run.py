@@ -20,6 +20,7 @@ from workbench.datasets import DatasetVersion
 from workbench.errors import ConfigError
 from workbench.models import artifacts
 from workbench.models.arx import ArxConfig, ArxModel
+from workbench.models.delay import input_delay
 from workbench.models.features import MAX_LAG
 from workbench.models.gru import GruConfig
 from workbench.models.narmax import NarmaxConfig
@@ -314,8 +315,11 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
         if progress is not None:
             progress(stage, it, train_loss, val_loss)
 
+    options, latency = dict(config.options), None
+    if config.family == "narmax":  # nk from the data once, held by every search candidate
+        options, latency = _narmax_delay(options, ds, records[0])
     if search is None:
-        model, report = _fit_once(config, ds, config.options, records, record, workspace)
+        model, report = _fit_once(config, ds, options, records, record, workspace)
     else:
         def one(options, budget_s):
             if config.family == "ss":
@@ -323,7 +327,7 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
             history.clear()
             model, report = _fit_once(config, ds, options, records, record, workspace)
             return model, {**report, "history": list(history)}  # this candidate's curves
-        model, report = run_search(config.family, config.options, search, one, records[1])
+        model, report = run_search(config.family, options, search, one, records[1])
     train_records, val_records = records
     report = {**report, "history": report.get("history", history),
               "seconds": time.perf_counter() - started,
@@ -333,5 +337,30 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
                "columns": ds.columns, "path": workspace.relative(ds.ref.path),
                "ranges": {name: [st["min"], st["max"]] for name, st in
                           ds.manifest["statistics"]["columns"].items() if "min" in st}}
-    artifacts.save(model, out, dataset=dataset, report=report, force=config.force)
-    return {"out": str(out), "family": config.family, "dataset": ds.id, "report": report}
+    artifacts.save(model, out, dataset=dataset, report=report, force=config.force,
+                   latency=latency)
+    return {"out": str(out), "family": config.family, "dataset": ds.id, "report": report,
+            **({"latency": latency} if latency else {})}
+
+
+def _narmax_delay(options: dict, ds, train_records) -> tuple[dict, dict]:
+    """The NARMAX's options with its input delay nk, from the data unless ``--nk`` is given
+    (`workbench.models.delay.input_delay`), and the reading latency the model is identified
+    with: the one the dataset's plant declared, else the delay found, taken as the reading's
+    (the module docstring of `workbench.models.delay` says why)."""
+    residuals = None
+    nk = options.get("nk")
+    if nk is None:
+        nk, residuals = input_delay(list(zip(train_records.inputs, train_records.outputs)))
+        options = {**options, "nk": nk}
+    declared = {s.get("session", {}).get("plant", {}).get("latency_s")
+                for s in ds.manifest.get("sources", [])}
+    if len(declared) == 1 and None not in declared:
+        seconds = float(declared.pop())
+        return options, {"s": seconds, "source": "declared", "nk": nk,
+                         "detail": "declared by the plant the dataset was acquired on"}
+    how = (f"prewhitened response of lags 0…{len(residuals) - 1}: "
+           f"{', '.join(f'{r:.2f}' for r in residuals)} of its peak" if residuals
+           else "--nk given")
+    return options, {"s": nk / ds.rate_hz, "source": "identified", "nk": nk,
+                     "detail": f"input delay nk = {nk} taken as the reading's latency ({how})"}
