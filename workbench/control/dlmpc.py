@@ -29,6 +29,9 @@ from workbench.errors import ConfigError
 
 @dataclass(frozen=True)
 class DlmpcConfig:
+    """DL-MPC settings: the prediction horizon Ny [samples] and the move penalty ρ of its
+    closed-form law on the model linearised each period."""
+
     ny: int = 7
     rho: float = 2.0  # measured on p753: ρ ≤ 0.5 chatters (the closed form has no line search)
 
@@ -90,6 +93,21 @@ CHANNELS = (
 
 
 class DlmpcController(ControllerBase):
+    """Predictive control on the NARMAX linearised around each period's state (a closed-form
+    law, no iterations), on creep-free outputs.
+
+    Parameters
+    ----------
+    model : NarmaxModel
+        The identified model.
+    limits : Limits
+        The command range [V] and slew limit.
+    config : DlmpcConfig
+        Horizon and penalty.
+    latency_periods : float
+        The reading's latency in control periods (the stage aim).
+    """
+
     name = "dlmpc"
     channels = CHANNELS
 

@@ -68,6 +68,12 @@ MODES = {"measured": 0.0, "model": 1.0, "filtered": 2.0}
 
 @dataclass(frozen=True)
 class NmpcConfig:
+    """Settings of the NMPC-LM (`001_…` Algorithm 2): the prediction window N1…N2 [samples],
+    the control horizon Nu, the move penalty ρ (eq. 8), the LM iterations, tolerance ε and
+    initial damping λ₀, the state estimate (``measured``, ``filtered``, ``model``, ``auto``), its
+    noise [µm] and innovation window [samples], and whether the readings aim the stage
+    (``stage``: each reading's target is r at its instant) or r(k) (``reading``)."""
+
     n1: int = 1
     n2: int = 7
     nu: int = 7
@@ -128,6 +134,20 @@ def horizon_channels(n2: int):
 
 
 class NmpcController(ControllerBase):
+    """The NARMAX-model predictive controller, one Levenberg–Marquardt solve per period.
+
+    Parameters
+    ----------
+    model : NarmaxModel
+        The identified model (its numba runtime predicts and differentiates the horizon).
+    limits : Limits
+        The command range [V] and slew limit.
+    config : NmpcConfig
+        Horizons, penalty, solver and state settings.
+    latency_periods : float
+        The reading's latency in control periods (used with ``aim = "stage"``).
+    """
+
     name = "nmpc"
 
     def __init__(self, model, limits: Limits, config: NmpcConfig = NmpcConfig(), *,

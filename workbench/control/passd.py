@@ -50,6 +50,11 @@ CHANNELS = (
 
 @dataclass(frozen=True)
 class PassdConfig:
+    """The stick–slip positioning schedule of `004_…`: sawtooth steps at ``step_hz`` [Hz]
+    between ``low_v`` and ``high_v`` [V], the fast edge ``fast_s`` [s], the sub-step phase's
+    top speed [µm/s] and acceleration [µm/s²], the margin that enters it, the inner PI's
+    bandwidth [Hz], and an optional stack model folder for DL-MPC."""
+
     step_hz: float = 5.0              # 004_…: sawtooth steps at 5 Hz
     low_v: float = 0.0                # sawtooth bottom and top
     high_v: float = 100.0
@@ -71,6 +76,9 @@ class PassdConfig:
 
 
 class PassdController(ControllerBase):
+    """Positions a stick–slip stage's end-effector (`004_…`): full steps while far, then
+    sub-steps that track a planned stack target, the stack held by a PI or DL-MPC."""
+
     name = "passd"
     tracks = "end_effector"
     observes = True

@@ -38,6 +38,10 @@ from workbench.errors import ConfigError
 
 @dataclass(frozen=True)
 class PidConfig:
+    """Gains and filters of the PID (`001_…`'s baseline): kp [V/µm], ki [V/(µm·s)], kd
+    [V·s/µm], the derivative filter N (Tf = kd / (kp·N)), the anti-windup tracking time in
+    control periods, and one period of reference preview (``lookahead``)."""
+
     kp: float = 0.0  # V per um
     ki: float = 0.0  # V per um·s
     kd: float = 0.0  # V·s per um
@@ -67,6 +71,21 @@ CHANNELS = (
 
 
 class PidController(ControllerBase):
+    """A discrete PID with a filtered derivative and back-calculation anti-windup.
+
+    Parameters
+    ----------
+    config : PidConfig
+        Gains and filters.
+    limits : Limits
+        The command range [V] and slew limit.
+    rate_hz : float
+        Control rate [Hz].
+    latency_periods : float
+        The reading's latency in control periods: the error compares each reading with the
+        reference at the instant it measured (`StageAim`); 0 compares it with r(t_k).
+    """
+
     name = "pid"
     channels = CHANNELS
     preview = 1
