@@ -204,7 +204,7 @@ def _multistep(ctx: BuildContext) -> Controller:
         raise ConfigError("nmpc-multistep needs --model models/NAME, a multi-step NARMAX model "
                           "(`workbench train multistep …`)")
     check_rate(model, info)
-    config = ctx.config(MultistepConfig(), "nmpc-multistep")
+    config = ctx.config(MultistepConfig(noise_um=sensor_noise_um(info)), "nmpc-multistep")
     mfnn2 = None
     if config.mfnn2:
         mfnn2 = ctx.load(config.mfnn2)

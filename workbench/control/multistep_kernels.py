@@ -2,10 +2,17 @@
 whole horizon (eq. 2), its Jacobian in closed form, and Algorithm 1's Levenberg–Marquardt
 iterations on J = hᵀh, h = [f(U) − R; √b ΔU] (eq. 10–17).
 
-Layout of the network's row (`workbench.models.lagged.multistep_config`), base j = k − 1, the
-last sample a measurement (fused or not) exists for: displacement lags 0 … na−1 are
+Layout of the network's window (`workbench.models.lagged.multistep_config`), base j = k − 1,
+the last sample a reading (fused or not) exists for: displacement lags 0 … na−1 are
 ŷ(k−1) … ŷ(k−na) (``yh``); a command of lag L is u(k−1−L): the past ``uh[L]`` for L ≥ 0, the
-decision U[−1−L] = u(k−1−L) for L < 0. Outputs: ŷ(k) … ŷ(k+np−1) as increments over ŷ(k−1).
+decision ``U[−1−L]`` = u(k−1−L) for L < 0. The features are signed differences of window values,
+some in absolute value (`workbench.models.lagged.FeatureMap`: ``pos``, ``neg``, ``absolute``,
+``static``); with ``equilibrium`` the output is net(x) − net(x_rest). Outputs: ŷ(k) …
+ŷ(k+np−1) as increments over ŷ(k−1); with a reading latency of nk samples the first nk of them
+are fixed by commands already applied (the stage's position now) and the last np − nk are
+what the decisions U = [u(k) … u(k+np−nk−1)] move.
+
+``net`` below is `LaggedModel.kernel_net()`'s tuple, unpacked.
 """
 
 from __future__ import annotations
@@ -15,57 +22,78 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, f, Jf):
-    """f ← ŷ(k … k+np−1); Jf ← ∂f/∂U (np × nU); returns ∂f[0]/∂ŷ(k−1) (the EKF's g)."""
+def forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, static,
+            equilibrium, yh, uh, U, f, Jf):
+    """f ← ŷ(k … k+np−1) [µm]; Jf ← ∂f/∂U (np × nU) [µm/V], exact (the subgradient 0 at a
+    vanishing increment's |Δu|); returns g = ∂f[0]/∂ŷ(k−1), the EKF's state gain."""
     H, d = W1.shape
     n_out = W2.shape[0]
-    nU = U.size
+    nt = lags.size
+    raw = np.empty(nt)
+    for t in range(nt):
+        L = lags[t]
+        raw[t] = yh[L] if is_y[t] else (uh[L] if L >= 0 else U[-1 - L])
     x = np.empty(d)
+    xs = np.empty(d)
+    slope = np.empty(d)  # ∂x[m]/∂raw[pos[m]]; ∂x[m]/∂raw[neg[m]] is its negative
     for m in range(d):
-        L = lags[m]
-        if is_y[m]:
-            v = yh[L]
-        elif L >= 0:
-            v = uh[L]
-        else:
-            v = U[min(-1 - L, nU - 1)]
+        v = raw[pos[m]]
+        if neg[m] >= 0:
+            v -= raw[neg[m]]
+        s = 1.0
+        if absolute[m]:
+            s = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+            v = abs(v)
         x[m] = (v - x_mean[m]) / x_std[m]
+        xs[m] = x[m] if static[m] else -x_mean[m] / x_std[m]
+        slope[m] = s / x_std[m]
     a = np.empty(H)
+    da = np.empty(H)
+    das = np.empty(H)
     for h in range(H):
-        s = b1[h]
+        z = b1[h]
+        zs = b1[h]
         for m in range(d):
-            s += W1[h, m] * x[m]
-        a[h] = np.tanh(s)
+            z += W1[h, m] * x[m]
+            zs += W1[h, m] * xs[m]
+        a[h] = np.tanh(z)
+        da[h] = 1.0 - a[h] * a[h]
+        ar = np.tanh(zs)
+        das[h] = 1.0 - ar * ar if equilibrium else 0.0
+        if equilibrium:
+            a[h] -= ar
     for i in range(n_out):
-        s = b2[i]
+        s = 0.0 if equilibrium else b2[i]
         for h in range(H):
             s += W2[i, h] * a[h]
         f[i] = yh[0] + s * t_std[i]
     Jf[:, :] = 0.0
-    g0 = 1.0
+    g = 1.0
     for h in range(H):
-        da = 1.0 - a[h] * a[h]
         for m in range(d):
-            L = lags[m]
-            w = W1[h, m] * da / x_std[m]
-            if is_y[m]:
-                if L == 0:
-                    g0 += W2[0, h] * w * t_std[0]
-                continue
-            if L >= 0:
-                continue
-            j = min(-1 - L, nU - 1)
-            for i in range(n_out):
-                Jf[i, j] += W2[i, h] * w * t_std[i]
-    return g0
+            for side in range(2):
+                t = pos[m] if side == 0 else neg[m]
+                if t < 0:
+                    continue
+                c = W1[h, m] * (slope[m] if side == 0 else -slope[m])
+                L = lags[t]
+                if is_y[t]:
+                    if L == 0:
+                        g += W2[0, h] * t_std[0] * c * (da[h] - (das[h] if static[m] else 0.0))
+                elif L < 0:
+                    j = -1 - L
+                    for i in range(n_out):
+                        Jf[i, j] += W2[i, h] * da[h] * c * t_std[i]
+    return g
 
 
 @numba.njit(cache=True)
-def _residual(f, R, U, u_prev, sqrt_b, h):
-    n = f.size
+def _residual(f, first, R, U, u_prev, sqrt_b, h):
+    """h ← [f[first:] − R; √b ΔU] with ΔU's last entry u(k) − u(k−1) (eq. 11); returns hᵀh."""
+    n = f.size - first
     nU = U.size
     for i in range(n):
-        h[i] = f[i] - R[i]
+        h[i] = f[first + i] - R[i]
     prev = u_prev
     for j in range(nU):
         h[n + j] = sqrt_b * (U[j] - prev)
@@ -77,48 +105,52 @@ def _residual(f, R, U, u_prev, sqrt_b, h):
 
 
 @numba.njit(cache=True)
-def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, u_prev, sqrt_b,
-          tau, lo, hi, max_iter, eps, out):
-    """Algorithm 1 on U in place. ``out`` ← [J before, J after, iterations, λ]."""
-    n = W2.shape[0]
+def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, static,
+          equilibrium, yh, uh, U, R, first, u_prev, sqrt_b, tau, lo, hi, max_iter, eps, out):
+    """Algorithm 1 on U in place, on the outputs ``first`` … np−1 against R. ``out`` ← [J
+    before, J after, iterations, λ]."""
+    n_all = W2.shape[0]
+    n = n_all - first
     nU = U.size
-    f = np.empty(n)
-    Jf = np.empty((n, nU))
+    f = np.empty(n_all)
+    Jf = np.empty((n_all, nU))
     hvec = np.empty(n + nU)
     G = np.zeros((n + nU, nU))
     for j in range(nU):  # the ΔU rows of G are constant
         G[n + j, j] = sqrt_b
         if j > 0:
             G[n + j, j - 1] = -sqrt_b
-    forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, f, Jf)
-    J = _residual(f, R, U, u_prev, sqrt_b, hvec)
+    forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, static,
+            equilibrium, yh, uh, U, f, Jf)
+    J = _residual(f, first, R, U, u_prev, sqrt_b, hvec)
     out[0] = J
     lam = -1.0
     it = 0
     trial = np.empty(nU)
-    f2 = np.empty(n)
-    Jf2 = np.empty((n, nU))
+    f2 = np.empty(n_all)
+    Jf2 = np.empty((n_all, nU))
     h2 = np.empty(n + nU)
     while it < max_iter:
-        G[:n, :] = Jf
+        G[:n, :] = Jf[first:, :]
         A = G.T @ G
-        g = G.T @ hvec
+        grad = G.T @ hvec
         if lam < 0.0:  # λ0 = τ·max diag(GᵀG)
             lam = tau * max(np.max(np.diag(A)), 1e-300)
         it += 1
-        step = -np.linalg.solve(A + lam * np.eye(nU), g)
+        step = -np.linalg.solve(A + lam * np.eye(nU), grad)
         norm = 0.0
         for j in range(nU):
             trial[j] = min(hi, max(lo, U[j] + step[j]))  # clip to the command range
             norm += (trial[j] - U[j]) ** 2
         if norm == 0.0:
             break
-        forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, trial, f2, Jf2)
-        J2 = _residual(f2, R, trial, u_prev, sqrt_b, h2)
+        forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, static,
+                equilibrium, yh, uh, trial, f2, Jf2)
+        J2 = _residual(f2, first, R, trial, u_prev, sqrt_b, h2)
         m = trial - U
-        predicted = J - np.sum((hvec + G @ m) ** 2)  # ΔL of the Gauss–Newton model
-        ratio = (J - J2) / predicted if predicted > 0.0 else -1.0
-        if ratio > 0.0:
+        predicted = J - np.sum((hvec + G @ m) ** 2)  # ΔL of the Gauss–Newton model (eq. 17)
+        ratio = (J - J2) / predicted if predicted > 0.0 else -1.0  # eq. 16
+        if J2 < J:
             U[:] = trial
             f[:] = f2
             Jf[:, :] = Jf2
@@ -130,7 +162,7 @@ def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, u_prev
             lam /= 3.0
         err = 0.0
         for i in range(n):
-            err += (f[i] - R[i]) ** 2
+            err += (f[first + i] - R[i]) ** 2
         if err < eps:
             break
     out[1] = J
@@ -147,15 +179,9 @@ def shift_in(a, value):
 
 
 @numba.njit(cache=True)
-def plan(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, r0, r1, interpolate,
-         sqrt_b, tau, lo, hi, max_iter, eps, out):
-    """One period's decision: eq. 9's reference, then Algorithm 1 from the warm start in ``U``
-    (the caller's shifted previous plan, with MFNN2's u(k) first when it has one). ``R`` holds
-    the true preview when not ``interpolate``."""
-    n = U.size
-    if interpolate:
-        step = 2.0 * (r1 - r0) / (n - 1) if n > 1 else 0.0
-        for i in range(n):
-            R[i] = r0 + step * i
-    solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, yh, uh, U, R, uh[0], sqrt_b, tau,
-          lo, hi, max_iter, eps, out)
+def interpolated_reference(r0, r1, n_horizon, R):
+    """Eq. 9: R_i = r(k) + i·2(r(k+1) − r(k))/(np − 1), i = 0 … len(R)−1 (the line from r(k)
+    through r(k+1), reaching 2r(k+1) − r(k) at the paper's np − 1)."""
+    step = 2.0 * (r1 - r0) / (n_horizon - 1) if n_horizon > 1 else 0.0
+    for i in range(R.size):
+        R[i] = r0 + step * i

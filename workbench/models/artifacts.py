@@ -69,8 +69,8 @@ def _lagged(doc, w):
     c = doc["config"]
     config = LaggedConfig(c["kind"], tuple(tuple(t) for t in c["terms"]),
                           tuple(tuple(t) for t in c["targets"]), tuple(c["base"]), c["hidden"],
-                          c.get("meta", {}))
-    d, h, nt = len(config.terms), config.hidden, len(config.targets)
+                          c.get("meta", {}), c.get("form", "raw"))
+    d, h, nt = config.width, config.hidden, len(config.targets)
     check_shapes(config.kind, w, {"W1": (h, d), "b1": (h,), "W2": (nt, h), "b2": (nt,),
                                   "x_mean": (d,), "x_std": (d,), "t_std": (nt,)})
     return LaggedModel(config, w["x_mean"], w["x_std"], w["t_std"], w["W1"], w["b1"], w["W2"],

@@ -1,10 +1,28 @@
 """MLPs on lag windows: the multi-step NARMAX and the MFNN2 feedforward of `000_…`.
 
 One tanh hidden layer, linear outputs (`000_…` eq. 4: Ŷ = Wᵒ σ(Wʰ X + Bʰ) + Bᵒ), on a row of
-lagged columns (`workbench.datasets.lagged`), every column normalised by its training
-mean/std. Targets are increments over a base column (y(k+i) − y(k) for the multi-step
-predictor, u(k+1) − u(k) for the feedforward), each scaled to unit variance: predicting
-y(k+1) outright would spend the tanh layer on passing y(k) through.
+features computed from a lag window of the record (`workbench.datasets.lagged`). Targets are
+increments over a base term (y(k+i) − y(k) for the multi-step predictor, u(k+1) − u(k) for the
+feedforward), each scaled to unit variance: predicting y(k+1) outright would spend the tanh
+layer on passing y(k) through.
+
+Two forms of the row (``LaggedConfig.form``):
+
+- ``raw``: the window's values themselves, each normalised by its mean and std — eq. 4 on
+  eq. 2's inputs exactly (MFNN2, and multi-step models made before the increment form).
+- ``increment`` (the multi-step default): the NARMAX's hysteretic coordinates
+  (`workbench.models.features`) over the same window, ``[y(k), Δy(k) … Δy(k−na+2),
+  u(k−nk), Δu(k−nk+np) … Δu(k−nk−nb+1), |Δu|(…)]``, increments scaled by their RMS (not
+  centred), and the output ``net(x) − net(x_rest)`` with x_rest the row whose increments all
+  vanish. Why: rate-independent hysteresis is non-smooth in the input increment (β|Δu|h in
+  Bouc–Wen), which a tanh net represents only if |Δu| is an input; consecutive lags of a slow
+  signal are nearly equal, so raw lags are ill-conditioned; and every constant (u, y) inside a
+  loop is an equilibrium, which the vanishing increment guarantees.
+
+Every feature is a signed difference of at most two window values, possibly taken in absolute
+value (`FeatureMap`), so the numba forward pass and its exact Jacobian
+(`workbench.control.multistep_kernels`), the free run and the vectorised training rows all
+read the same three index arrays.
 """
 
 from __future__ import annotations
@@ -17,15 +35,47 @@ import numpy as np
 from workbench.datasets import lagged
 from workbench.errors import ConfigError
 
+FORMS = ("raw", "increment")
+
+
+@dataclass(frozen=True)
+class FeatureMap:
+    """Feature m of a row = ±(raw[pos[m]] − raw[neg[m]]) (neg = −1: raw[pos[m]] alone), in
+    absolute value where ``absolute[m]``; ``static[m]`` marks the levels an equilibrium keeps
+    (the rest vanish in x_rest). Shapes: (width,) each."""
+
+    pos: np.ndarray
+    neg: np.ndarray
+    absolute: np.ndarray
+    static: np.ndarray
+
+    @property
+    def width(self) -> int:
+        return int(self.pos.size)
+
+    def apply(self, raw: np.ndarray) -> np.ndarray:
+        """Shape: raw (n, len(terms)) -> (n, width), unnormalised."""
+        out = raw[:, self.pos].copy()
+        has = self.neg >= 0
+        out[:, has] -= raw[:, self.neg[has]]
+        out[:, self.absolute] = np.abs(out[:, self.absolute])
+        return out
+
 
 @dataclass(frozen=True)
 class LaggedConfig:
     kind: str  # "multistep" | "feedforward"
-    terms: tuple[tuple[str, int], ...]  # regressors: (column, lag); lag < 0 is a lead
+    terms: tuple[tuple[str, int], ...]  # the window: (column, lag); lag < 0 is a lead
     targets: tuple[tuple[str, int], ...]
     base: tuple[str, int]  # targets are increments over this term
     hidden: int = 10
-    meta: dict = field(default_factory=dict)  # na, nb, horizon… as the user gave them
+    meta: dict = field(default_factory=dict)  # na, nb, horizon, nk… as resolved
+    form: str = "raw"
+
+    def __post_init__(self) -> None:
+        if self.form not in FORMS:
+            raise ConfigError(f"lagged model form is one of {', '.join(FORMS)}, got "
+                              f"{self.form!r}")
 
     @property
     def roles(self) -> tuple[str, str]:
@@ -37,19 +87,82 @@ class LaggedConfig:
     def span(self) -> int:
         return max(max(lag for _, lag in self.terms), 0)
 
+    @property
+    def equilibrium(self) -> bool:
+        """The output vanishes with every increment (increment form)."""
+        return self.form == "increment"
 
-def multistep_config(*, na: int, nb: int, horizon: int, nk: int = 0, hidden: int = 10
-                     ) -> LaggedConfig:
-    """`000_…` eq. 2: y(k+1) … y(k+np) from y(k) … y(k−na+1) and the presumed commands
-    u(k+np−nk) … u(k+1−nk−nb)."""
-    if na < 1 or nb < 0 or horizon < 1:
-        raise ConfigError(f"multistep needs na ≥ 1, nb ≥ 0, horizon ≥ 1 (got {na}, {nb}, "
-                          f"{horizon})")
+    def feature_map(self) -> FeatureMap:
+        index = {t: i for i, t in enumerate(self.terms)}
+        d = len(self.terms)
+        if self.form == "raw":
+            return FeatureMap(np.arange(d, dtype=np.int64), np.full(d, -1, dtype=np.int64),
+                              np.zeros(d, dtype=bool), np.ones(d, dtype=bool))
+        out_col, in_col = self.targets[0][0], self.roles[0]
+        y_lags = sorted(lag for c, lag in self.terms if c == out_col)
+        u_lags = sorted(lag for c, lag in self.terms if c == in_col)
+        nk = int(self.meta.get("nk", 0))
+        pos, neg, absolute, static = [index[(out_col, 0)]], [-1], [False], [True]
+        for a, b in zip(y_lags[:-1], y_lags[1:]):
+            pos.append(index[(out_col, a)]), neg.append(index[(out_col, b)])
+        pos.append(index[(in_col, nk)]), neg.append(-1)
+        diffs = [(index[(in_col, a)], index[(in_col, b)]) for a, b in zip(u_lags[:-1], u_lags[1:])]
+        pos += [a for a, _ in diffs] * 2
+        neg += [b for _, b in diffs] * 2
+        n_dy, n_du = len(y_lags) - 1, len(diffs)
+        absolute += [False] * (n_dy + 1 + n_du) + [True] * n_du
+        static += [False] * n_dy + [True] + [False] * (2 * n_du)
+        return FeatureMap(np.array(pos, dtype=np.int64), np.array(neg, dtype=np.int64),
+                          np.array(absolute), np.array(static))
+
+    @property
+    def width(self) -> int:
+        return self.feature_map().width
+
+    def causal_masks(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(W1 mask (hidden, width), W2 mask (n_targets, hidden)) of a multi-step model, or None.
+
+        Output i (y(k+i)) can only respond to commands up to u(k+i−nk). The hidden layer is
+        split into n_targets groups; group g sees the features causal for output g, and
+        output i reads groups 1 … i — still one network call for the whole horizon (eq. 4
+        with structural zeros in Wʰ and Wᵒ). Without it the net, fitted to a smooth excitation
+        whose neighbouring commands are nearly collinear, spreads each output's response
+        over commands that come after it and under-weights the one that moves it (on
+        `selfsensing250`: ∂ŷ(k+1)/∂u(k+1) 0.02 µm/V where the stage has none, and
+        ∂ŷ(k+1)/∂u(k) 0.09 against the stage's 0.2) — right predictions with the wrong
+        sensitivities, which are what the controller steers by."""
+        if self.kind != "multistep":
+            return None
+        nk, nt = int(self.meta.get("nk") or 0), len(self.targets)
+        fm = self.feature_map()
+        lags = np.array([lag if col == "command" else 10**6 for col, lag in self.terms])
+        newest = np.minimum(lags[fm.pos], np.where(fm.neg >= 0, lags[fm.neg], 10**6))
+        sizes = [self.hidden // nt + (1 if g < self.hidden % nt else 0) for g in range(nt)]
+        group = np.repeat(np.arange(nt), sizes)
+        w1 = newest[None, :] >= nk - (group[:, None] + 1)
+        w2 = group[None, :] <= np.arange(nt)[:, None]
+        return w1, w2
+
+
+def multistep_config(*, na: int, nb: int, horizon: int, nk: int | None = None,
+                     hidden: int = 10, form: str = "increment") -> LaggedConfig:
+    """`000_…` eq. 2: y(k+1) … y(k+np) from y(k) … y(k−na+1) and the commands
+    u(k+np−nk) … u(k−nk−nb) (the presumed future ones included), np = ``horizon``.
+
+    ``nk`` is the reading's latency in samples: y(k) responds to u(k−nk) and earlier, so the
+    decisions u(k+1) … u(k+np−nk) are the ones the horizon sees. ``None``: identified from the
+    training record (`workbench.training.lagged_fit.resolve`); until then the window is laid
+    out for nk = 0 and ``meta["nk"]`` is None."""
+    given = nk
+    nk = 0 if nk is None else nk
+    if na < 1 or nb < 0 or horizon < 1 or nk < 0 or nk >= horizon:
+        raise ConfigError(f"multistep needs na ≥ 1, nb ≥ 0, 0 ≤ nk < horizon (got na={na}, "
+                          f"nb={nb}, nk={nk}, horizon={horizon})")
     terms = [("displacement", i) for i in range(na)]
-    terms += [("command", nk - h) for h in range(horizon, -nb, -1)]
+    terms += [("command", lag) for lag in range(nk - horizon, nk + nb + 1)]
     targets = [("displacement", -h) for h in range(1, horizon + 1)]
     return LaggedConfig("multistep", tuple(terms), tuple(targets), ("displacement", 0), hidden,
-                        {"na": na, "nb": nb, "horizon": horizon, "nk": nk})
+                        {"na": na, "nb": nb, "horizon": horizon, "nk": given}, form)
 
 
 def feedforward_config(*, ny: int = 3, nu: int = 2, hidden: int = 10) -> LaggedConfig:
@@ -65,10 +178,13 @@ def feedforward_config(*, ny: int = 3, nu: int = 2, hidden: int = 10) -> LaggedC
 
 @dataclass
 class LaggedModel:
+    """A trained lag-window MLP. ``x_mean``/``x_std`` normalise the features (width,),
+    ``t_std`` scales each target increment (n_targets,)."""
+
     config: LaggedConfig
     x_mean: np.ndarray
     x_std: np.ndarray
-    t_std: np.ndarray  # scale of each target increment
+    t_std: np.ndarray
     W1: np.ndarray = field(repr=False)
     b1: np.ndarray = field(repr=False)
     W2: np.ndarray = field(repr=False)
@@ -79,32 +195,48 @@ class LaggedModel:
     def family(self) -> str:
         return self.config.kind
 
+    def kernel_net(self) -> tuple:
+        """The network as the numba kernels take it: (W1, b1, W2, b2, t_std, x_mean, x_std,
+        lags, is_y, pos, neg, absolute, static, equilibrium)."""
+        c, fm = self.config, self.config.feature_map()
+        fed_back = c.targets[0][0]
+        lags = np.array([lag for _, lag in c.terms], dtype=np.int64)
+        is_y = np.array([col == fed_back for col, _ in c.terms])
+        arrays = (self.W1, self.b1, self.W2, self.b2, self.t_std, self.x_mean, self.x_std)
+        return (*(np.ascontiguousarray(a, dtype=np.float64) for a in arrays), lags, is_y,
+                fm.pos, fm.neg, fm.absolute, fm.static, c.equilibrium)
+
+    def normalised(self, raw: np.ndarray) -> np.ndarray:
+        """Shape: raw window rows (n, len(terms)) -> normalised features (n, width)."""
+        return (self.config.feature_map().apply(raw) - self.x_mean) / self.x_std
+
     def rows(self, segment: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """(normalised regressors, normalised targets) of every complete row."""
+        """(normalised features, normalised targets) of every complete row."""
         terms = list(self.config.targets) + [self.config.base] + list(self.config.terms)
         r = lagged(segment, terms)
         nt = len(self.config.targets)
         target = (r[:, :nt] - r[:, nt:nt + 1]) / self.t_std
-        return (r[:, nt + 1:] - self.x_mean) / self.x_std, target
+        return self.normalised(r[:, nt + 1:]), target
 
     def forward(self, X: np.ndarray) -> np.ndarray:
-        """Shape: normalised rows (n, d) -> (n, n_targets) in the record's units, as increments."""
-        return (np.tanh(X @ self.W1.T + self.b1) @ self.W2.T + self.b2) * self.t_std
+        """Shape: normalised rows (n, width) -> (n, n_targets) in the record's units, as
+        increments over the base term."""
+        out = np.tanh(X @ self.W1.T + self.b1) @ self.W2.T + self.b2
+        if self.config.equilibrium:
+            rest = np.where(self.config.feature_map().static, X, -self.x_mean / self.x_std)
+            out -= np.tanh(rest @ self.W1.T + self.b1) @ self.W2.T + self.b2
+        return out * self.t_std
 
     def simulate(self, u: np.ndarray, *, y_init: np.ndarray) -> np.ndarray:
         """Free run: each step's first output is fed back. ``u`` is the input column (the
         commands of a multi-step predictor — the presumed future is the record's own, held
         after its end; the reference displacement of a feedforward model, whose own commands
         are then fed back), ``y_init`` the fed-back column's first measured values."""
-        lags = np.array([lag for _, lag in self.config.terms], dtype=np.int64)
-        fed_back = self.config.targets[0][0]
-        is_y = np.array([c == fed_back for c, _ in self.config.terms])
-        span = int(max(lags.max(), 0))
+        net = self.kernel_net()
+        span = self.config.span
         y = np.empty(u.size)
         y[:span + 1] = np.asarray(y_init[:span + 1], dtype=np.float64)
-        return _multistep_run(self.W1, self.b1, self.W2[0], float(self.b2[0]),
-                              float(self.t_std[0]), self.x_mean, self.x_std, lags, is_y,
-                              np.ascontiguousarray(u, dtype=np.float64), y, span)
+        return _free_run(*net, np.ascontiguousarray(u, dtype=np.float64), y, span)
 
     def predict(self, u: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
         """From measured history: a multistep model's y(k+s) (s = steps_ahead ≤ horizon);
@@ -114,7 +246,7 @@ class LaggedModel:
         X, _ = self.rows(seg)
         inc = self.forward(X)
         s = min(steps_ahead, inc.shape[1])
-        first = max(max(lag for _, lag in self.config.terms), 0)
+        first = self.config.span
         base = seg[self.config.base[0]]
         pred = base.copy()
         k = first + np.arange(X.shape[0])
@@ -130,18 +262,39 @@ class LaggedModel:
 
 
 @numba.njit(cache=True)
-def _multistep_run(W1, b1, w2, b2, t_std, x_mean, x_std, lags, is_y, u, y, span):
-    d, n = lags.size, u.size
+def row_features(lags, is_y, pos, neg, absolute, x_mean, x_std, values_y, values_u, k, x):
+    """x ← the normalised features of the row at index ``k`` of the columns ``values_y``
+    (the fed-back one) and ``values_u``; indices past the end hold the last value."""
+    n = values_u.size
+    raw = np.empty(lags.size)
+    for t in range(lags.size):
+        i = min(k - lags[t], n - 1)
+        raw[t] = values_y[i] if is_y[t] else values_u[i]
+    for m in range(pos.size):
+        v = raw[pos[m]]
+        if neg[m] >= 0:
+            v -= raw[neg[m]]
+        if absolute[m]:
+            v = abs(v)
+        x[m] = (v - x_mean[m]) / x_std[m]
+
+
+@numba.njit(cache=True)
+def _free_run(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, static,
+              equilibrium, u, y, span):
+    d, n = pos.size, u.size
     x = np.empty(d)
     for k in range(span, n - 1):
-        for m in range(d):
-            i = min(k - lags[m], n - 1)
-            x[m] = ((y[i] if is_y[m] else u[i]) - x_mean[m]) / x_std[m]
-        acc = b2
+        row_features(lags, is_y, pos, neg, absolute, x_mean, x_std, y, u, k, x)
+        acc = 0.0 if equilibrium else b2[0]
         for j in range(W1.shape[0]):
             a = b1[j]
+            s = b1[j]
             for m in range(d):
                 a += W1[j, m] * x[m]
-            acc += w2[j] * np.tanh(a)
-        y[k + 1] = y[k] + acc * t_std
+                s += W1[j, m] * (x[m] if static[m] else -x_mean[m] / x_std[m])
+            acc += W2[0, j] * np.tanh(a)
+            if equilibrium:
+                acc -= W2[0, j] * np.tanh(s)
+        y[k + 1] = y[k] + acc * t_std[0]
     return y
