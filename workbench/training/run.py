@@ -109,12 +109,16 @@ def _parse_lagged(kind):
         hidden = options.pop("hidden", 10)
         if kind == "multistep":
             config = multistep_config(na=options.pop("na", 3), nb=options.pop("nb", 2),
-                                      horizon=options.pop("horizon", 3), nk=options.pop("nk", 0),
-                                      hidden=hidden)
+                                      horizon=options.pop("horizon", 3),
+                                      nk=options.pop("nk", None), hidden=hidden)
         else:
             config = feedforward_config(ny=options.pop("ny", 3), nu=options.pop("nu", 2),
                                         hidden=hidden)
         fit = _take(LaggedFitConfig, options, kind)
+        if fit.algorithm == "lm":  # --max-iter and --patience count LM iterations
+            lm = {"lm_iter": "max_iter", "lm_patience": "patience"}
+            fit = dataclasses.replace(fit, **{k: options.pop(o) for k, o in lm.items()
+                                             if o in options})
         given = {k: options.pop(k) for k in ("lr", "l2", "max_iter", "patience") if k in options}
         try:
             adam = dataclasses.replace(fit.adam, seed=seed, **given)
