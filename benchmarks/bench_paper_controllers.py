@@ -1,9 +1,10 @@
 """Step budgets of the other papers' controllers (p99 ≤ 50 µs each), each against a
 torch-in-the-loop implementation of the same step in this process:
 
-- ``nmpc-multistep`` (`000_…`): EKF fusion + one LM iteration of Algorithm 1 on the
-  multi-step network, in a closed loop on `selfsensing250`; the baseline evaluates the network
-  and its Jacobian with torch (autograd) and does the LM step and the EKF in Python.
+- ``nmpc-multistep`` (`000_…`): EKF fusion + Algorithm 1's LM iterations (the default cap) on
+  the multi-step network, in a closed loop on `selfsensing250`; the baseline evaluates the
+  network and its Jacobian with torch (autograd) for one LM iteration and does the LM step and
+  the EKF in Python.
 - ``iftsmc`` (`003_…`): GRU inference (32 units, stepped 10× per 1 kHz period as at the
   paper's 10 kHz identification rate) + the sliding-mode law, on `pk4fyc2`; the baseline
   runs the same GRU sub-steps through ``torch.nn.GRU``.
@@ -25,7 +26,6 @@ from workbench.models.gru import GruConfig, GruModel, GruScales
 from workbench.training.torch_models import TorchGru, gru_from_torch, gru_to_torch
 from workbench.models.lagged import multistep_config
 from workbench.composition import make_plant
-from workbench.training.adam import AdamConfig
 from workbench.training.lagged_fit import LaggedFitConfig, fit_lagged
 from workbench.training.records import Records
 
@@ -51,30 +51,33 @@ def _multistep_model():
     plant.reset(1)
     b = plant.simulate(e.render(rate_hz=250, duration_s=40, seed=1))
     rec = Records([b["command"]], [b["displacement"]], 250.0, [True])
-    fit = LaggedFitConfig(adam=AdamConfig(lr=3e-3, l2=1e-6, max_iter=300, eval_every=100,
-                                          patience=3))
-    model, _ = fit_lagged(multistep_config(na=3, nb=2, horizon=3), fit, rec, rec)
+    model, _ = fit_lagged(multistep_config(na=3, nb=2, horizon=3), LaggedFitConfig(lm_iter=40),
+                          rec, rec)
     return model
 
 
 def _torch_multistep_step(ctl: MultistepNmpc, R: np.ndarray) -> None:
     """One LM iteration with the network and its Jacobian in torch, the rest in Python."""
-    m = ctl.model
-    W1, b1 = torch.as_tensor(m.W1), torch.as_tensor(m.b1)
-    W2, b2 = torch.as_tensor(m.W2), torch.as_tensor(m.b2)
-    mean, std, t_std = (torch.as_tensor(v) for v in (m.x_mean, m.x_std, m.t_std))
+    (W1, b1, W2, b2, t_std, mean, std, lags, is_y, pos, neg, absolute, static,
+     equilibrium) = (torch.as_tensor(v) if isinstance(v, np.ndarray) else v for v in ctl.net)
     yh, uh = torch.as_tensor(ctl.yh), torch.as_tensor(ctl.uh)
 
+    def net(x):
+        return torch.tanh(W1 @ x + b1) @ W2.T
+
     def f(U):
-        x = []
-        for lag, is_y in zip(ctl.lags.tolist(), ctl.is_y.tolist()):
-            x.append(yh[lag] if is_y else (uh[lag] if lag >= 0 else U[-1 - lag]))
-        x = (torch.stack(x) - mean) / std
-        return yh[0] + (torch.tanh(W1 @ x + b1) @ W2.T + b2) * t_std
+        raw = torch.stack([yh[lag] if y else (uh[lag] if lag >= 0 else U[-1 - lag])
+                           for lag, y in zip(lags.tolist(), is_y.tolist())])
+        v = raw[pos] - torch.where(neg >= 0, raw[neg.clamp(min=0)], torch.zeros(()))
+        v = torch.where(absolute, v.abs(), v)
+        x = (v - mean) / std
+        out = net(x) - net(torch.where(static, x, -mean / std)) if equilibrium else net(x) + b2
+        return yh[0] + out * t_std
 
     U = torch.as_tensor(ctl.U.copy())
-    fU = f(U)
-    J = torch.autograd.functional.jacobian(f, U).numpy()
+    first = ctl.first
+    fU = f(U)[first:]
+    J = torch.autograd.functional.jacobian(lambda u: f(u)[first:], U).numpy()
     h = np.concatenate([fU.detach().numpy() - R, math.sqrt(ctl.config.b) *
                         np.diff(np.concatenate([[ctl.uh[0]], ctl.U]))])
     D = np.eye(U.numel()) - np.eye(U.numel(), k=-1)
@@ -88,20 +91,20 @@ def _torch_multistep_step(ctl: MultistepNmpc, R: np.ndarray) -> None:
 def multistep_step() -> list[dict]:
     model = _multistep_model()
     plant = make_plant("selfsensing250")
-    ctl = MultistepNmpc(model, Limits.of(plant.info), MultistepConfig())
+    ctl = MultistepNmpc(model, Limits.of(plant.info), MultistepConfig(noise_um=0.003))
     t = np.arange(1, STEPS + 3) / 250
     ref = 4 * np.sin(2 * np.pi * 1 * t - np.pi / 2) + 5
     us = _loop(plant, ctl, ref)
     p50, p99 = float(np.percentile(us, 50)), float(np.percentile(us, 99))
     torch.set_num_threads(1)
-    R = ref[:3]
+    R = ref[:ctl.nU]
     for _ in range(20):  # warm torch up
         _torch_multistep_step(ctl, R)
     t0 = time.perf_counter()
     for _ in range(300):
         _torch_multistep_step(ctl, R)
     torch_us = (time.perf_counter() - t0) / 300 * 1e6
-    return [{"name": "nmpc-multistep step p99 (1 LM it, EKF)", "value": p99, "unit": "us",
+    return [{"name": f"nmpc-multistep step p99 (≤ {ctl.config.max_iter} LM it, EKF)", "value": p99, "unit": "us",
              "budget": "<= 50 us", "ok": p99 <= 50, "ratio": torch_us / p99,
              "baseline": f"p50 {p50:.1f} us; torch in the loop {torch_us:.0f} us"}]
 
