@@ -15,9 +15,13 @@ Readings of the paper, each a decision:
   would cancel the switching term from u_c altogether, and ρ is unknown by definition; the
   Lyapunov step (eq. 23) keeps −(d/m)K sign(s) and ρ, which is u_eq without both. That is
   the u_eq used here.
-- Table 3 has p/q = 2/3 although the text asks 1 < p/q < 2. The power is the sign-preserving
-  ``sign(z)|z|^{p/q}``, so a negative integral keeps its sign, and in eq. 19 the factor
-  ``|∫e|^{(p−q)/q}`` (singular at 0 when p < q) is taken with |∫e| ≥ 1e-9 µm·s.
+- Table 3 has p = 2, q = 3 although the text asks 1 < p/q < 2; the defaults are p = 3, q = 2,
+  the text's condition (Table 3's pair read as swapped). With p/q = 2/3 the power's slope is
+  infinite where the integral crosses zero — where a tracking loop keeps it — so the integral
+  term turns the gauge's noise into stage motion: on `pk4fyc2` at 1 Hz, IAE-tuned either way,
+  the true RMSE is 18.8 nm with 2/3 and 8.7 nm with 3/2 (docs/control.md). The power is the
+  sign-preserving ``sign(z)|z|^{p/q}``, so a negative integral keeps its sign, and in eq. 19
+  the factor ``|∫e|^{(p−q)/q}`` (singular at 0 when p < q) is taken with |∫e| ≥ 1e-9 µm·s.
 - Units: µm, s and V, the units of the rest of the workbench. Table 3's gains are the
   config's defaults (``tune = false`` runs them as given; in these units they diverge). As in
   the paper ("online tuning … based on the IAE"), α, λ, K, β are IAE-tuned on a twin before
@@ -61,8 +65,8 @@ class IftsmcConfig:
     lam: float = 20.0           # µm^(1−p/q)/s^(1+p/q)
     K: float = 50.0             # V
     beta: float = 0.1           # s/µm
-    p: int = 2
-    q: int = 3
+    p: int = 3                  # Table 3 prints p = 2, q = 3 (above)
+    q: int = 2
     derivative_hz: float = 100.0
     tune: bool = True
     feedforward: bool = True

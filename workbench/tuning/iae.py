@@ -38,7 +38,7 @@ def static_gain(plant, seed: int | None, ramp_s: float = 0.05) -> float:
 
 def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
              x0: np.ndarray, *, seed: int | None, settle_n: int = 0, max_evals: int = 120,
-             step: float = 0.7, backtrack: int = 0,
+             step: float = 0.7, backtrack: int = 0, score: str = "displacement",
              progress: Callable[[int, float], None] | None = None
              ) -> tuple[np.ndarray | None, float, int, float]:
     """Nelder–Mead over log10-parameters ``x`` minimising the closed-loop IAE of
@@ -47,7 +47,8 @@ def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
     settling phase, not scored. With ``backtrack`` = n, a start that tracks worse than holding
     still is scaled down a decade at a time, up to n times, before the search: from an
     unstable start every simplex vertex may be unstable too, and the "best" would be the
-    mildest limit cycle."""
+    mildest limit cycle. ``score`` is the column the IAE is taken on (``true_displacement``:
+    a simulated twin's truth, where it has one; the measured displacement otherwise)."""
     info = twin.info
     n_tune = min(reference.size,
                  settle_n + max(TUNE_MIN_SAMPLES, round(TUNE_S * info.rate_hz)))
@@ -65,7 +66,7 @@ def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
         cols = result.columns
         if result.status != "completed":
             return stalled * (2.0 + (n_tune - cols["t_ns"].size) / n_tune)
-        e = ref[settle_n:] - cols["displacement"][1 + settle_n:]
+        e = ref[settle_n:] - cols[score if score in cols else "displacement"][1 + settle_n:]
         cost = float(np.sum(np.abs(e)) / info.rate_hz)
         if cost < best[0]:
             best = (cost, params)

@@ -10,7 +10,12 @@ import numpy as np
 from workbench.control.base import Limits
 from workbench.control.iftsmc import IftsmcConfig, IftsmcController, plant_scaled_start
 from workbench.errors import ConfigError
+from workbench.signals import TRUE_DISPLACEMENT
 from workbench.tuning.iae import static_gain, tune_iae
+
+# The IAE is taken on the twin's true position where it has one (a simulator): on the measured
+# one a loop that follows the gauge's noise scores better while it shakes the stage more.
+TRUTH = TRUE_DISPLACEMENT.name
 
 
 def autotune_iftsmc(make_twin, model, reference: np.ndarray, config: IftsmcConfig, *,
@@ -37,7 +42,8 @@ def autotune_iftsmc(make_twin, model, reference: np.ndarray, config: IftsmcConfi
         return IftsmcController(model, limits, info.rate_hz, tuned)
 
     best, cost, evals, _ = tune_iae(twin, reference, build, np.log10(start), seed=seed,
-                                 settle_n=settle_n, max_evals=max_evals, progress=progress)
+                                 settle_n=settle_n, max_evals=max_evals, score=TRUTH,
+                                 progress=progress)
     tuned = config if best is None else replace(config, alpha=float(best[0]),
                                                 lam=float(best[1]), K=float(best[2]),
                                                 beta=float(best[3]))
