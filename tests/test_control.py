@@ -18,7 +18,7 @@ from workbench.models import narmax_runtime as R
 from workbench.models.features import Scales
 from workbench.models.narmax import NarmaxConfig, NarmaxModel, initial_theta
 from workbench.models.narmax_runtime import NarmaxState
-from workbench.trials import settling
+from workbench.loop import settling
 from workbench.tuning.pid import autotune_pid
 
 

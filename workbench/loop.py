@@ -30,6 +30,7 @@ from workbench.signals import DISPLACEMENT, REFERENCE, T_NS, Channel, Role
 BLOCK_S = 0.1  # simulated time per block (and per log message)
 REALTIME_BLOCK_S = 0.01  # finer blocks when paced against the wall clock
 SAFE_RAMP_S = 0.01  # a safe stop brings the command to rest over at least this long
+RAMP_S = 0.05  # a trial's settling: raised-cosine ramp of the reference to its first value
 COMPUTE = Channel("ctl.compute_us", "us", Role.STATE, "wall-clock time of the controller's step")
 
 
@@ -44,6 +45,13 @@ def raised_cosine(start: float, end: float, total: int, ramp_n: int) -> np.ndarr
     ramp = start + (end - start) * (1 - np.cos(np.pi * np.arange(1, ramp_n + 1)
                                                / max(ramp_n, 1))) / 2
     return np.concatenate([ramp, np.full(total - ramp_n, end)])
+
+
+def settling(rest_y: float, first: float, settle_s: float, rate_hz: float) -> np.ndarray:
+    """A trial's settling reference [um]: a raised-cosine ramp from rest to the first value of
+    the tracking phase, then a hold."""
+    total = round(settle_s * rate_hz)
+    return raised_cosine(rest_y, first, total, min(round(RAMP_S * rate_hz), total))
 
 
 def phase_spans(period_ns: int, n_settle: int, n_main: int, main: str) -> dict[str, list[int]]:

@@ -25,20 +25,10 @@ from workbench.composition.plants import MODEL, build_plant
 from workbench.composition.request import TrialRequest
 from workbench.errors import ConfigError
 from workbench.logs import SessionWriter, prepare_output
-from workbench.loop import COMPUTE, Divergence, LoopResult, closed_loop, phase_spans, \
-    raised_cosine
+from workbench.loop import COMPUTE, Divergence, LoopResult, closed_loop, phase_spans, settling
 from workbench.metrics import TrackingAccumulator
 from workbench.provenance import stamp
 from workbench.signals import DISPLACEMENT, REFERENCE, SAMPLE_TOPIC, T_NS
-
-RAMP_S = 0.05  # settling: raised-cosine ramp of the reference to its first value
-
-
-def settling(rest_y: float, first: float, settle_s: float, rate_hz: float) -> np.ndarray:
-    """The settling phase's reference [um]: a raised-cosine ramp from rest, then a hold."""
-    total = round(settle_s * rate_hz)
-    return raised_cosine(rest_y, first, total, min(round(RAMP_S * rate_hz), total))
-
 
 @dataclass
 class TrialSummary:
@@ -116,7 +106,8 @@ def _plant(request: TrialRequest, resolve):
                         rest=replayed.rest if twin_of_log else None,
                         command_range=replayed.command_range if twin_of_log else None)
     rate = request.plant.rate_hz
-    if rate is not None and not math.isclose(plant.info.rate_hz, rate, rel_tol=1e-9):
+    # Periods are whole nanoseconds: 3000 Hz runs at 3000.003 Hz, which is the rate asked for.
+    if rate is not None and not math.isclose(plant.info.rate_hz, rate, rel_tol=1e-4):
         plant.close()
         raise ConfigError(f"{request.plant.spec} runs at {plant.info.rate_hz:g} Hz, not the "
                           f"{rate:g} Hz asked for (a replay keeps the logged rate)")
@@ -147,6 +138,12 @@ def _build(request: TrialRequest, plant, model, resolve) -> _Built:
                        tune_seed=None if request.seed is None else request.seed + 1,
                        load=lambda p: _load(resolve(p)))
     controller = build_controller(request.controller, ctx)
+    if request.backend == "c":
+        from workbench.export.backend import c_controller
+
+        controller = c_controller(controller)
+    elif request.backend != "numba":
+        raise ConfigError(f"--backend {request.backend!r}: numba or c")
     return _Built(plant, controller, settle, track, model, ctx.tuning)
 
 
@@ -209,6 +206,7 @@ def _run(request: TrialRequest, built: _Built, on_progress, on_block) -> TrialSu
                             time.perf_counter() - started, controller, built.tuning)
         log.close(result.status, **{k: v for k, v in summary.as_dict().items()
                                     if k not in ("path", "status")})
+    summary.path = log.written  # a failed or interrupted trial's log keeps its partial name
     if result.status == "interrupted":
         raise KeyboardInterrupt
     return summary

@@ -8,12 +8,17 @@ from pathlib import Path
 
 from workbench.cli.common import (add_viewer_option, positive_float, print_json, progress, seed,
                                   workspace)
+from workbench.errors import ConfigError
 
 FAMILY_HELP = """families:
   narmax  NARMAX MLP (001_ eq. 3-6): tanh hidden layer, linear output; LM one-step then
           simulation-error training; default form 'hysteretic' with an output creep bank
           (--form paper --creep none is the paper's network exactly)
   arx     linear ARX baseline (least squares)
+  ss      state-space neural model, subspace-encoder method (Beintema, Tóth & Schoukens 2021,
+          2023): encoder of the past --na outputs and --nb inputs -> state (--nx), tanh MLP
+          state transition with a linear bypass, output map; truncated simulation loss over
+          --sections-step sections; stops on the validation free run or --time-budget
   multistep  000_ eq. 2, 4: one pass predicts y(k+1..k+np) from presumed future commands
   cascade hysteresis submodel (fixed-frequency --hysteresis-dataset) feeding a dynamic
           submodel (varied-frequency --dataset), 001_ 2
@@ -26,6 +31,7 @@ FAMILY_HELP = """families:
 examples:
   workbench train narmax --dataset p753id@v1 --out models/narmax
   workbench train arx --dataset p753id@v1 --out models/arx --na 3 --nb 2
+  workbench train ss --dataset bw@v1 --out models/ss
   workbench train gru --inverse --dataset pk@v1 --out models/gru"""
 
 
@@ -33,7 +39,7 @@ def add(sub, parents) -> None:
     p = sub.add_parser("train", help="identify a model family on a dataset version",
                        description=__doc__, epilog=FAMILY_HELP, parents=parents,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("family", choices=["narmax", "multistep", "cascade", "gru", "inverse",
+    p.add_argument("family", choices=["narmax", "ss", "multistep", "cascade", "gru", "inverse",
                                       "feedforward", "arx"])
     p.add_argument("--dataset", required=True, metavar="NAME[@vN]")
     p.add_argument("--out", type=Path, required=True, metavar="models/NAME")
@@ -44,6 +50,10 @@ def add(sub, parents) -> None:
     g.add_argument("--na", type=int, help="output lags")
     g.add_argument("--nb", type=int, help="input lags (nb + 1 input terms)")
     g.add_argument("--nk", type=int, help="input delay")
+    g.add_argument("--nx", type=int, help="ss: state dimension (default 4)")
+    g.add_argument("--encoder-hidden", type=int, help="ss: encoder hidden neurons (default 32)")
+    g.add_argument("--output-hidden", type=int,
+                   help="ss: output map hidden neurons (default 16; 0 is a linear map)")
     g.add_argument("--hidden", type=int, help="hidden neurons / GRU units")
     g.add_argument("--form", choices=["hysteretic", "increment", "paper"],
                    help="NARMAX regressor form")
@@ -57,9 +67,12 @@ def add(sub, parents) -> None:
     g.add_argument("--hysteresis-dataset", metavar="NAME[@vN]",
                    help="cascade: fixed-frequency data for the hysteresis submodel")
     t = p.add_argument_group("training")
-    t.add_argument("--algorithm", choices=["lm", "adam"], help="NARMAX solver (default lm)")
+    t.add_argument("--algorithm", choices=["lm", "adam", "lbfgs"],
+                   help="NARMAX: lm (default) or adam; ss: lbfgs (default) or adam")
     t.add_argument("--loss", choices=["simulation", "one-step"],
-                   help="NARMAX: simulation error after the one-step start (default) or only one-step")
+                   help="training criterion where the family has a choice (narmax, cascade, "
+                        "inverse: simulation after a one-step start, the default, or one-step "
+                        "only); the others name the one they train on, or refuse with why")
     t.add_argument("--windows", metavar="N,N,…", help="NARMAX simulation windows in samples")
     t.add_argument("--max-iter", type=int)
     t.add_argument("--patience", type=int)
@@ -68,6 +81,20 @@ def add(sub, parents) -> None:
     t.add_argument("--window", type=int, help="GRU / Adam window length in samples")
     t.add_argument("--burn-in", type=int, help="GRU burn-in samples per window")
     t.add_argument("--batch", type=int)
+    t.add_argument("--sections", type=int,
+                   help="ss: steps per truncated-simulation section T (default 40)")
+    t.add_argument("--stride", type=int,
+                   help="ss (lbfgs): a section starts every N samples (default 40)")
+    t.add_argument("--time-budget", type=positive_float, metavar="S",
+                   help="ss: wall-clock training budget in s; the best model so far is kept "
+                        "(default 420)")
+    s = p.add_argument_group("model selection")
+    s.add_argument("--search", type=int, metavar="N",
+                   help="train N candidates (the defaults, then random points of the family's "
+                        "grid of size, lags and regularisation), keep the best validation free "
+                        "run, report every candidate; needs --search-budget")
+    s.add_argument("--search-budget", type=positive_float, metavar="S",
+                   help="wall-clock bound on the whole search in s")
     add_viewer_option(p)
     p.declare(datasets=("dataset", "hysteresis-dataset"), writes=("out",))
     p.set_defaults(run=run)
@@ -77,10 +104,13 @@ def options(args) -> dict:
     out = {}
     for name in ("na", "nb", "nk", "hidden", "form", "inverse", "algorithm", "loss", "max_iter",
                  "patience", "lr", "l2", "window", "burn_in", "batch", "horizon", "ny", "nu",
-                 "hysteresis_dataset"):
+                 "hysteresis_dataset", "nx", "sections", "encoder_hidden", "output_hidden",
+                 "stride"):
         value = getattr(args, name)
         if value is not None:
             out[name] = value
+    if args.time_budget is not None:
+        out["time_budget_s"] = args.time_budget
     if args.creep is not None:
         out["creep_taus_s"] = () if args.creep == "none" else tuple(
             float(t) for t in args.creep.split(","))
@@ -89,7 +119,31 @@ def options(args) -> dict:
     return out
 
 
+def _print_search(search) -> None:
+    if not search:
+        return
+    print(f"  search: {len(search['candidates'])} candidates in {search['seconds']:.0f} s "
+          f"(budget {search['budget_s']:g} s); validation free-run RMSE:")
+    for i, c in enumerate(search["candidates"]):
+        opts = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in c["options"].items()) or \
+            "(defaults)"
+        score = f"{c['val_free_run_rmse']:.4g}" if "val_free_run_rmse" in c else c["status"]
+        mark = " <- kept" if i == search["best"] else ""
+        print(f"    {i}: {score:<12} {opts}{mark}")
+
+
+def _search(args):
+    if args.search is None and args.search_budget is None:
+        return None
+    from workbench.training.search import SearchConfig
+
+    if args.search is None:
+        raise ConfigError("--search-budget needs --search N (the number of candidates)")
+    return SearchConfig(args.search, args.search_budget, args.seed)
+
+
 def run(args) -> int:
+    search = _search(args)  # refused before torch is imported
     from workbench.training.run import TrainConfig, train
 
     rec = sink = None
@@ -99,7 +153,8 @@ def run(args) -> int:
 
         spec = stream.ViewerSpec.parse(args.viewer)
         if spec.mode == "save":
-            spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)))
+            spec = stream.ViewerSpec("save", str(workspace(args).output(spec.target)),
+                                     force=args.force)
         rec = stream.open_stream(spec, name=f"train {args.family} → {args.out}",
                                  blueprint=blueprints.training(), bind=args.bind)
         sink = TrainingSink(rec)
@@ -114,7 +169,7 @@ def run(args) -> int:
 
     try:
         result = train(TrainConfig(args.family, args.dataset, args.out, options(args), args.seed,
-                                   args.force), workspace(args), progress=report)
+                                   args.force), workspace(args), progress=report, search=search)
     finally:
         bar.close()
         if rec is not None:
@@ -132,6 +187,7 @@ def run(args) -> int:
         if "best_val" in rep:
             print(f"  validation RMSE {rep['best_val']:.4g} at iteration {rep['best_iteration']} "
                   f"({rep['reason']})")
+        _print_search(rep.get("search"))
         print(f"  evaluate: workbench evaluate {args.out} --log FILE.mcap")
     if rep.get("diverged"):
         print(f"error: {rep['diverged']}", file=sys.stderr)

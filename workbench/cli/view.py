@@ -4,12 +4,15 @@ A session log opens with its default layout (reference, measurement, command, er
 hysteresis loop over a trailing window, controller internals, the session record); several
 logs open side by side (PID vs NMPC on one reference); a model folder shows its free run and
 one-step prediction against the measured data it was validated on, with the errors and its
-training stages. ``--save FILE.rrd`` writes a file (open it with ``rerun FILE.rrd``);
-otherwise the recording is served on 127.0.0.1 until Ctrl-C.
+training stages. ``--save FILE.rrd`` writes a file (open it with ``rerun FILE.rrd``; an
+existing file is replaced only with ``--force``, and only once the recording is complete);
+``--web`` serves it to a browser with the web viewer bundled in rerun (offline, one URL);
+otherwise the recording is served to a native viewer. Both serve on 127.0.0.1 until Ctrl-C.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 
@@ -26,11 +29,20 @@ def add(sub, parents) -> None:
                         "(NAME@vN, or NAME for its latest version)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun file")
-    out.add_argument("--serve", action="store_true", help="serve to a viewer (the default)")
+    p.add_argument("--force", action="store_true", help="replace an existing --save file")
+    out.add_argument("--web", action="store_true",
+                     help="serve to a browser: rerun's bundled web viewer (port 9090, see "
+                          "--port) and the stream (the next port), offline; prints the URL")
+    out.add_argument("--serve", action="store_true",
+                     help="serve to a native viewer: rerun --connect (the default)")
     out.add_argument("--connect", nargs="?", const="", metavar="URL",
                      help="send to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
-    p.add_argument("--bind", default="127.0.0.1", help="address --serve listens on "
-                   "(default: %(default)s; another address exposes your data to that network)")
+    p.add_argument("--port", metavar="PORT",
+                   help="--web: the page's port (default 9090; the stream takes the next one); "
+                        "--serve: the stream's port (default 9876)")
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="address --web/--serve listen on (default: %(default)s, this machine "
+                        "only; another address opens your data to that network)")
     p.add_argument("--log", type=Path, metavar="FILE.mcap",
                    help="for a model: the record to run it on (default: its dataset's "
                         "validation split)")
@@ -55,10 +67,8 @@ def run(args) -> int:
 
         rec = stream.open_stream(spec, name=models[0].name, blueprint=blueprints.model(),
                                  bind=args.bind)
-        try:
+        with _finishing(rec, spec):
             view_model(rec, models[0], ws, log=ws.input(args.log) if args.log else None)
-        finally:
-            _finish(rec, spec)
         return 0
     from workbench.logs import read_log
     from workbench.viz.session import log_sessions
@@ -71,10 +81,8 @@ def run(args) -> int:
                                                                                    tracks=tracks)
     rec = stream.open_stream(spec, name=", ".join(p.name for p in logs), blueprint=bp,
                              bind=args.bind)
-    try:
+    with _finishing(rec, spec):
         log_sessions(rec, read, labels)
-    finally:
-        _finish(rec, spec)
     return 0
 
 
@@ -94,26 +102,46 @@ def _dataset(args, ws, ref: str) -> int:
     spec = _spec(args, ws)
     rec = stream.open_stream(spec, name=ds.id, blueprint=blueprints.dataset(SPLITS),
                              bind=args.bind)
-    try:
+    with _finishing(rec, spec):
         view_dataset(rec, ds)
-    finally:
-        _finish(rec, spec)
     return 0
 
 
 def _spec(args, ws):
     from workbench.viz import stream
 
+    if args.port is not None and (args.save or args.connect is not None):
+        raise ConfigError("--port is for --web and --serve; --save writes a file and "
+                          "--connect takes the viewer's URL")
     if args.save:
-        return stream.ViewerSpec("save", str(ws.output(args.save)))
+        spec = stream.ViewerSpec("save", str(ws.output(args.save)), force=args.force)
+        stream.check_save(spec)  # before any work
+        return spec
     if args.connect is not None:
         return stream.ViewerSpec("connect", args.connect or None)
-    return stream.ViewerSpec("serve")
+    mode = "web" if args.web else "serve"
+    port = None if args.port is None else stream.parse_port(args.port, "--port PORT", mode)
+    spec = stream.ViewerSpec(mode, port=port)
+    stream.check(spec, args.bind)  # a bad --bind or a taken port, before reading anything
+    return spec
 
 
 def _labels(paths: list[Path]) -> list[str]:
     stems = [p.stem for p in paths]
     return stems if len(set(stems)) == len(stems) else [f"{i}_{s}" for i, s in enumerate(stems)]
+
+
+@contextlib.contextmanager
+def _finishing(rec, spec):
+    """Finish the recording after the work; a saved file takes its name only if it succeeded."""
+    from workbench.viz import stream
+
+    try:
+        yield
+    except BaseException:
+        stream.close(rec, ok=False)
+        raise
+    _finish(rec, spec)
 
 
 def _finish(rec, spec) -> None:
@@ -123,8 +151,8 @@ def _finish(rec, spec) -> None:
         stream.close(rec)
         print(f"wrote {spec.target} — open it: rerun {spec.target}")
         return
-    if spec.mode == "serve":
-        print("serving until Ctrl-C")
+    if spec.mode in ("serve", "web"):
+        print("serving until Ctrl-C", flush=True)
         try:
             while True:
                 time.sleep(1)

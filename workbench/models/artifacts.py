@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from workbench.errors import LogFormatError, OutputExistsError
+from workbench.errors import ConfigError, LogFormatError, OutputExistsError
 from workbench.models.arx import ArxConfig, ArxModel
 from workbench.models.composite import CascadeModel, InverseMotionModel
 from workbench.models.features import Scales
@@ -31,6 +31,7 @@ from workbench.models.integrity import (MANIFEST, WEIGHTS, check_files, check_sh
                                         read_manifest, read_weights)
 from workbench.models.lagged import LaggedConfig, LaggedModel
 from workbench.models.narmax import NarmaxConfig, NarmaxModel, n_params
+from workbench.models.ss import SsConfig, SsModel, SsScales
 from workbench.provenance import software
 
 FORMAT = "workbench-model/2"
@@ -92,9 +93,18 @@ def _inverse(doc, w):
                               w["x_mean"], w["x_std"])
 
 
+def _ss(doc, w):
+    """SsModel checks every array's shape against its config itself."""
+    try:
+        return SsModel(SsConfig(**doc["config"]), SsScales(**doc["scales"]),
+                       float(doc["rate_hz"]), w)
+    except ConfigError as exc:
+        raise LogFormatError(str(exc)) from exc
+
+
 FAMILIES: dict[str, Callable[[dict, dict], Any]] = {
     "narmax": _narmax, "arx": _arx, "gru": _gru, "multistep": _lagged, "feedforward": _lagged,
-    "cascade": _cascade, "inverse": _inverse}
+    "cascade": _cascade, "inverse": _inverse, "ss": _ss}
 
 
 def _weights(model) -> dict[str, np.ndarray]:
@@ -105,6 +115,8 @@ def _weights(model) -> dict[str, np.ndarray]:
             return {"a": model.a, "b": model.b, "c": np.array([model.c])}
         case GruModel():
             return model.weights
+        case SsModel():
+            return dict(model.weights)
         case LaggedModel():
             return {k: getattr(model, k) for k in ("W1", "b1", "W2", "b2", "x_mean", "x_std",
                                                    "t_std")}
