@@ -11,6 +11,7 @@ from conftest import run_cli
 from workbench.logs import read_log
 from workbench.models import artifacts
 from workbench.models.second_order import fit_second_order
+from workbench.training.gru_fit import replay, smooth
 
 
 def test_the_second_order_fit_recovers_a_linear_plant():
@@ -30,6 +31,22 @@ def test_the_second_order_fit_recovers_a_linear_plant():
     assert fit.r2 > 0.999
     with pytest.raises(ValueError, match="not physical"):
         fit_second_order([(x, -u)], rate)
+
+
+def test_the_inverse_grus_material_is_the_smoothed_path_replayed_faster():
+    x = np.sin(np.linspace(0.0, 2 * np.pi, 1001))
+    y = 3.0 * x + 1.0  # a command that is a function of the path
+    fast_x, fast_y = replay(x, y, 4.0)
+    assert fast_x.size == 250  # a quarter of the samples: the same path four times as fast
+    np.testing.assert_allclose(fast_x, x[::4][:250], atol=1e-12)
+    np.testing.assert_allclose(fast_y, 3.0 * fast_x + 1.0, atol=1e-12)  # the path is kept
+    slow_x, _ = replay(x, y, 0.5)
+    assert slow_x.size == 2000 and np.max(np.abs(np.diff(slow_x))) < 0.51 * np.max(np.abs(np.diff(x)))
+    ramp = np.arange(200.0)
+    np.testing.assert_allclose(smooth(ramp, 10)[20:-20], ramp[20:-20], atol=1e-9)  # zero phase
+    noisy = x + np.random.default_rng(0).normal(0.0, 0.01, x.size)
+    # a triangular window over 19 samples: the noise's RMS falls to about a third
+    assert np.std(smooth(noisy, 10)[20:-20] - x[20:-20]) < 0.4 * 0.01
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +81,11 @@ def test_iftsmc_closes_the_loop_around_the_gru_feedforward(ws):
     ff = json.loads(_trial(ws, "feedforward").stdout)
     smc = json.loads(_trial(ws, "iftsmc").stdout)
     assert smc["status"] == "completed"
-    assert smc["rmse"] < ff["rmse"] / 5  # the sliding mode removes what the GRU gets wrong
-    assert smc["rmse"] < 0.2  # a tiny GRU here; with the check's (32 units) about 0.02 um
+    ff_true, smc_true = ff["metrics_true"]["rmse"], smc["metrics_true"]["rmse"]
+    # measured on the true position: feedforward 2.31 um, iftsmc 0.045 um (tiny GRU, 4 s record;
+    # with the check's 32 units and 12 s, 0.009 um)
+    assert smc_true < ff_true / 20  # the sliding mode removes what the GRU gets wrong
+    assert smc_true < 0.09
     frame = read_log(ws / "runs" / "iftsmc.mcap").frame()
     for channel in ("ctl.surface", "ctl.u_ann", "ctl.u_eq", "ctl.u_sw", "ctl.integral"):
         assert np.isfinite(frame[channel].to_numpy()).all()
@@ -75,13 +95,22 @@ def test_iftsmc_closes_the_loop_around_the_gru_feedforward(ws):
 
 def test_iftsmc_ablations_and_refusals(ws):
     gains = ["--set", "tune=false", "--set", "alpha=40", "--set", "lam=4000", "--set", "K=90",
-             "--set", "beta=0.001"]  # about what the tuner finds: no tuning in the ablation
+             "--set", "beta=0.001"]  # fixed: no tuning in the ablation
+    full = json.loads(_trial(ws, "iftsmc", *gains).stdout)
     no_eq = json.loads(_trial(ws, "iftsmc", *gains, "--set", "equivalent=false").stdout)
     no_ff = json.loads(_trial(ws, "iftsmc", *gains, "--set", "feedforward=false").stdout)
-    assert no_eq["status"] == "completed" and no_ff["status"] == "completed"
-    fixed = _trial(ws, "iftsmc", "--set", "tune=false", "--set", "K=5", "--set", "beta=0.001",
-                   check=False)
-    assert fixed.returncode in (0, 3) and (ws / "runs" / "iftsmc.mcap").exists()
+    assert {full["status"], no_eq["status"], no_ff["status"]} == {"completed"}
+    e_full, e_eq, e_ff = (d["metrics_true"]["rmse"] for d in (full, no_eq, no_ff))
+    # measured with these gains (far from the tuner's for p/q = 3/2): 1.13, 2.84, 26.4 um
+    assert e_eq > 1.5 * e_full  # u_eq (eq. 9's plant) carries what the GRU leaves
+    assert e_ff > 10 * e_full  # the GRU's feedforward carries the hysteresis
+    out = ws / "runs" / "fixed.mcap"
+    fixed = run_cli("trial", "--plant", "pk4fyc2", "--controller", "iftsmc", "--model",
+                    "models/gru", "--reference", "sine", "--frequency", "1", "--amplitude", "17",
+                    "--offset", "19", "--duration", "1", "--rate", "1000", "--seed", "3",
+                    "--set", "tune=false", "--set", "K=5", "--set", "beta=0.001", "--out",
+                    "runs/fixed.mcap", "--json", "--workspace", ws, check=False, timeout=300)
+    assert fixed.returncode in (0, 3) and out.exists()  # a diverged trial keeps its log too
     bad = run_cli("trial", "--plant", "pk4fyc2", "--controller", "iftsmc", "--model",
                   "models/gru", "--reference", "sine", "--frequency", "1", "--amplitude", "5",
                   "--offset", "19", "--duration", "0.1", "--rate", "3000", "--out",

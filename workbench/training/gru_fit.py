@@ -56,7 +56,9 @@ def smooth(x: np.ndarray, n: int) -> np.ndarray:
     kernel = np.ones(n) / n
     padded = np.pad(x, (n, n), mode="edge")
     once = np.convolve(padded, kernel, mode="same")
-    return np.convolve(once, kernel, mode="same")[n:-n]
+    # the second pass runs backwards: for an even n each "same" pass shifts by half a sample,
+    # and two forward passes would delay the path by one
+    return np.convolve(once[::-1], kernel, mode="same")[::-1][n:-n]
 
 
 def replay(x: np.ndarray, y: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray]:
@@ -139,7 +141,15 @@ def fit_gru(config: GruConfig, fit: GruFitConfig, train: Records, val: Records, 
                 per[i] = (se + float((e**2).sum()), n + e.numel())
         return float(np.sqrt(np.mean([se / n for se, n in per.values()])) * scales.y_std)
 
-    report = train_adam(net, batch_loss, validate, fit.adam, progress=progress)
+    threads = torch.get_num_threads()
+    # One thread: a 32-unit GRU stepped over 640 samples is hundreds of tiny matrix products,
+    # which a second thread only synchronises (measured for 10 Adam steps of the default batch
+    # on this project's busy 2-core machine: 4.1 s CPU with one thread, 32 s with two).
+    torch.set_num_threads(1)
+    try:
+        report = train_adam(net, batch_loss, validate, fit.adam, progress=progress)
+    finally:
+        torch.set_num_threads(threads)
     if not np.isfinite(report["best_val"]):
         raise ConfigError("GRU training produced no finite validation score")
     model = gru_from_torch(config, scales, train.rate_hz, net.double())
