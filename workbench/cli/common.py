@@ -30,14 +30,54 @@ def workspace(args):
     return Workspace.resolve(args.workspace)
 
 
-def positive_float(text: str) -> float:
+def finite_float(text: str) -> float:
+    """An argparse type: a number that is not NaN or ±inf (no bound check catches those)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0):
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    value = finite_float(text)
+    if not value > 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
     return value
+
+
+def nonnegative_float(text: str) -> float:
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {text}")
+    return value
+
+
+MAX_SETTLE_S = 600.0  # a settling phase is rendered whole: bound it (10 min settles any creep)
+
+
+def settle_seconds(text: str) -> float:
+    value = nonnegative_float(text)
+    if value > MAX_SETTLE_S:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_SETTLE_S:g} s, got {text}")
+    return value
+
+
+def count(minimum: int, maximum: int | None = None):
+    """An argparse type: an integer in [minimum, maximum]."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            span = f"≥ {minimum}" if maximum is None else f"in {minimum}…{maximum}"
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {value}")
+        return value
+    parse.__name__ = "integer"
+    return parse
 
 
 def band(text: str) -> tuple[float, float]:
@@ -45,9 +85,12 @@ def band(text: str) -> tuple[float, float]:
     try:
         if not sep:
             raise ValueError
-        return float(lo), float(hi)
+        lo_hz, hi_hz = float(lo), float(hi)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected LO:HI in Hz, e.g. 1:200, got {text!r}") from None
+    if not (math.isfinite(lo_hz) and math.isfinite(hi_hz) and 0 < lo_hz < hi_hz):
+        raise argparse.ArgumentTypeError(f"need finite 0 < LO < HI in Hz, e.g. 1:200, got {text!r}")
+    return lo_hz, hi_hz
 
 
 def seed(text: str) -> int:
@@ -55,8 +98,8 @@ def seed(text: str) -> int:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"seed must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"seed must be ≥ 0, got {value}")
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"seed must be in 0…2^63−1, got {value}")
     return value
 
 
@@ -163,10 +206,10 @@ class LiveView:
         self.sink.block(block)
 
     def close(self) -> None:
-        from workbench.viz import stream
-
         if self.rec is None:
             return
+        from workbench.viz import stream
+
         stream.close(self.rec)
         if self.spec.mode == "save":
             print(f"  rerun         {self.spec.target} — open it: rerun {self.spec.target}",

@@ -12,6 +12,9 @@ terms; `000_…` eq. 1 (``u(k−1) … u(k−nu)``) is nk = 1, nb = nu − 1.
 
 from __future__ import annotations
 
+import hashlib
+import io
+import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,27 +24,74 @@ import numpy as np
 import polars as pl
 
 from workbench.datasets.spec import SPLITS
+from workbench.datasets.terms import Segment, _fill, _rows, narx_terms
 from workbench.datasets.store import Store, VersionRef
-from workbench.errors import ConfigError
+from workbench.errors import ConfigError, LogFormatError
 from workbench.workspace import Workspace
 
-Segment = dict[str, np.ndarray]
 
 
 @dataclass
 class Split:
-    """One split of a version; reads its Parquet parts only when iterated."""
+    """One split of a version; reads its Parquet parts only when iterated, each checked as it
+    is read against the checksum its manifest records (``checks``, one per file: the part's
+    CRC-32, or its SHA-256 in versions built before CRCs were recorded).
+
+    A CRC-32 catches any accidental change and any edit short of a deliberate forgery — which
+    no checksum in the version itself can catch, since the forger rewrites the manifest too —
+    at ten times the speed of SHA-256 (1.2–1.9 GB/s against 0.2 GB/s on the project's 2-core
+    VM, which has no SHA instructions), so reading a split stays within noise of an unchecked
+    read; `datasets verify` re-hashes every part with SHA-256."""
 
     name: str
     files: list[Path]
     rows: int
+    checks: list[tuple[str, str | int]] | None = None  # ("crc32", int) or ("sha256", hex)
 
     def segments(self, columns: Sequence[str] | None = None) -> Iterator[Segment]:
-        for path in self.files:
-            frame = pl.read_parquet(path, columns=list(columns) if columns else None)
+        """Each segment of the split, read and checksum-checked one Parquet part at a time.
+
+        Parameters
+        ----------
+        columns : sequence of str, optional
+            The columns to read (default: all).
+
+        Yields
+        ------
+        dict of str to ndarray
+            One contiguous stretch of one log: each column shape (n_rows,), in the unit
+            `DatasetVersion.columns` gives (``t_ns`` int64 ns, ``command`` V,
+            ``displacement`` µm for a PEA log).
+        """
+        for i, path in enumerate(self.files):
+            data = self._read(path, self.checks[i] if self.checks else None)
+            try:
+                frame = pl.read_parquet(io.BytesIO(data),
+                                        columns=list(columns) if columns else None)
+            except (pl.exceptions.PolarsError, OSError) as exc:
+                raise LogFormatError(f"{path}: unreadable data file ({exc}); rebuild the "
+                                     "version") from exc
             yield {c: frame[c].to_numpy() for c in frame.columns}
 
+    @staticmethod
+    def _read(path: Path, check: tuple[str, str | int] | None) -> bytes:
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise LogFormatError(f"{path}: missing data file ({exc.strerror}); `workbench "
+                                 "datasets verify` lists what else is missing") from exc
+        if check is not None:
+            kind, expected = check
+            found = zlib.crc32(data) if kind == "crc32" else hashlib.sha256(data).hexdigest()
+            if found != expected:
+                label = {"crc32": "CRC-32", "sha256": "SHA-256"}[kind]
+                raise LogFormatError(f"{path}: changed since the build ({label} mismatch with "
+                                     "the manifest); `workbench datasets verify` lists every "
+                                     "change — rebuild the version from its sources")
+        return data
+
     def frame(self) -> pl.LazyFrame:
+        """All parts as one lazy frame (not hash-checked: `segments` is what models read)."""
         return pl.scan_parquet(self.files) if self.files else pl.LazyFrame()
 
 
@@ -53,75 +103,65 @@ class DatasetVersion:
 
     @classmethod
     def open(cls, ref: str, workspace: Workspace | None = None) -> DatasetVersion:
+        """Open ``NAME`` (its latest version) or ``NAME@vN`` in ``workspace`` (default: the
+        current one); its manifest is checked against its hash sidecar."""
         store = Store(workspace or Workspace.resolve())
         resolved = store.resolve(ref)
         return cls(resolved, store.manifest(resolved))
 
     @property
     def id(self) -> str:
+        """``NAME@vN``."""
         return self.ref.id
 
     @property
     def rate_hz(self) -> float:
+        """The sample rate of every segment, Hz."""
         return self.manifest["rate_hz"]
 
     @property
     def columns(self) -> dict[str, str]:
+        """Column name -> unit (``t_ns``: ``ns``, ``command``: ``V``, ``displacement``: ``um``)."""
         return {c["name"]: c["unit"] for c in self.manifest["columns"]}
 
     @property
     def statistics(self) -> dict[str, dict[str, float]]:
+        """Column name -> ``mean``, ``std``, ``min``, ``max`` over the train split, in the
+        column's unit (what models normalise with)."""
         return self.manifest["statistics"]["columns"]
 
     def split(self, name: str) -> Split:
+        """The ``train``, ``val`` or ``test`` split (lazy: nothing is read yet)."""
         if name not in SPLITS:
             raise ConfigError(f"split {name!r}: choose one of {', '.join(SPLITS)}")
         parts = [p for p in self.manifest["segments"] if p["split"] == name]
-        return Split(name, [self.ref.path / p["file"] for p in parts], sum(p["rows"] for p in parts))
-
-
-def lagged(segment: Segment, terms: Sequence[tuple[str, int]]) -> np.ndarray:
-    """Rows ``[x_1(k − l_1), x_2(k − l_2), …]`` for every k where all terms exist.
-
-    ``terms`` pairs a column with a lag (negative: a lead). Shape: (n − span, len(terms)),
-    column-major (each column is one contiguous copy, ~3x faster than filling rows).
-    """
-    out = np.empty((len(terms), _rows(segment, terms)))
-    _fill(out, segment, terms)
-    return out.T
-
-
-def _span(terms: Sequence[tuple[str, int]]) -> tuple[int, int]:
-    lags = [lag for _, lag in terms]
-    return max(max(lags), 0), min(min(lags), 0)
-
-
-def _rows(segment: Segment, terms: Sequence[tuple[str, int]]) -> int:
-    first, lead = _span(terms)
-    return max(0, next(iter(segment.values())).size + lead - first)
-
-
-def _fill(out: np.ndarray, segment: Segment, terms: Sequence[tuple[str, int]]) -> None:
-    first, _ = _span(terms)
-    rows = out.shape[1]
-    for j, (name, lag) in enumerate(terms):
-        out[j] = segment[name][first - lag:first - lag + rows]
-
-
-def narx_terms(*, output: str, inputs: Sequence[str], na: int, nb: int, nk: int = 0
-               ) -> list[tuple[str, int]]:
-    """Regressor terms of `001_…` eq. 2: y(k−1…k−na), then each input u(k−nk…k−nk−nb)."""
-    if na < 0 or nb < 0 or nk < 0:
-        raise ConfigError(f"lags must be ≥ 0, got na={na}, nb={nb}, nk={nk}")
-    terms = [(output, i) for i in range(1, na + 1)]
-    for name in inputs:
-        terms += [(name, nk + j) for j in range(nb + 1)]
-    return terms
+        return Split(name, [self.ref.path / p["file"] for p in parts],
+                     sum(p["rows"] for p in parts),
+                     [("crc32", p["crc32"]) if "crc32" in p else ("sha256", p["sha256"])
+                      for p in parts])
 
 
 def narx(split: Split, *, output: str = "displacement", inputs: Sequence[str] = ("command",),
          na: int, nb: int, nk: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """One-step NARMAX training pairs: X (rows, na + len(inputs)·(nb+1)), y (rows,)."""
+    """One-step NARMAX training pairs: X (rows, na + len(inputs)·(nb+1)), y (rows,).
+
+    Parameters
+    ----------
+    split : Split
+        The split to read; rows never span two segments.
+    output, inputs : str, sequence of str
+        Column names of y and of the u's.
+    na, nb, nk : int
+        Output lags, input lags beyond the delay, and the input delay, samples
+        (`narx_terms`, `001_…` eq. 2).
+
+    Returns
+    -------
+    X : ndarray, shape (rows, na + len(inputs) * (nb + 1))
+        Regressors in `narx_terms` order, in the columns' units (µm, V), not normalised.
+    y : ndarray, shape (rows,)
+        The output y(k), in its unit.
+    """
     terms = [(output, 0)] + narx_terms(output=output, inputs=inputs, na=na, nb=nb, nk=nk)
     return _stack(split, terms, 1)
 
