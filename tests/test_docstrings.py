@@ -10,8 +10,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("models", "logs", "datasets", "plants")  # `control` joins once its work has landed
 # Files other branches were editing when this test was written: each leaves the list as it
 # gains its docstrings (the last test fails once one of them needs no exemption).
-PENDING = ("workbench/models/lagged.py", "workbench/models/gru.py",
-           "workbench/plants/protocol.py", "workbench/plants/pea.py")
+PENDING = ("workbench/plants/protocol.py", "workbench/plants/pea.py")
 USER_METHODS = {"simulate", "predict", "step", "fit", "read", "frame", "open", "create",
                 "reset", "write", "close", "split", "verify", "resolve", "publish"}
 UNIT_SUFFIXES = ("_v", "_um", "_s", "_ns", "_hz", "_kg", "_n")

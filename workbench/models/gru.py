@@ -21,6 +21,9 @@ from workbench.errors import ConfigError
 
 @dataclass(frozen=True)
 class GruConfig:
+    """A one-layer GRU of ``hidden`` units; ``inverse``: displacement → command (`003_…`'s
+    u_ann) rather than command → displacement."""
+
     hidden: int = 32
     inverse: bool = False
 
@@ -40,6 +43,9 @@ class GruConfig:
 
 @dataclass(frozen=True)
 class GruScales:
+    """Normalisation of a GRU's input x (mean, std, and the std of its per-sample increment)
+    and output y (mean, std), in the columns' units (V or µm)."""
+
     x_mean: float
     x_std: float
     dx_std: float
@@ -48,6 +54,13 @@ class GruScales:
 
     @classmethod
     def fit(cls, x: np.ndarray, y: np.ndarray) -> GruScales:
+        """The scales of the training data.
+
+        Parameters
+        ----------
+        x, y : ndarray, shape (n,)
+            Input and output columns, in their units (V or µm).
+        """
         values = (float(x.mean()), float(x.std()), float(np.diff(x).std()), float(y.mean()),
                   float(y.std()))
         if not (values[1] > 0 and values[2] > 0 and values[4] > 0):
@@ -96,6 +109,9 @@ def run_gru(W_ih, W_hh, b_ih, b_hh, w_fc, b_fc, X, h):
 
 @dataclass
 class GruModel:
+    """A trained GRU, torch-free: ``weights`` are torch.nn.GRU's and the linear output's
+    arrays by their state-dict names; ``rate_hz`` the rate it was identified at."""
+
     config: GruConfig
     scales: GruScales
     rate_hz: float
@@ -119,7 +135,22 @@ class GruModel:
         return out * self.scales.y_std + self.scales.y_mean
 
     def predict(self, x: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
-        """A GRU has no output feedback: its k-step prediction is its simulation."""
+        """A GRU has no output feedback: its k-step prediction is its simulation.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            The input column (a command [V], or a displacement [µm] for an inverse model).
+        y : ndarray, shape (n,)
+            The measured output; unused.
+        steps_ahead : int
+            Unused.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ``simulate(x)``.
+        """
         return self.simulate(x)
 
     def describe(self) -> dict:

@@ -64,6 +64,10 @@ class FeatureMap:
 
 @dataclass(frozen=True)
 class LaggedConfig:
+    """The lag window, targets and form of a lag-window MLP (multi-step NARMAX or MFNN2).
+    ``terms`` and ``targets`` are (column, lag) pairs, lag in samples (< 0 a lead); targets
+    are increments over ``base``; ``hidden`` tanh units; ``form`` ``raw`` or ``increment``."""
+
     kind: str  # "multistep" | "feedforward"
     terms: tuple[tuple[str, int], ...]  # the window: (column, lag); lag < 0 is a lead
     targets: tuple[tuple[str, int], ...]
@@ -228,10 +232,22 @@ class LaggedModel:
         return out * self.t_std
 
     def simulate(self, u: np.ndarray, *, y_init: np.ndarray) -> np.ndarray:
-        """Free run: each step's first output is fed back. ``u`` is the input column (the
-        commands of a multi-step predictor — the presumed future is the record's own, held
-        after its end; the reference displacement of a feedforward model, whose own commands
-        are then fed back), ``y_init`` the fed-back column's first measured values."""
+        """Free run: each step's first output is fed back.
+
+        Parameters
+        ----------
+        u : ndarray, shape (n,)
+            The input column: a multi-step predictor's commands [V] (the presumed future is
+            the record's own, held after its end); a feedforward model's reference
+            displacement [µm], whose own commands are then fed back.
+        y_init : ndarray, shape (≥ span + 1,)
+            The fed-back column's first measured values.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            The fed-back column, simulated.
+        """
         net = self.kernel_net()
         span = self.config.span
         y = np.empty(u.size)
@@ -240,7 +256,20 @@ class LaggedModel:
 
     def predict(self, u: np.ndarray, y: np.ndarray, *, steps_ahead: int = 1) -> np.ndarray:
         """From measured history: a multistep model's y(k+s) (s = steps_ahead ≤ horizon);
-        a feedforward model's command u(k+1) for the measured y(k+1) as the reference."""
+        a feedforward model's command u(k+1) for the measured y(k+1) as the reference.
+
+        Parameters
+        ----------
+        u, y : ndarray, shape (n,)
+            The record's command [V] and displacement [µm].
+        steps_ahead : int
+            s, at most the horizon (a multistep model; 1 otherwise).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            The predicted column; its first span + s samples are the base column's own.
+        """
         inp, out = self.config.roles
         seg = {inp: np.asarray(u, float), out: np.asarray(y, float)}
         X, _ = self.rows(seg)
