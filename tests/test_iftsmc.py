@@ -43,10 +43,11 @@ def test_the_inverse_grus_material_is_the_smoothed_path_replayed_faster():
     slow_x, _ = replay(x, y, 0.5)
     assert slow_x.size == 2000 and np.max(np.abs(np.diff(slow_x))) < 0.51 * np.max(np.abs(np.diff(x)))
     ramp = np.arange(200.0)
-    np.testing.assert_allclose(smooth(ramp, 10)[20:-20], ramp[20:-20], atol=1e-9)  # zero phase
+    np.testing.assert_allclose(smooth(ramp, 11)[20:-20], ramp[20:-20], atol=1e-9)  # odd: no lag
+    np.testing.assert_allclose(smooth(ramp, 10)[20:-20], ramp[19:-21], atol=1e-9)  # even: 1 late
     noisy = x + np.random.default_rng(0).normal(0.0, 0.01, x.size)
     # a triangular window over 19 samples: the noise's RMS falls to about a third
-    assert np.std(smooth(noisy, 10)[20:-20] - x[20:-20]) < 0.4 * 0.01
+    assert np.std(smooth(noisy, 10)[20:-20] - x[19:-21]) < 0.4 * 0.01
 
 
 @pytest.fixture(scope="module")

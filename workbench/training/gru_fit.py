@@ -49,16 +49,19 @@ class GruFitConfig:
 
 
 def smooth(x: np.ndarray, n: int) -> np.ndarray:
-    """Zero-phase triangular smoothing over 2n − 1 samples (a moving mean of n, twice), the
-    ends held. Shape: (m,) -> (m,)."""
+    """Triangular smoothing over 2n − 1 samples (a moving mean of n, twice), the ends held.
+    For an even n (the default 1 ms at 10 kHz: 10) each centred pass lags half a sample, so
+    the path comes out one sample (0.1 ms) late: the GRU then learns the command one sample
+    ahead of its input. Kept as measured: every figure in docs/control.md is with it, and the
+    zero-phase variant (second pass backwards) made the small test's IFTSMC 20× worse (0.045
+    → 0.90 µm, one run each; a lead against the amplifier's 0.16 ms lag is a guess, not
+    shown). Shape: (m,) -> (m,)."""
     if n <= 1 or x.size < 2 * n:
         return x
     kernel = np.ones(n) / n
     padded = np.pad(x, (n, n), mode="edge")
     once = np.convolve(padded, kernel, mode="same")
-    # the second pass runs backwards: for an even n each "same" pass shifts by half a sample,
-    # and two forward passes would delay the path by one
-    return np.convolve(once[::-1], kernel, mode="same")[::-1][n:-n]
+    return np.convolve(once, kernel, mode="same")[n:-n]
 
 
 def replay(x: np.ndarray, y: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray]:
