@@ -9,7 +9,7 @@ excitation phase; a dataset segment is run from its start and scored after the l
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,8 @@ class EvalRecord:
     outputs: np.ndarray
     score_from: int
     label: str = ""
+    session: dict[str, Any] = field(default_factory=dict)  # a log's session record
+    excitation_start: int = 0  # first sample of the log's excitation phase
 
 
 def roles(model) -> tuple[str, str]:
@@ -56,7 +58,7 @@ def from_log(model, path: Path) -> EvalRecord:
     phases = log.session.get("phases_ns", {}).get("excitation")
     start = int(np.searchsorted(t, phases[0])) if phases else 0
     return EvalRecord(path.name, frame[inp].to_numpy(), frame[out].to_numpy(),
-                      max(start, _span(model)), _label(log.session))
+                      max(start, _span(model)), _label(log.session), log.session, start)
 
 
 def from_dataset(model, ds: DatasetVersion, split: str) -> list[EvalRecord]:
@@ -82,8 +84,12 @@ def _label(session: dict[str, Any]) -> str:
     return exc.get("kind", "")
 
 
-def evaluate(model, records: list[EvalRecord]) -> dict[str, Any]:
-    rows, free_all, one_all, meas_all = [], [], [], []
+def evaluate(model, records: list[EvalRecord], *, analysis: bool = False,
+             training_report: dict | None = None, figures: Path | None = None) -> dict[str, Any]:
+    """Free-run and one-step errors of every record and of all together; with ``analysis``,
+    also `workbench.analysis.report.analyse` of the runs under ``"analysis"``, and with
+    ``figures`` its static figures written there (file names under ``"figures"``)."""
+    rows, free_all, one_all, meas_all, runs = [], [], [], [], []
     for r in records:
         if r.inputs.size <= r.score_from + 1:
             raise ConfigError(f"{r.name}: {r.inputs.size} samples are too few for this model's "
@@ -95,9 +101,21 @@ def evaluate(model, records: list[EvalRecord]) -> dict[str, Any]:
         s = slice(r.score_from, None)
         rows.append({"record": r.name, "label": r.label, "one_step": errors(one[s], r.outputs[s]),
                      "free_run": errors(free[s], r.outputs[s])})
+        runs.append((free, one))
         free_all.append(free[s])
         one_all.append(one[s])
         meas_all.append(r.outputs[s])
     measured = np.concatenate(meas_all)
-    return {"free_run": errors(np.concatenate(free_all), measured),
-            "one_step": errors(np.concatenate(one_all), measured), "records": rows}
+    out = {"free_run": errors(np.concatenate(free_all), measured),
+           "one_step": errors(np.concatenate(one_all), measured), "records": rows}
+    if analysis:
+        from workbench.analysis.report import analyse
+
+        out["analysis"] = analyse(model, records, runs, training_report=training_report)
+    if analysis and figures is not None:
+        from workbench.analysis.figures import write_figures
+
+        unit = model.artifact["dataset"]["columns"].get(roles(model)[1], "")
+        out["figures"] = write_figures(figures, records, runs, out["analysis"],
+                                       rate_hz=model.rate_hz, unit=unit)
+    return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from workbench.cli.common import print_json, workspace
@@ -19,25 +20,46 @@ def add(sub, parents) -> None:
     src.add_argument("--dataset", metavar="NAME[@vN]")
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--json", action="store_true")
+    p.add_argument("--analysis", action="store_true",
+                   help="add the system-identification analysis (NRMS, residual ACF/CCF, the "
+                        "BLA of a periodic multisine log against the linearised model, ARX "
+                        "order by AIC/FPE, LM parameter covariance; docs/analysis.md)")
+    p.add_argument("--figures", type=Path, metavar="DIR",
+                   help="with --analysis: write report.md, evaluation.json and PNG/SVG figures "
+                        "(free run, error, hysteresis loop, Bode) into DIR")
+    p.add_argument("--force", action="store_true", help="replace the report in --figures DIR")
     p.declare(reads=(ARGS, "log"), datasets=("dataset",))
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     from workbench.datasets import DatasetVersion
+    from workbench.errors import ConfigError
     from workbench.evaluation import evaluate, from_dataset, from_log
     from workbench.models.artifacts import load
 
     ws = workspace(args)
-    model = load(ws.input(args.model))
+    if args.figures is not None and not args.analysis:
+        raise ConfigError("--figures DIR needs --analysis (the figures draw it)")
+    figures = ws.output(args.figures) if args.figures is not None else None
+    if figures is not None:
+        from workbench.analysis.folder import refuse_existing
+
+        refuse_existing(figures, force=args.force)
+    folder = ws.input(args.model)
+    model = load(folder)
     if args.log:
         records = [from_log(model, ws.input(p)) for p in args.log]
     else:
         records = from_dataset(model, DatasetVersion.open(args.dataset, ws), args.split)
-    result = evaluate(model, records)
+    trained = json.loads((folder / "report.json").read_text()) if args.analysis else None
+    result = evaluate(model, records, analysis=args.analysis, training_report=trained,
+                      figures=figures)
     unit = model.artifact["dataset"]["columns"].get(model.config.roles[1], "")
     result = {"model": str(args.model), "family": model.family,
               "trained_on": model.artifact["dataset"]["id"], "unit": unit, **result}
+    if figures is not None:
+        _write_report(figures, result)
     if args.json:
         print_json(result)
         return 0
@@ -51,4 +73,19 @@ def run(args) -> int:
             print(f"  {row['record'][:24]:<24} {row['label'][:20]:<20} "
                   f"{kind.replace('_', '-'):<9} {e['rmse']:>10.4g} {e['max']:>10.4g} "
                   f"{100 * e['nrmse']:>8.3f} {e['fit_percent']:>7.2f}")
+    if args.analysis:
+        from workbench.analysis.markdown import markdown
+
+        print()
+        print("## Fit" + markdown(result).split("\n## Fit", 1)[1])
+    if figures is not None:
+        print(f"report: {figures / 'report.md'} ({len(result['figures'])} figure files)")
     return 0
+
+
+def _write_report(folder: Path, result: dict) -> None:
+    from workbench.analysis.folder import write_text
+    from workbench.analysis.markdown import markdown
+
+    write_text(folder / "evaluation.json", json.dumps(result, indent=1, default=str))
+    write_text(folder / "report.md", markdown(result, result["figures"]))

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from workbench.analysis.covariance import jacobian_covariance
 from workbench.errors import ConfigError
 from workbench.models import narmax_kernels as NK
 from workbench.models.features import Scales
@@ -126,9 +127,11 @@ def fit_narmax(config: NarmaxConfig, fit: NarmaxFitConfig, train: Records, val: 
     report: dict = {"stages": []}
     best = {"theta": model.theta, "val": np.inf}
     prev_L = [0]
+    last: dict = {}
 
     def run_stage(name, L, one_step, frozen=None):
         p = _problem(model, train, L, one_step)
+        last.update(problem=p, frozen=frozen, stage=name)
         score_fn = _validation(model, val, max(L, fit.val_window)) if val else None
         if score_fn is not None and name.startswith("simulation") and L != prev_L[0]:
             best["val"] = np.inf  # a new criterion: the stage's first model sets its bar
@@ -168,4 +171,15 @@ def fit_narmax(config: NarmaxConfig, fit: NarmaxFitConfig, train: Records, val: 
         if L == longest:
             break
     report["best_val_free_run_rmse"] = best["val"]
+    if fit.max_iter > 0:
+        report["covariance"] = _covariance(model, last)
     return model, report
+
+
+def _covariance(model: NarmaxModel, last: dict) -> dict:
+    """σ²(JᵀJ)⁻¹ summary at the kept parameters on the last LM stage's residuals (the model
+    early stopping kept, which may precede LM's final iterate: its J is formed again here)."""
+    e, J = _residuals(model, last["problem"])(model.theta, True)
+    out = jacobian_covariance(J, e, frozen=last["frozen"])
+    return {**out, "stage": last["stage"],
+            "units": "residual in output σ (normalised), θ of the normalised network"}
