@@ -14,12 +14,19 @@ import numpy as np
 NAMES = ("free_run", "error", "hysteresis", "bode")  # as in workbench.analysis.folder.FILES
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _save(fig, folder: Path, name: str) -> list[str]:
     """Write NAME.png and NAME.svg whole or not at all (temporary file, then rename)."""
     written = []
     for ext in ("png", "svg"):
         fd, tmp = tempfile.mkstemp(prefix=f".{name}-", suffix=f".{ext}", dir=folder)
         os.close(fd)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 is not what a report should be
         try:
             fig.savefig(tmp, format=ext, dpi=120)
             os.replace(tmp, folder / f"{name}.{ext}")
@@ -54,16 +61,18 @@ def _bode_figure(plt, analysis: dict, unit: str):
     f = np.array(bode["f_hz"])
     fig, (am, ap) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True, layout="constrained")
     if bode.get("against") == "bla":
-        am.semilogx(f, bla["magnitude_db"], lw=1.2, label="measured BLA")
-        am.semilogx(f, bla["noise_db"], lw=0.8, ls=":", label="noise level")
+        am.semilogx(f, bla["magnitude_db"], "C0", lw=1.2, label="measured BLA")
+        am.semilogx(f, bla["noise_db"], "C7", lw=0.8, ls=":", label="noise level")
         if "distortion_db" in bla:
-            am.semilogx(f, bla["distortion_db"], lw=0.8, ls="--", label="nonlinear distortion")
-        ap.semilogx(f, bla["phase_deg"], lw=1.2)
-        am.semilogx(f, bode["model_bla"]["magnitude_db"], lw=0.8, label="model BLA (free run)")
-        ap.semilogx(f, bode["model_bla"]["phase_deg"], lw=0.8)
+            am.semilogx(f, bla["distortion_db"], "C3", lw=0.8, ls="--",
+                        label="nonlinear distortion")
+        ap.semilogx(f, bla["phase_deg"], "C0", lw=1.2)
+        am.semilogx(f, bode["model_bla"]["magnitude_db"], "C1", lw=0.8,
+                    label="model BLA (free run)")
+        ap.semilogx(f, bode["model_bla"]["phase_deg"], "C1", lw=0.8)
     lin = bode["model_linearised"]
-    am.semilogx(f, lin["magnitude_db"], lw=0.9, ls="-.", label="model, small signal")
-    ap.semilogx(f, lin["phase_deg"], lw=0.9, ls="-.")
+    am.semilogx(f, lin["magnitude_db"], "C2", lw=0.9, ls="-.", label="model, small signal")
+    ap.semilogx(f, lin["phase_deg"], "C2", lw=0.9, ls="-.")
     am.set(ylabel=f"|G| [dB {unit}/input unit]", title="Bode: linearised model against the BLA")
     ap.set(xlabel="frequency [Hz]", ylabel="phase [deg]")
     am.legend(loc="lower left", fontsize=8)

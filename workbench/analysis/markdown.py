@@ -21,15 +21,17 @@ def _fit(result: dict, unit: str) -> list[str]:
 def _residuals(result: dict) -> list[str]:
     out = ["## Residual correlation", "",
            "Normalised correlations over lags 1…50 (ACF) and −50…50 (CCF, input–residual); "
-           "the 95 % bound is ±1.96/√N. A white, input-independent residual leaves at most "
-           "~5 % of lags outside.", "",
-           "| record | residual | bound | ACF lags outside | CCF lags outside |",
-           "|---|---|---|---|---|"]
+           "the 95 % bound is ±1.96/√N; white / independent: Ljung–Box and cross-correlation "
+           "portmanteau tests at 5 %.", "",
+           "| record | residual | bound | ACF lags outside | white | CCF lags outside | "
+           "independent of u |", "|---|---|---|---|---|---|---|"]
     for rec in result["analysis"]["residuals"]:
         for kind in ("one_step", "free_run"):
             c = rec[kind]
             out.append(f"| {rec['record']} | {kind.replace('_', '-')} | ±{c['bound']:.4f} | "
-                       f"{100 * c['acf_outside']:.0f} % | {100 * c['ccf_outside']:.0f} % |")
+                       f"{100 * c['acf_outside']:.0f} % | {'yes' if c['white'] else 'no'} | "
+                       f"{100 * c['ccf_outside']:.0f} % | "
+                       f"{'yes' if c['independent'] else 'no'} |")
     return out + [""]
 
 
