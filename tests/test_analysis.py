@@ -153,3 +153,30 @@ def test_evaluate_analysis_figures_end_to_end(ws):
     bare = run_cli("evaluate", "models/narmax", "--log", "runs/ms.mcap", "--figures", "x",
                    "--workspace", ws, check=False)
     assert bare.returncode == 2 and "--analysis" in bare.stderr
+
+
+def test_simulated_linearisation_of_a_linear_model_is_its_transfer_function():
+    from workbench.analysis.bode import arx_response, simulated_response
+    from workbench.models.arx import ArxConfig, ArxModel
+
+    model = ArxModel(ArxConfig(na=2, nb=1), np.array([1.5, -0.7]), np.array([0.5, 0.3]), 0.2,
+                     1000.0)
+    lines = np.arange(1, 120)
+    exact = arx_response(model, lines, 512)
+    _, g0 = scipy.signal.freqz([0.5, 0.3], [1.0, -1.5, 0.7], worN=2 * np.pi * lines / 512)
+    np.testing.assert_allclose(exact, g0, rtol=1e-12)
+    sim = simulated_response(model, lines, 512, u0=1.0, y0=6.0, amplitude=0.01)
+    np.testing.assert_allclose(sim, exact, rtol=1e-3)
+
+
+def test_the_rerun_model_view_carries_the_analysis(ws):
+    import rerun.chunk as rc
+
+    run_cli("view", "models/narmax", "--log", "runs/ms.mcap", "--save", "runs/model.rrd",
+            "--workspace", ws)
+    store = rc.RrdReader(str(ws / "runs" / "model.rrd")).store().stream().collect()
+    text = store.reader(index="time", contents="/model/metadata").to_pandas()
+    doc = text["/model/metadata:TextDocument:text"].dropna().iloc[0][0]
+    for section in ("NRMS (RMS/σ)", "## Residual correlation", "## Best linear approximation",
+                    "## ARX order selection", "## Parameter covariance"):
+        assert section in doc

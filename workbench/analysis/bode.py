@@ -6,19 +6,21 @@ Two routes, one per kind of model:
   G(e^{jω}) = Σ_j b_j e^{−jω(nk+j)} / (1 − Σ_i a_i e^{−jω i}) — exact.
 - every other family (NARMAX, GRU, ss, cascades): *simulated*, not derived from a Jacobian.
   The model is held at an operating point (the record's mean input, its history at the mean
-  output), a small-signal random-phase multisine (default 1 % of the record's input RMS) is
+  output), a small-signal random-phase multisine (default 10 % of the record's input σ) is
   added, and the response is the difference between that run and the unperturbed one, over
-  whole periods after one transient period, divided by the input at each excited line. The
+  whole periods after two transient periods, divided by the input at each excited line. The
   difference cancels the model's own settling and drift at the operating point; the small
-  amplitude makes it the linearisation there (the tangent), not the large-signal BLA — which
-  `model_bla` in the report gives instead, from the model's free run on the measured periods.
+  amplitude makes it the linearisation there, not the large-signal BLA — which `model_bla` in
+  the report gives instead, from the model's free run on the measured periods. Why 10 % and not
+  less: a hysteretic NARMAX has no smooth tangent at a reversal point; at 1 % of σ its response
+  on a p753 model scattered by ±10 dB from line to line, at 10 % it was smooth to 0.5 dB.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-TRANSIENT_PERIODS = 1
+TRANSIENT_PERIODS = 2
 MEASURED_PERIODS = 2
 
 
@@ -73,7 +75,7 @@ def simulated_response(model, lines: np.ndarray, n_period: int, *, u0: float, y0
 
 
 def model_response(model, lines: np.ndarray, n_period: int, *, u: np.ndarray,
-                   y: np.ndarray, rel_amplitude: float = 0.01) -> tuple[np.ndarray, str]:
+                   y: np.ndarray, rel_amplitude: float = 0.1) -> tuple[np.ndarray, str]:
     """The model's linear(ised) response and how it was obtained (``method``)."""
     if getattr(model, "family", "") == "arx":
         return arx_response(model, lines, n_period), "ARX transfer function (exact)"

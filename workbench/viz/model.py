@@ -47,8 +47,8 @@ def view_model(rec, folder: Path, workspace, *, log: Path | None = None) -> dict
                              columns=rr.Scalars.columns(scalars=np.asarray(values - r.outputs,
                                                                            np.float64)))
         offset += r.outputs.size
-    result = evaluate(model, records)
     report = json.loads((folder / "report.json").read_text())
+    result = evaluate(model, records, analysis=True, training_report=report)
     history = report.get("history", [])
     if history:
         it = np.arange(len(history))
@@ -64,12 +64,23 @@ def view_model(rec, folder: Path, workspace, *, log: Path | None = None) -> dict
             f"| one step | {result['one_step']['rmse']:.4g} | "
             f"{100 * result['one_step']['nrmse']:.3f} |\n\n"
             "Training curves: switch the time panel to the `iteration` timeline.\n\n"
+            f"{_analysis_text(result, folder, model, unit)}\n\n"
             f"```json\n{json.dumps(model.artifact['config'], indent=1)}\n```")
     rec.send_columns("model/metadata",
                      indexes=[rr.TimeColumn(E.TIMELINE, duration=np.zeros(1, "timedelta64[ns]"))],
                      columns=rr.TextDocument.columns(text=[text],
                                                      media_type=[rr.MediaType.MARKDOWN]))
     return result
+
+
+def _analysis_text(result: dict, folder: Path, model, unit: str) -> str:
+    """The sections of `workbench.analysis.markdown` (fit, residual tests, BLA, Bode, ARX
+    order, covariance), without their report header."""
+    from workbench.analysis.markdown import markdown
+
+    doc = markdown({"model": folder.name, "family": model.family, "unit": unit,
+                    "trained_on": model.artifact["dataset"]["id"], **result})
+    return "## Fit" + doc.split("\n## Fit", 1)[1]
 
 
 class TrainingSink:
