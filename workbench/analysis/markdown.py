@@ -75,6 +75,8 @@ def _bode(result: dict) -> list[str]:
 
 def _order(result: dict) -> list[str]:
     o = result["analysis"]["arx_order"]
+    if o.get("available") is False:
+        return ["## ARX order selection", "", f"Not available: {o['reason']}.", ""]
     best = sorted(o["candidates"], key=lambda c: c["aic"])[:5]
     out = ["## ARX order selection", "",
            f"Least squares on {o['rows']} rows, nk = {o['nk']}; AIC selects na = "

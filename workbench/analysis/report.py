@@ -108,7 +108,11 @@ def analyse(model, records, runs, *, training_report: dict | None = None) -> dic
                                                 zip(records, runs)]), meas)
              for i, kind in enumerate(("free_run", "one_step"))}
     bla, bode = _bla_section(model, records, runs)
-    order = select_arx([(r.inputs[r.score_from:], r.outputs[r.score_from:]) for r in records])
+    try:
+        order = select_arx([(r.inputs[r.score_from:], r.outputs[r.score_from:])
+                            for r in records])
+    except ValueError as exc:  # records too short for the grid's largest lags
+        order = {"available": False, "reason": str(exc)}
     cov = (training_report or {}).get("covariance")
     return {"fit": {"all": total, "records": per}, "residuals": acf, "bla": bla,
             "bode": bode if bode is not None else _bode_without_bla(model, records),
