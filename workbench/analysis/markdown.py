@@ -99,7 +99,9 @@ def _covariance(result: dict) -> list[str]:
             f"parameters fitted; {c.get('units', '')}).", "",
             f"- σ² = {c['sigma2']:.4g}; condition number of JᵀJ {c['condition_number']:.3g};"
             f" rank {c['rank']} of {c['fitted']}",
-            f"- standard errors: median {np.nanmedian(se):.3g}, max {np.nanmax(se):.3g}", ""]
+            (f"- standard errors: median {np.median(se[np.isfinite(se)]):.3g}, max "
+             f"{np.max(se[np.isfinite(se)]):.3g}" if np.isfinite(se).any()
+             else "- standard errors: none finite"), ""]
 
 
 def markdown(result: dict, figures: list[str] = ()) -> str:
