@@ -7,14 +7,17 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("models", "logs", "datasets", "plants")  # `control` joins once its work has landed
+PACKAGES = ("models", "logs", "datasets", "plants", "control")
 # Files other branches were editing when this test was written: each leaves the list as it
 # gains its docstrings (the last test fails once one of them needs no exemption).
-PENDING = ("workbench/plants/protocol.py", "workbench/plants/pea.py")
+PENDING = ("workbench/plants/pea.py",)
 USER_METHODS = {"simulate", "predict", "step", "fit", "read", "frame", "open", "create",
                 "reset", "write", "close", "split", "verify", "resolve", "publish"}
 UNIT_SUFFIXES = ("_v", "_um", "_s", "_ns", "_hz", "_kg", "_n")
 SIGNALS = {"u", "y"}
+# A method that implements one of these protocols' methods is documented there (numpydoc's
+# convention: an override inherits its docstring), unless it says more of its own.
+PROTOCOLS = {"ControllerBase", "Controller", "PlantBase", "SteppedPlant", "Plant"}
 
 
 def _public(node) -> bool:
@@ -42,7 +45,12 @@ def problems(source: str, where: str) -> list[str]:
     for node in filter(_public, ast.parse(source).body):
         check(node, node.name)
         if isinstance(node, ast.ClassDef):
+            implements = {getattr(b, "id", getattr(b, "attr", "")) for b in node.bases} \
+                & PROTOCOLS
             for m in node.body:
+                if implements and isinstance(m, ast.FunctionDef) and not ast.get_docstring(m) \
+                        and m.name in ("reset", "step", "simulate", "close"):
+                    continue
                 if isinstance(m, ast.FunctionDef) and m.name in USER_METHODS:
                     check(m, f"{node.name}.{m.name}")
     return out

@@ -68,5 +68,13 @@ class StageAim:
 
 
 def latency_periods(latency_s: float | None, rate_hz: float) -> float:
-    """A latency [s] (None: none known) in control periods, never negative."""
+    """A latency in control periods, never negative.
+
+    Parameters
+    ----------
+    latency_s : float or None
+        The reading's latency [s]; None when none is known (taken as 0).
+    rate_hz : float
+        Control rate [Hz].
+    """
     return max(0.0, float(latency_s or 0.0) * rate_hz)

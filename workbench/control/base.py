@@ -86,9 +86,33 @@ class Controller(Protocol):
     divergence_slack_um: float
     observes: bool
 
-    def reset(self, *, measurement: float, command: float) -> None: ...
+    def reset(self, *, measurement: float, command: float) -> None:
+        """Start from rest: clear the state, remembering where the stage and command are.
 
-    def step(self, *, reference: np.ndarray, measurement: float) -> float: ...
+        Parameters
+        ----------
+        measurement : float
+            The displacement reading at rest [µm] (the tracked channel's, see ``tracks``).
+        command : float
+            The command the plant holds at rest [V].
+        """
+
+    def step(self, *, reference: np.ndarray, measurement: float) -> float:
+        """One control period: the next command.
+
+        Parameters
+        ----------
+        reference : numpy.ndarray
+            Shape (preview,): r(k), r(k+1), … [µm], the reference over the controller's
+            preview window (the loop pads the last value past the end).
+        measurement : float
+            The latest reading y(k) [µm].
+
+        Returns
+        -------
+        float
+            The command u(k) [V], within the controller's limits.
+        """
 
     def observe(self, sample) -> None: ...
 

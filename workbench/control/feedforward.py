@@ -27,6 +27,16 @@ CHANNELS = (internal("inverse_output", "V", "the inverse model's command before 
 
 
 def substeps(model_rate_hz: float, control_rate_hz: float) -> int:
+    """GRU steps per control period.
+
+    Parameters
+    ----------
+    model_rate_hz : float
+        The rate the GRU was identified at [Hz].
+    control_rate_hz : float
+        The control rate [Hz]; it must divide ``model_rate_hz`` (refused otherwise, with a
+        rate that does).
+    """
     ratio = model_rate_hz / control_rate_hz
     n = round(ratio)
     if n < 1 or not math.isclose(ratio, n, rel_tol=1e-9):
@@ -65,6 +75,7 @@ class GruInverse:
         self._x = np.zeros((self.sub, 3))
 
     def reset(self, r: float) -> float:
+        """Burn the GRU in on a constant reference ``r`` [µm]; returns its command there [V]."""
         s = self.s
         x = np.zeros((BURN_IN, 3))
         x[:, 0] = (r - s.x_mean) / s.x_std
@@ -80,6 +91,9 @@ class GruInverse:
 
 
 class InverseFeedforward(ControllerBase):
+    """Open-loop feedforward: the command is the inverse GRU's output for the reference
+    (`003_…`'s feedforward alone), at ``rate_hz`` [Hz] within ``limits`` [V]."""
+
     name = "feedforward"
     channels = CHANNELS
     preview = 1

@@ -61,6 +61,10 @@ CHANNELS = (
 
 @dataclass(frozen=True)
 class IftsmcConfig:
+    """Gains of the integral fast terminal sliding mode controller of `003_…` (Table 3):
+    α [1/s], λ, K [V], β [s/µm], the exponents p/q (1 < p/q < 2), the derivative filter's
+    corner [Hz], and which parts run (tuning, the GRU feedforward, the equivalent control)."""
+
     alpha: float = 100.0        # 1/s          (Table 3)
     lam: float = 20.0           # µm^(1−p/q)/s^(1+p/q)
     K: float = 50.0             # V
@@ -86,6 +90,21 @@ def _spow(z: float, a: float) -> float:
 
 
 class IftsmcController(ControllerBase):
+    """IFTSMC with a GRU inverse feedforward (`003_…`): u = u_ff + u_eq + u_sw, the
+    equivalent control from the second-order plant the GRU's training identified (eq. 9).
+
+    Parameters
+    ----------
+    model : GruModel
+        An inverse GRU (displacement → command) that records its second-order plant.
+    limits : Limits
+        The command range [V] and slew limit.
+    rate_hz : float
+        Control rate [Hz]; it must divide the model's rate.
+    config : IftsmcConfig
+        Gains and switches.
+    """
+
     name = "iftsmc"
     channels = CHANNELS
     preview = 1
@@ -155,7 +174,22 @@ def plant_scaled_start(gain_um_per_v: float, config: IftsmcConfig, span_v: float
     |∫e| = ``integral_um_s``; u_eq feeds the error back positively (it cancels the stage's
     own stiffness, eq. 15), so the start adds its k/d and b/d to kp and kd. K is half the
     command span (tanh mostly linear). Table 3's numbers are in the paper's units and,
-    taken as µm, s and V, diverge on this stage."""
+    taken as µm, s and V, diverge on this stage.
+
+    Parameters
+    ----------
+    gain_um_per_v : float
+        The stage's static gain [µm/V].
+    config : IftsmcConfig
+        Supplies the exponents p/q.
+    span_v : float
+        The command span [V].
+    k_over_d, b_over_d : float
+        The identified second-order plant's stiffness and damping over its input gain
+        [V/µm, V·s/µm].
+    integral_um_s : float
+        The |∫e| [µm·s] at which the power law is linearised.
+    """
     g = abs(gain_um_per_v)
     kp, ki, kd = 0.1 / g + k_over_d, 2 * math.pi * 50 / g, 1e-5 / g + b_over_d
     a = config.p / config.q

@@ -56,6 +56,12 @@ NOISE_UM = 1e-3  # σ where neither the plant nor the user gives the reading's n
 
 @dataclass(frozen=True)
 class MultistepConfig:
+    """Settings of the multi-step NMPC of `000_…`: the ΔU penalty b [µm²/V²], LM's initial
+    damping factor τ, iterations and tolerance ε [µm²], the accumulated-error gain g_c
+    [V/(µm·period)] (eq. 18), the delayed-feedback EKF (its noise [µm], Q and R variances
+    [µm²], the sigmoid on the staleness ratio ρ, eqs. 27–29) and an optional MFNN2
+    feedforward."""
+
     b: float = 1e-4            # ΔU penalty, µm² per V²
     tau: float = 1e-3          # λ0 = τ max diag(GᵀG)
     max_iter: int = 3
@@ -99,6 +105,23 @@ CHANNELS = (
 
 
 class MultistepNmpc(ControllerBase):
+    """The multi-step NARMAX predictive controller of `000_…`: one network call predicts the
+    horizon of readings (eq. 2), LM chooses the commands (Algorithm 1, eqs. 10–17; the
+    reference of eq. 9 and the compensation of eq. 18), and the EKF fuses the model's
+    prediction with the late reading to estimate where the stage is now (eqs. 20–29).
+
+    Parameters
+    ----------
+    model : LaggedModel
+        A ``multistep`` model from command [V] to displacement [µm].
+    limits : Limits
+        The command range [V] and slew limit.
+    config : MultistepConfig
+        Penalties, solver and EKF settings.
+    mfnn2 : LaggedModel, optional
+        A ``feedforward`` model whose output is added to the command.
+    """
+
     name = "nmpc-multistep"
     channels = CHANNELS
     preview = 2

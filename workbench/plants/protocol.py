@@ -101,23 +101,56 @@ class PlantInfo:
 
 @runtime_checkable
 class Plant(Protocol):
+    """What every stage is to the workbench — simulator, rig, plugin or model twin: its
+    ``info`` (rate [Hz], command range [V], latency [s], …), ``reset`` and one ``step`` per
+    control period. `workbench.plants.conformance.check_conformance` tests an implementation."""
+
     info: PlantInfo
 
     def reset(self, seed: int | None = None) -> Sample:
         """Return to the rest state; the returned sample is the measurement at t = 0."""
 
     def step(self, command_v: float) -> Sample:
-        """Hold ``command_v`` for one control period and return the sample at its end."""
+        """Hold a command for one control period and return the sample at its end.
+
+        Parameters
+        ----------
+        command_v : float
+            The command [V]; a non-finite one is refused (`PlantError`).
+        """
 
     def simulate(self, commands_v: np.ndarray) -> Block:
-        """Step through ``commands_v`` (shape (n,) [V]); columns of shape (n,)."""
+        """Step through a command sequence in one call.
+
+        Parameters
+        ----------
+        commands_v : numpy.ndarray
+            Shape (n,), one command per control period [V].
+
+        Returns
+        -------
+        Block
+            Columns of shape (n,): ``t_ns`` [ns], ``command`` [V], ``displacement`` [µm] and
+            the channels ``info`` declares; equal to stepping sample by sample.
+        """
 
     def close(self) -> None:
         """Release hardware or threads; a no-op for simulators."""
 
 
 def period_ns(rate_hz: float) -> int:
-    """The control period on the integer-nanosecond clock every plant and log uses."""
+    """The control period on the integer-nanosecond clock every plant and log uses.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Control rate [Hz], > 0 and ≤ 1 GHz.
+
+    Returns
+    -------
+    int
+        The period [ns], rounded: 3000 Hz runs at 333 333 ns (3000.003 Hz).
+    """
     if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
         raise PlantError(f"control rate must be a positive number of Hz, got {rate_hz!r}")
     period = round(1e9 / rate_hz)
@@ -127,7 +160,18 @@ def period_ns(rate_hz: float) -> int:
 
 
 def check_commands(commands_v: np.ndarray) -> np.ndarray:
-    """Validate a command array at the plant boundary: 1-D, finite."""
+    """Validate a command array at the plant boundary.
+
+    Parameters
+    ----------
+    commands_v : numpy.ndarray
+        Shape (n,) [V]; refused (`PlantError`) if not 1-D or not finite, naming the index.
+
+    Returns
+    -------
+    numpy.ndarray
+        The commands as a contiguous float64 array, shape (n,).
+    """
     commands = np.ascontiguousarray(commands_v, dtype=np.float64)
     if commands.ndim != 1:
         raise PlantError(f"commands must be a 1-D array, got shape {commands.shape}")
@@ -138,6 +182,13 @@ def check_commands(commands_v: np.ndarray) -> np.ndarray:
 
 
 def check_command(command_v: float) -> float:
+    """A command checked at the plant boundary.
+
+    Parameters
+    ----------
+    command_v : float
+        The command [V]; refused (`PlantError`) if it is NaN or infinite.
+    """
     value = float(command_v)
     if not math.isfinite(value):
         raise PlantError(f"command {command_v!r} is not a finite voltage")
@@ -150,7 +201,7 @@ class PlantBase:
     info: PlantInfo
 
     def close(self) -> None:
-        pass
+        """Release what the plant holds (nothing here)."""
 
     def __enter__(self):
         return self
@@ -168,12 +219,21 @@ class SteppedPlant(PlantBase):
     """
 
     def simulate(self, commands_v: np.ndarray) -> Block:
+        """`Plant.simulate` by stepping.
+
+        Parameters
+        ----------
+        commands_v : numpy.ndarray
+            Shape (n,), one command per control period [V].
+        """
         commands = check_commands(commands_v)
         samples = [self.step(float(u)) for u in commands]
         return block_from_samples(samples, self.info)
 
 
 def block_from_samples(samples: list[Sample], info: PlantInfo) -> Block:
+    """Samples as a block of columns, each of shape (len(samples),): ``t_ns`` [ns],
+    ``command`` [V], ``displacement`` [µm] and the optional channels ``info`` declares."""
     block: Block = {
         T_NS.name: np.array([s.t_ns for s in samples], dtype=np.int64),
         COMMAND.name: np.array([s.command_v for s in samples], dtype=np.float64),
