@@ -221,3 +221,28 @@ class LiveView:
             again += ["--workspace", self.args.workspace] if self.args.workspace else []
             print(f"  rerun         the viewer's servers stopped with the run; look again: "
                   f"{shlex.join(['workbench', 'view', *again])}", file=sys.stderr)
+
+
+def add_executor_options(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--jobs N`` and ``--executor local|ray|ray://HOST:PORT`` (`workbench.executor`)."""
+    parser.add_argument("--jobs", type=count(1), metavar="N",
+                        help=f"{what} (default: this machine's cores; 1 runs one at a time, "
+                             "in order)")
+    parser.add_argument("--executor", default="local", metavar="local|ray|ray://HOST:PORT",
+                        help="where they run: local processes (default), a local Ray started "
+                             "on demand with --jobs CPUs, or a running Ray cluster (whose "
+                             "nodes must see the workspace at the same path); Ray is the "
+                             "'ray' extra: pip install 'workbench[ray]'")
+
+
+def executor_spec(args):
+    """The `ExecutorSpec` of ``--jobs``/``--executor``; refuses Ray if it is not installed
+    or (``ray://``) nothing answers at its address, before anything runs."""
+    from workbench.executor import check_reachable, parse_executor, ray_module
+
+    spec = parse_executor(args.executor, args.jobs)
+    if spec.kind == "ray":
+        ray_module()
+        if spec.address:
+            check_reachable(spec.address)
+    return spec

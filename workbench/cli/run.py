@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from workbench.cli.common import workspace
+from workbench.cli.common import add_executor_options, executor_spec, workspace
 
 def add(sub, parents) -> None:
     p = sub.add_parser("run", help="run a pipeline recipe (pipelines/*.toml) with cached stages",
@@ -33,6 +33,8 @@ def add(sub, parents) -> None:
                    help="re-run this stage and every later one; earlier ones are not run")
     p.add_argument("--only", metavar="STAGE", help="re-run this one stage only")
     p.add_argument("--force", action="store_true", help="re-run every stage, cached or not")
+    add_executor_options(p, "stages at once: a matrix's cells and stages whose inputs are "
+                            "ready")
     p.add_argument("--dry-run", action="store_true",
                    help="check the recipe and print the commands, without running them")
     p.set_defaults(run=run)
@@ -51,6 +53,7 @@ def run(args) -> int:
         if not sep or not key.strip():
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. --set duration=5")
         overrides[key.strip()] = value
+    spec = executor_spec(args)
     ws = workspace(args)
     table = verbs(parser)
     recipe = load(args.recipe, table, overrides, builtins={"workspace": str(ws.root)})
@@ -61,5 +64,5 @@ def run(args) -> int:
         for stage in stages:
             print(f"{stage.name}: workbench {' '.join(stage.argv())}")
         return 0
-    runner.run(start=args.start, only=args.only, force=args.force)
+    runner.run(start=args.start, only=args.only, force=args.force, executor=spec)
     return 0

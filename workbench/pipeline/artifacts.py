@@ -60,11 +60,7 @@ def inputs(stage: Stage, io: Io | None) -> tuple[list[str], list[str]]:
 
 def outputs(stage: Stage, io: Io | None) -> list[str]:
     """What a stage writes: paths, and ``dataset:NAME`` for a dataset version."""
-    io = io or Io()
-    out = [v for key in io.writes for v in _values(stage, key)]
-    if io.dataset_out and stage.args:
-        out.append(f"dataset:{stage.args[0]}")
-    return out
+    return stage.writes(io)
 
 
 def cacheable(stage: Stage, io: Io | None) -> bool:
@@ -139,3 +135,34 @@ def missing_inputs(stages: Iterable[Stage], exists: Callable[[str], bool],
         for out in outputs(stage, io(stage)):
             produced.add(out.partition("@")[0] if out.startswith("dataset:") else out)
     return None
+
+
+def _names(value: str) -> set[str]:
+    """What an input value may be made as: the path, or (``NAME[@vN]``) the dataset."""
+    return {value, f"dataset:{value.partition('@')[0]}"}
+
+
+def dependencies(stages: list[Stage], io: Callable[[Stage], Io | None]) -> dict[str, set[str]]:
+    """For each stage, the earlier stages it must wait for: those that write what it reads
+    (a path, a file inside a folder written, a dataset), that write what it writes or read
+    what it writes (so the file order of two writers holds), every earlier stage for a
+    background server or an inspection (which declares no files), every server before it
+    (it may talk to them), and every earlier stage on a real device (one device, one user)."""
+    deps: dict[str, set[str]] = {}
+    seen: list[tuple[Stage, set[str], set[str]]] = []  # (stage, reads, writes)
+    for stage in stages:
+        paths, refs = inputs(stage, io(stage))
+        reads = {n for v in paths for n in _names(v)} | {f"dataset:{r.partition('@')[0]}"
+                                                        for r in refs}
+        writes = {o.partition("@")[0] for o in outputs(stage, io(stage))}
+        live = not cacheable(stage, io(stage)) and io(stage) is not None
+        mine: set[str] = set()
+        for earlier, their_reads, their_writes in seen:
+            inside = any(r.startswith(f"{w.rstrip('/')}/") for r in reads for w in their_writes)
+            if (stage.background or io(stage) is None or earlier.background
+                    or reads & their_writes or inside or writes & (their_writes | their_reads)
+                    or live and not cacheable(earlier, io(earlier))):
+                mine.add(earlier.name)
+        deps[stage.name] = mine
+        seen.append((stage, reads, writes))
+    return deps

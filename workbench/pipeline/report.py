@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from workbench.pipeline.cells import matrix_tables
 from workbench.pipeline.recipe import Recipe
 from workbench.pipeline.results import StageResult
 from workbench.workspace import Workspace
@@ -33,6 +34,7 @@ def write_report(run_dir: Path, recipe: Recipe, results: list[StageResult],
     lines += ["| stage | status | seconds |", "|---|---|---:|"]
     lines += [f"| {r.name} | {r.status} | {r.seconds:.1f} |" for r in results]
     lines.append("")
+    lines += matrix_tables(run_dir, recipe, results, ws)  # a matrix stage's cells, one table
     recordings = [o for r in results for o in r.outputs if o.endswith(".rrd")]
     if recordings:
         lines += ["Recordings (open with `rerun FILE.rrd`): "

@@ -5,6 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from workbench.errors import WorkbenchError
+
+
+class StageFailed(WorkbenchError, RuntimeError):
+    """A stage exited non-zero; what finished before it stays valid and is reused next time."""
+
 
 @dataclass
 class StageResult:

@@ -30,19 +30,16 @@ from pathlib import Path
 from typing import Any
 
 from workbench import __version__
-from workbench.errors import WorkbenchError
+from workbench.executor import CommandPool, ExecutorSpec
 from workbench.pipeline.artifacts import Hasher, cacheable, missing_inputs, outputs
 from workbench.pipeline.recipe import Io, Recipe, RecipeError, Stage, Verb
 from workbench.pipeline.report import write_report
-from workbench.pipeline.results import StageResult
+from workbench.pipeline.results import StageFailed, StageResult
+from workbench.pipeline.schedule import Schedule, command_pool
 from workbench.provenance import software
 from workbench.workspace import Workspace
 
 Execute = Callable[[list[str]], int]  # runs one command line in-process, returns its exit code
-
-
-class StageFailed(WorkbenchError, RuntimeError):
-    """A stage exited non-zero; what finished before it stays valid and is reused next time."""
 
 
 class _Tee(io.TextIOBase):
@@ -108,11 +105,15 @@ class Runner:
     def select(self, *, start: str | None = None, only: str | None = None) -> list[Stage]:
         """The stages to consider: all, from ``start`` on, or ``only`` one, plus the background
         servers before them."""
-        names = [s.name for s in self.recipe.stages]
         if only is None and start is None:
             return list(self.recipe.stages)
-        first = names.index(self.recipe.stage(only or start).name)
-        chosen = [self.recipe.stages[first]] if only else list(self.recipe.stages[first:])
+        name = only or start
+        cell = self.recipe.stage(name).name == name  # else a matrix stage: all its cells
+        picked = [i for i, s in enumerate(self.recipe.stages)
+                  if (s.name if cell else s.group) == name]
+        first = picked[0]
+        chosen = ([self.recipe.stages[i] for i in picked] if only
+                  else list(self.recipe.stages[first:]))
         servers = [s for s in self.recipe.stages[:first] if s.background]  # what they talk to
         return servers + chosen
 
@@ -189,11 +190,20 @@ class Runner:
 
     # -- run ---------------------------------------------------------------------------------
     def run(self, *, start: str | None = None, only: str | None = None, force: bool = False,
-            echo=print) -> tuple[Path, list[StageResult]]:
+            echo=print, executor: ExecutorSpec | None = None) -> tuple[Path, list[StageResult]]:
+        """Run the selected stages; ``executor`` says how many at once and where (default:
+        one at a time, in this process). Independent stages (a matrix's cells, stages whose
+        inputs are ready) run side by side; a failed stage stops only what depends on it."""
         stages = self.select(start=start, only=only)
         self.replace_any = force
         self.check(stages)
         forced = force or start is not None or only is not None
+        spec = executor or ExecutorSpec()
+        with command_pool(spec, self.ws) as pool:  # Ray refused (unreachable…) before a run
+            return self._run(stages, forced, echo, pool)
+
+    def _run(self, stages: list[Stage], forced: bool, echo,
+             pool: CommandPool | None) -> tuple[Path, list[StageResult]]:
         self.home.mkdir(parents=True, exist_ok=True)
         run_dir = self._run_dir()
         (run_dir / "logs").mkdir()
@@ -207,7 +217,8 @@ class Runner:
         record = {"pipeline": self.recipe.name, "recipe": str(self.recipe.path),
                   "id": run_dir.name, "workspace": str(self.ws.root),
                   "started_utc": started.isoformat(timespec="seconds"),
-                  "vars": dict(self.recipe.vars), "software": software(), "status": "running"}
+                  "vars": dict(self.recipe.vars), "software": software(), "status": "running",
+                  "executor": pool.spec.describe() if pool is not None else "this process"}
 
         def save(status: str) -> None:
             record["status"] = status
@@ -218,11 +229,8 @@ class Runner:
         save("running")
         status = "succeeded"
         try:
-            for i, stage in enumerate(stages, start=1):
-                result = by_name[stage.name]
-                echo(f"[{i}/{len(stages)}] {stage.name}: {' '.join(result.command)}")
-                self._stage(stage, result, run_dir, forced=forced, echo=echo)
-                save("running")
+            Schedule(self, stages, by_name, run_dir, forced=forced, echo=echo, save=save,
+                     pool=pool).run()
         except KeyboardInterrupt:
             status = "interrupted"
             raise
@@ -264,7 +272,7 @@ class Runner:
     def _serve(self, stage: Stage, result: StageResult, run_dir: Path, echo,
                timeout_s: float = 60.0) -> None:
         """Start a background stage as its own process; ready when ``stage.ready`` exists."""
-        log_path = run_dir / "logs" / f"{stage.name}.log"
+        log_path = self.log_path(run_dir, stage)
         argv = [sys.executable, "-m", "workbench", *self._argv(stage, force=False)]
         t0 = time.perf_counter()
         with open(log_path, "w") as log:
@@ -293,30 +301,36 @@ class Runner:
             echo(f"stopped background stage {name}")
         self.servers.clear()
 
-    def _stage(self, stage: Stage, result: StageResult, run_dir: Path, *, forced: bool,
-               echo) -> None:
-        if stage.background:
-            self._serve(stage, result, run_dir, echo)
-            return
+    def log_path(self, run_dir: Path, stage: Stage) -> Path:
+        return run_dir / "logs" / f"{stage.name.replace(os.sep, '_')}.log"
+
+    def prepare(self, stage: Stage, result: StageResult, run_dir: Path, *, forced: bool,
+                echo) -> bool:
+        """Hash the stage's inputs into its key; True if the cache holds its outputs (then
+        it is done: ``cached``, its console output replayed)."""
         cache = self._cache()
         result.inputs = self.hasher.stage_inputs(stage, self.io(stage))
         result.key = _key(stage, result.inputs)
-        log_path = run_dir / "logs" / f"{stage.name}.log"
         reused = None if forced else self._reusable(stage, result.key, cache)
-        if reused is not None:
-            result.status, result.outputs = "cached", reused
-            result.stdout = cache[stage.name].get("stdout", "")
-            log_path.write_text(result.stdout)
-            sys.stdout.write(result.stdout)
-            echo(f"    unchanged since run {cache[stage.name].get('run', '?')}: "
-                 "reused from the cache")
-            return
+        if reused is None:
+            return False
+        result.status, result.outputs = "cached", reused
+        result.stdout = cache[stage.name].get("stdout", "")
+        self.log_path(run_dir, stage).write_text(result.stdout)
+        sys.stdout.write(result.stdout)
+        echo(f"    unchanged since run {cache[stage.name].get('run', '?')}: "
+             "reused from the cache")
+        return True
+
+    def inline(self, stage: Stage, result: StageResult, run_dir: Path) -> int:
+        """Run a prepared stage in this process, its output on the console and in its log;
+        returns its exit code (KeyboardInterrupt passes, after recording what it left)."""
         # replacing is safe: `check` refused any output in the way that this pipeline did not
         # write, unless `workbench run --force` said to replace it
         argv = self._argv(stage, force=True)
         captured = io.StringIO()
         t0 = time.perf_counter()
-        with open(log_path, "w") as log, \
+        with open(self.log_path(run_dir, stage), "w") as log, \
                 contextlib.redirect_stdout(_Tee(sys.stdout, log, captured)), \
                 contextlib.redirect_stderr(_Tee(sys.stderr, log)):
             try:
@@ -330,27 +344,31 @@ class Runner:
             except Exception as exc:  # the command crashed instead of refusing cleanly
                 print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
                 code = 1
+        result.seconds, result.stdout = time.perf_counter() - t0, captured.getvalue()
+        return code
+
+    def finish(self, stage: Stage, result: StageResult, run_dir: Path, code: int) -> str | None:
+        """Record a stage that exited with ``code``: what it left is the pipeline's, and on
+        success its key and outputs go to the cache. Returns why it failed, or None."""
         self._own(stage)
-        result.seconds, result.exit_code = time.perf_counter() - t0, code
-        result.stdout = captured.getvalue()
+        result.exit_code = code
+        log_path = self.ws.relative(self.log_path(run_dir, stage))
         if code == 130:
             result.status = "interrupted"
-            raise KeyboardInterrupt
+            return f"stage {stage.name!r} was interrupted"
         if code not in stage.accept_exit:
             result.status = "failed"
-            raise StageFailed(f"stage {stage.name!r} (`workbench {stage.verb}`) failed with exit "
-                              f"code {code}; its output is in {self.ws.relative(log_path)}. "
-                              f"Earlier stages stay cached: fix it and run again, or "
-                              f"`--from {stage.name}`")
-        result.status = "ran"
+            return (f"stage {stage.name!r} (`workbench {stage.verb}`) failed with exit code "
+                    f"{code}; its output is in {log_path}")
         result.outputs = {out: self.hasher.artifact(out) for out in outputs(stage, self.io(stage))}
         lost = [o for o, h in result.outputs.items() if h is None]
         if lost:
             result.status = "failed"
-            raise StageFailed(f"stage {stage.name!r} exited 0 but did not write {lost[0]!r}")
+            return f"stage {stage.name!r} exited {code} but did not write {lost[0]!r}"
+        result.status = "ran"
         cache = self._cache()  # re-read: nothing else should write it, but never lose entries
         cache[stage.name] = {**cache.get(stage.name, {}), "key": result.key,
                              "outputs": result.outputs, "stdout": result.stdout,
                              "run": run_dir.name}
         _write_json(self.cache_path, cache)
-        echo(f"    done in {result.seconds:.1f} s")
+        return None
