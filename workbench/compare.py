@@ -18,6 +18,7 @@ from typing import Any
 from workbench.composition.plants import PlantSpec
 from workbench.composition.request import TrialRequest
 from workbench.errors import ConfigError
+from workbench.executor import ExecutorSpec, TasksFailed, map_calls
 from workbench.trials import run_trial
 
 METRICS = {"mae": "MAE", "rmse": "RMS", "max": "MAX", "iae": "IAE", "mean_iae": "mean IAE",
@@ -83,20 +84,41 @@ def cells(request: CompareRequest) -> list[tuple[int, str, TrialRequest]]:
     return out
 
 
+def _run_cell(task: tuple[TrialRequest, Callable[[str], Path]]):
+    """One cell in a worker (module-level, so a process pool or Ray can ship it)."""
+    trial, resolve = task
+    return run_trial(trial, resolve=resolve)
+
+
 def run_compare(request: CompareRequest, *, resolve: Callable[[str], Path] = Path,
-                on_cell: Callable[[str, float, str, Any], None] | None = None) -> list[dict]:
+                on_cell: Callable[[str, float, str, Any], None] | None = None,
+                executor: ExecutorSpec | None = None) -> list[dict]:
     """Run every cell; returns one row per reference with each controller's metrics, status
-    and log. ``on_cell(kind, frequency, controller, summary)`` sees each as it finishes."""
+    and log. ``on_cell(kind, frequency, controller, summary)`` sees each as it finishes.
+
+    ``executor`` (default: one after another, here) runs the cells side by side: each is an
+    independent trial with its own seed and log, so the table is the serial one, bit for
+    bit. A cell that fails fails alone: the others complete, then `TasksFailed` names it.
+    """
     if not request.controllers:
         raise ConfigError("--controllers names no controller")
-    results = [{"reference": kind, "frequency_hz": f, "controllers": {}}
+    results = [{"reference": kind, "frequency_hz": f,
+                "controllers": dict.fromkeys(request.controllers)}  # table order, not finish order
                for kind, f in request.rows]
-    for i, ctl, trial in cells(request):
-        s = run_trial(trial, resolve=resolve)
-        results[i]["controllers"][ctl] = {**{k: s.metrics[k] for k in METRICS},
-                                          "status": s.status, "log": str(trial.out)}
-        if on_cell is not None:
-            on_cell(*request.rows[i], ctl, s)
+    todo = cells(request)
+    try:
+        for n, s in map_calls(_run_cell, [(trial, resolve) for _, _, trial in todo],
+                              executor or ExecutorSpec()):
+            i, ctl, trial = todo[n]
+            results[i]["controllers"][ctl] = {**{k: s.metrics[k] for k in METRICS},
+                                              "status": s.status, "log": str(trial.out)}
+            if on_cell is not None:
+                on_cell(*request.rows[i], ctl, s)
+    except TasksFailed as exc:
+        named = "; ".join(f"{todo[n][1]} on {request.rows[todo[n][0]][0]} "
+                          f"{request.rows[todo[n][0]][1]:g} Hz: {e}" for n, e in exc.failures)
+        raise TasksFailed(f"{len(exc.failures)} of {len(todo)} cells failed ({named}); the "
+                          "others completed and their logs are written", exc.failures) from None
     return results
 
 

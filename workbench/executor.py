@@ -127,11 +127,13 @@ def check_reachable(address: str, timeout_s: float = 3.0) -> None:
 
 class RaySession:
     """Ray for the length of a ``with``: connects to ``spec.address``, or starts a local Ray
-    of ``spec.jobs`` CPUs (and stops it on leaving). Tasks inherit ``env`` (e.g. PYTHONPATH,
-    WORKBENCH_HOME)."""
+    of ``spec.jobs`` CPUs (and stops it on leaving). Tasks get ``env`` (default: this process's
+    PYTHONPATH and WORKBENCH_HOME, so the workers import the same workbench)."""
 
     def __init__(self, spec: ExecutorSpec, env: dict[str, str] | None = None):
-        self.spec, self.env = spec, dict(env or {})
+        self.spec = spec
+        self.env = dict(env) if env is not None else {
+            k: os.environ[k] for k in ("PYTHONPATH", "WORKBENCH_HOME") if k in os.environ}
         self.ray = None
         self.started = False
 
@@ -174,6 +176,7 @@ def check_shared(session: RaySession, workspace: Path, timeout_s: float = 60.0) 
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     token = uuid.uuid4().hex
+    Path(workspace).mkdir(parents=True, exist_ok=True)
     probe = Path(workspace) / f".workbench-probe-{token}"
     probe.write_text(token)
     try:

@@ -11,8 +11,9 @@ from __future__ import annotations
 import secrets
 from pathlib import Path
 
-from workbench.cli.common import (add_plant_options, finite_float, plant_spec, positive_float,
-                                  print_json, seed, settle_seconds, workspace)
+from workbench.cli.common import (add_executor_options, add_plant_options, executor_spec,
+                                  finite_float, plant_spec, positive_float, print_json, seed,
+                                  settle_seconds, workspace)
 from workbench.cli.trial import model_paths
 from workbench.config import parse_assignments
 from workbench.control.base import MODEL_OPTIONS
@@ -43,6 +44,7 @@ def add(sub, parents) -> None:
                         "final_error (default: %(default)s; the first gives the ratios)")
     p.add_argument("--force", action="store_true", help="replace existing trial logs")
     p.add_argument("--json", action="store_true")
+    add_executor_options(p, "cells at once, each an independent trial")
     p.declare(reads=("model",), writes=("out-dir", "markdown"), 
               set_models=("model", *MODEL_OPTIONS))
     p.set_defaults(run=run)
@@ -52,6 +54,7 @@ def run(args) -> int:
     from workbench.compare import METRICS, CompareRequest, markdown, parse_references, \
         run_compare
 
+    spec = executor_spec(args)
     ws = workspace(args)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers or len(set(controllers)) < len(controllers):
@@ -82,7 +85,7 @@ def run(args) -> int:
         print(f"  {kind} {f:g} Hz  {ctl:<8} RMS {s.metrics['rmse']:.4g} um  [{s.status}]",
               flush=True)
 
-    results = run_compare(request, resolve=ws.input, on_cell=printed)
+    results = run_compare(request, resolve=ws.input, on_cell=printed, executor=spec)
     table = markdown(results, controllers, metrics)
     if args.markdown:
         path = ws.output(args.markdown)

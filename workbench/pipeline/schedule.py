@@ -13,7 +13,6 @@ started, and keeps what finished cached.
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -45,8 +44,7 @@ def command_pool(spec: ExecutorSpec, ws: Workspace) -> Iterator[CommandPool | No
         finally:
             pool.close()
         return
-    env = {k: os.environ[k] for k in ("PYTHONPATH", "WORKBENCH_HOME") if k in os.environ}
-    with RaySession(spec, env) as session:
+    with RaySession(spec) as session:
         check_shared(session, ws.root)
         yield CommandPool(spec, cwd=Path.cwd(), session=session)
 
