@@ -23,6 +23,7 @@ import bench_memory  # noqa: E402
 import bench_paper_controllers  # noqa: E402
 import bench_rig  # noqa: E402
 import bench_simulation  # noqa: E402
+import bench_sweep  # noqa: E402
 import bench_viz  # noqa: E402
 
 
@@ -30,7 +31,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="skip the 1-hour memory run")
     args = parser.parse_args()
-    suites = [bench_simulation, bench_logs, bench_datasets, bench_viz, bench_rig, bench_cli]
+    suites = [bench_simulation, bench_logs, bench_datasets, bench_viz, bench_rig, bench_cli,
+              bench_sweep]
     suites += [] if args.quick else [bench_memory, bench_identification, bench_control,
                                     bench_paper_controllers, bench_export]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "

@@ -50,8 +50,15 @@ class TasksFailed(WorkbenchError, RuntimeError):
         self.failures = list(failures)
 
 
+WORKER_ENV = "WORKBENCH_WORKER"  # set in a worker running a command: its own sweeps default to 1
+
+
 def default_jobs() -> int:
-    """The cores this process may use (its CPU affinity, else ``os.cpu_count()``)."""
+    """The cores this process may use (its CPU affinity, else ``os.cpu_count()``); 1 inside a
+    worker of a sweep (a `compare` stage of a parallel pipeline), whose pool already fills
+    them — an explicit ``--jobs`` still holds there."""
+    if os.environ.get(WORKER_ENV):
+        return 1
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
@@ -289,8 +296,8 @@ def _ray_calls(fn, items, spec, session):
                 ready, waiting = ray.wait(waiting, num_returns=1)
                 try:
                     yield refs[ready[0]], ray.get(ready[0]), None
-                except ray.exceptions.RayTaskError as exc:
-                    yield refs[ready[0]], None, exc.as_instanceof_cause()
+                except ray.exceptions.RayTaskError as exc:  # the task's own error, as raised
+                    yield refs[ready[0]], None, getattr(exc, "cause", None) or exc
         except BaseException:
             for ref in waiting:
                 ray.cancel(ref, force=True)
@@ -306,6 +313,7 @@ def _logged(execute: Callable[[list[str]], int], argv: list[str], cwd: str,
     """``execute(argv)`` (the CLI's ``main``) in a worker, its console output to ``log_path``
     (or returned, for Ray): (exit code, output or "")."""
     os.chdir(cwd)
+    os.environ[WORKER_ENV] = "1"
     sink = open(log_path, "w") if log_path else io.StringIO()  # noqa: SIM115 — closed below
     try:
         with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
