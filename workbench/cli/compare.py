@@ -9,6 +9,7 @@ for a report.
 from __future__ import annotations
 
 import secrets
+import sys
 from pathlib import Path
 
 from workbench.cli.common import (add_executor_options, add_plant_options, executor_spec,
@@ -81,9 +82,9 @@ def run(args) -> int:
         settle_s=args.settle, force=args.force,
         seed=args.seed if args.seed is not None else secrets.randbelow(2**31))
 
-    def printed(kind, f, ctl, s):
+    def printed(kind, f, ctl, s):  # progress; with --json, stdout holds the JSON alone
         print(f"  {kind} {f:g} Hz  {ctl:<8} RMS {s.metrics['rmse']:.4g} um  [{s.status}]",
-              flush=True)
+              flush=True, file=sys.stderr if args.json else sys.stdout)
 
     results = run_compare(request, resolve=ws.input, on_cell=printed, executor=spec)
     table = markdown(results, controllers, metrics)

@@ -1,4 +1,5 @@
-"""Run a recipe's stages in order, reusing every stage whose inputs and command are unchanged.
+"""Run a recipe's stages, reusing every stage whose inputs and command are unchanged; which
+stage waits for which, and what runs side by side (``--jobs``, Ray), is `schedule.Schedule`'s.
 
 A stage's *key* is the SHA-256 of its command line and the content hashes of its inputs. After
 a stage succeeds, its key and the hashes of its outputs go to ``runs/<pipeline>/cache.json``;

@@ -191,7 +191,8 @@ class Schedule:
             self._count(f"{stage.name}: done in {result.seconds:.1f} s")
         else:
             self.failures[stage.name] = why
-            self._count(f"{stage.name}: FAILED (exit {code}), see "
+            what = "interrupted" if code == 130 else f"FAILED (exit {code})"
+            self._count(f"{stage.name}: {what}, see "
                         f"{self.runner.ws.relative(self.runner.log_path(self.run_dir, stage))}")
         self.save("running")
 
