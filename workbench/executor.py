@@ -150,12 +150,15 @@ class RaySession:
             check_reachable(self.spec.address)
         runtime_env = {"env_vars": self.env} if self.env else None
         if not ray.is_initialized():
-            kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False,
-                                          runtime_env=runtime_env, logging_level="ERROR")
-            if self.spec.address:
-                ray.init(address=self.spec.address, **kwargs)
+            if self.spec.address:  # a client of a running cluster: its own settings hold
+                try:
+                    ray.init(address=self.spec.address, runtime_env=runtime_env)
+                except Exception as exc:  # noqa: BLE001 — version mismatch, refused, …
+                    raise ConfigError(f"--executor {self.spec.address}: cannot connect to Ray "
+                                      f"there: {type(exc).__name__}: {exc}") from None
             else:
-                ray.init(num_cpus=self.spec.jobs, **kwargs)
+                ray.init(num_cpus=self.spec.jobs, include_dashboard=False, log_to_driver=False,
+                         runtime_env=runtime_env, logging_level="ERROR")
             self.started = True
         self.ray = ray
         return self
