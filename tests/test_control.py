@@ -252,7 +252,10 @@ def test_nmpc_on_the_model_state_keeps_its_error_under_a_payload(ws):
     assert abs(loaded / unloaded - 1) < 0.1 and unloaded < 0.02
     frame = read_log(ws / "runs" / "nmpc.mcap").frame()
     assert frame["ctl.disturbance"].abs().max() > 0  # logged
-    assert rmse(260, "--set", "state=measured") > 10 * loaded  # a smaller payload: far off
+    # a smaller payload on the measured state: far off, or stopped by the oscillation detector
+    measured = json.loads(_trial(ws, "nmpc", "--plant-arg", "mechanics.payload_g=260", "--set",
+                                 "state=measured", frequency=10, check=False).stdout)
+    assert measured["status"] == "diverged" or measured["rmse"] > 10 * loaded, measured["status"]
 
 
 def test_the_filtered_state_keeps_the_sensor_noise_out_of_the_loop(ws):
