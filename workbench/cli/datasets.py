@@ -45,6 +45,8 @@ def add(sub, parents) -> None:
     build.add_argument("--json", action="store_true")
     build.set_defaults(run=run_build)
     ls = verbs.add_parser("list", parents=parents, help="datasets and their versions")
+    ls.add_argument("--json", action="store_true",
+                    help="print the versions as JSON: id, rows, rate, sources, created, ok")
     ls.set_defaults(run=run_list)
     for name, helptext in (("show", "a version's manifest"),
                            ("verify", "re-hash manifest, data and sources (NAME: every version)")):
@@ -94,25 +96,36 @@ def _build(config, args) -> int:
 
 def run_list(args) -> int:
     from workbench.datasets import Store
-    from workbench.errors import LogFormatError
 
     store = Store(workspace(args))
-    names = store.names()
-    if not names:
+    rows = [_listed(store, name, v) for name in store.names() for v in store.versions(name)]
+    if args.json:
+        print_json(rows)
+        return 0
+    if not rows:
         print(f"no datasets in {store.root}")
-    for name in names:
-        for v in store.versions(name):
-            ref = store.resolve(f"{name}@v{v}")
-            try:
-                m = store.manifest(ref)
-            except LogFormatError:
-                print(f"{ref.id:<24} DAMAGED: its manifest is unreadable or changed; run "
-                      f"`workbench datasets verify {ref.id}`")
-                continue
-            rows = sum(s["rows"] for s in m["splits"].values())
-            print(f"{ref.id:<24} {rows:>10} rows  {m['rate_hz']:>8g} Hz  "
-                  f"{len(m['sources'])} source(s)  {m.get('created_utc', '?')}")
+    for r in rows:
+        if not r["ok"]:
+            print(f"{r['id']:<24} DAMAGED: its manifest is unreadable or changed; run "
+                  f"`workbench datasets verify {r['id']}`")
+            continue
+        print(f"{r['id']:<24} {r['rows']:>10} rows  {r['rate_hz']:>8g} Hz  "
+              f"{r['sources']} source(s)  {r['created_utc'] or '?'}")
     return 0
+
+
+def _listed(store, name: str, version: int) -> dict:
+    """One version as `datasets list` shows it; ``ok`` False for an unreadable manifest."""
+    from workbench.errors import LogFormatError
+
+    ref = store.resolve(f"{name}@v{version}")
+    try:
+        m = store.manifest(ref)
+    except LogFormatError:
+        return {"id": ref.id, "ok": False, "path": str(ref.path)}
+    return {"id": ref.id, "ok": True, "rows": sum(s["rows"] for s in m["splits"].values()),
+            "rate_hz": m["rate_hz"], "sources": len(m["sources"]),
+            "created_utc": m.get("created_utc"), "path": str(ref.path)}
 
 
 def run_show(args) -> int:

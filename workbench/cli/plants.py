@@ -12,19 +12,27 @@ def add(sub, parents) -> None:
                        description=__doc__)
     verbs = p.add_subparsers(dest="plants_verb", metavar="ACTION", required=True)
     ls = verbs.add_parser("list", help="the presets", parents=parents)
+    ls.add_argument("--json", action="store_true",
+                    help="print the presets as JSON: name, summary, command range, rate")
     ls.set_defaults(run=run_list)
     show = verbs.add_parser("show", help="a preset's parameters and where they come from",
                             parents=parents)
-    show.add_argument("name")
-    show.add_argument("--json", action="store_true")
+    show.add_argument("name", help="a preset (see `workbench plants list`)")
+    show.add_argument("--json", action="store_true", help="print the parameters as JSON")
     show.set_defaults(run=run_show)
 
 
 def run_list(args) -> int:
     from workbench.plants import PRESETS, preset_plant
 
+    infos = {name: preset_plant(name).info for name in PRESETS}
+    if args.json:
+        print_json([{"name": name, "summary": preset.summary,
+                     "command_range_v": [infos[name].command_min_v, infos[name].command_max_v],
+                     "rate_hz": infos[name].rate_hz} for name, preset in PRESETS.items()])
+        return 0
     for name, preset in PRESETS.items():
-        info = preset_plant(name).info
+        info = infos[name]
         print(f"{name:<15} {preset.summary}")
         print(f"{'':<15} {info.command_min_v:g}…{info.command_max_v:g} V, "
               f"{info.rate_hz:g} Hz default control rate")

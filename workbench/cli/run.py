@@ -10,22 +10,28 @@ writes runs/<pipeline>/<id>/run.json, report.md and every stage's console output
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import sys
 from pathlib import Path
 
-from workbench.cli.common import workspace
+from workbench.cli.common import print_json, workspace
 
 def add(sub, parents) -> None:
     p = sub.add_parser("run", help="run a pipeline recipe (pipelines/*.toml) with cached stages",
                        description=__doc__, parents=parents,
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="examples:\n"
+                              "  workbench run quickstart            # the packaged recipe\n"
                               "  workbench run pipelines/quickstart.toml\n"
                               "  workbench run pipelines/quickstart.toml --set duration=5\n"
                               "  workbench run pipelines/quickstart.toml --set train.max-iter=50 "
                               "--from train\n"
                               "  workbench run pipelines/quickstart.toml --dry-run\n"
                               "Recipe format: docs/pipelines.md")
-    p.add_argument("recipe", type=Path, metavar="RECIPE.toml")
+    p.add_argument("recipe", type=Path, metavar="RECIPE.toml",
+                   help="a recipe file, or the bare name of one shipped with the package "
+                        "(the recipes of pipelines/), e.g. quickstart")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a [vars] variable (NAME=VALUE) or one stage's option "
                         "(STAGE.OPTION=VALUE); repeatable")
@@ -35,6 +41,9 @@ def add(sub, parents) -> None:
     p.add_argument("--force", action="store_true", help="re-run every stage, cached or not")
     p.add_argument("--dry-run", action="store_true",
                    help="check the recipe and print the commands, without running them")
+    p.add_argument("--json", action="store_true",
+                   help="print run.json (with --dry-run: the stages' commands) as JSON on "
+                        "stdout; the stages' own output goes to stderr")
     p.set_defaults(run=run)
 
 
@@ -42,6 +51,7 @@ def run(args) -> int:
     from workbench.cli.verbs import verbs
     from workbench.errors import ConfigError
     from workbench.pipeline.recipe import load
+    from workbench.pipeline.lookup import locate
     from workbench.pipeline.runner import Runner
 
     parser = args.parser
@@ -53,13 +63,22 @@ def run(args) -> int:
         overrides[key.strip()] = value
     ws = workspace(args)
     table = verbs(parser)
-    recipe = load(args.recipe, table, overrides, builtins={"workspace": str(ws.root)})
+    recipe = load(locate(args.recipe, ws.root), table, overrides,
+                  builtins={"workspace": str(ws.root)})
     runner = Runner(recipe, ws, execute=args.execute, verbs=table)
     if args.dry_run:
         stages = runner.select(start=args.start, only=args.only)
         runner.check(stages)
+        if args.json:
+            print_json([{"stage": s.name, "command": ["workbench", *s.argv()]} for s in stages])
+            return 0
         for stage in stages:
             print(f"{stage.name}: workbench {' '.join(stage.argv())}")
         return 0
-    runner.run(start=args.start, only=args.only, force=args.force)
+    if not args.json:
+        runner.run(start=args.start, only=args.only, force=args.force)
+        return 0
+    with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
+        run_dir, _ = runner.run(start=args.start, only=args.only, force=args.force)
+    print_json(json.loads((run_dir / "run.json").read_text()))
     return 0

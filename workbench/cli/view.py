@@ -13,10 +13,11 @@ otherwise the recording is served to a native viewer. Both serve on 127.0.0.1 un
 from __future__ import annotations
 
 import contextlib
+import sys
 import time
 from pathlib import Path
 
-from workbench.cli.common import workspace
+from workbench.cli.common import print_json, workspace
 from workbench.errors import ConfigError
 from workbench.pipeline.recipe import ARGS
 
@@ -46,6 +47,9 @@ def add(sub, parents) -> None:
     p.add_argument("--log", type=Path, metavar="FILE.mcap",
                    help="for a model: the record to run it on (default: its dataset's "
                         "validation split)")
+    p.add_argument("--json", action="store_true",
+                   help="print what was viewed as JSON (mode, target, sources) instead of "
+                        "the text line: once a --save file is written, or as serving starts")
     p.declare(reads=(ARGS, "log"), writes=("save",))
     p.set_defaults(run=run)
 
@@ -67,7 +71,7 @@ def run(args) -> int:
 
         rec = stream.open_stream(spec, name=models[0].name, blueprint=blueprints.model(),
                                  bind=args.bind)
-        with _finishing(rec, spec):
+        with _finishing(rec, spec, _summary(args, spec, models)):
             view_model(rec, models[0], ws, log=ws.input(args.log) if args.log else None)
         return 0
     from workbench.logs import read_log
@@ -81,7 +85,7 @@ def run(args) -> int:
                                                                                    tracks=tracks)
     rec = stream.open_stream(spec, name=", ".join(p.name for p in logs), blueprint=bp,
                              bind=args.bind)
-    with _finishing(rec, spec):
+    with _finishing(rec, spec, _summary(args, spec, logs)):
         log_sessions(rec, read, labels)
     return 0
 
@@ -102,7 +106,7 @@ def _dataset(args, ws, ref: str) -> int:
     spec = _spec(args, ws)
     rec = stream.open_stream(spec, name=ds.id, blueprint=blueprints.dataset(SPLITS),
                              bind=args.bind)
-    with _finishing(rec, spec):
+    with _finishing(rec, spec, _summary(args, spec, [ds.id])):
         view_dataset(rec, ds)
     return 0
 
@@ -131,8 +135,16 @@ def _labels(paths: list[Path]) -> list[str]:
     return stems if len(set(stems)) == len(stems) else [f"{i}_{s}" for i, s in enumerate(stems)]
 
 
+def _summary(args, spec, sources) -> dict | None:
+    """What ``--json`` prints (None without it)."""
+    if not args.json:
+        return None
+    return {"mode": spec.mode, "target": spec.target, "port": spec.port,
+            "sources": [str(s) for s in sources]}
+
+
 @contextlib.contextmanager
-def _finishing(rec, spec):
+def _finishing(rec, spec, summary: dict | None = None):
     """Finish the recording after the work; a saved file takes its name only if it succeeded."""
     from workbench.viz import stream
 
@@ -141,18 +153,24 @@ def _finishing(rec, spec):
     except BaseException:
         stream.close(rec, ok=False)
         raise
-    _finish(rec, spec)
+    _finish(rec, spec, summary)
 
 
-def _finish(rec, spec) -> None:
+def _finish(rec, spec, summary: dict | None = None) -> None:
     from workbench.viz import stream
 
     if spec.mode == "save":
         stream.close(rec)
-        print(f"wrote {spec.target} — open it: rerun {spec.target}")
+        if summary is not None:
+            print_json(summary)
+        else:
+            print(f"wrote {spec.target} — open it: rerun {spec.target}")
         return
+    if summary is not None:
+        print_json(summary)
+        sys.stdout.flush()
     if spec.mode in ("serve", "web"):
-        print("serving until Ctrl-C", flush=True)
+        print("serving until Ctrl-C", flush=True, file=sys.stderr if summary else sys.stdout)
         try:
             while True:
                 time.sleep(1)
