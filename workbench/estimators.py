@@ -37,45 +37,27 @@ from workbench.errors import ConfigError
 
 __all__ = ["NarmaxRegressor", "ArxRegressor", "fit_percent", "EXPECTED_FAILED_CHECKS"]
 
-_SISO = "a single-input model takes exactly one input column"
-_ORDER = "rows are consecutive samples of a record: a dynamic model's output depends on order"
-EXPECTED_FAILED_CHECKS = {
-    "check_fit2d_1feature": "passes; listed for sklearn versions whose data it generates "
-                            "shorter than the model's history",
-    "check_estimators_dtypes": "fits on 20 random rows of 3 and 5 columns; " + _SISO,
-    "check_dtype_object": "fits on 10 rows of 3 columns; " + _SISO,
-    "check_fit_score_takes_y": _SISO + " (the check passes 3 columns)",
-    "check_estimators_fit_returns_self": _SISO + " (the check passes several columns)",
-    "check_pipeline_consistency": _SISO,
-    "check_estimators_overwrite_params": _SISO,
-    "check_estimators_nan_inf": _SISO + " (NaN and inf are refused once the shape is)",
-    "check_estimator_sparse_array": "a record is dense; " + _SISO,
-    "check_estimator_sparse_matrix": "a record is dense; " + _SISO,
-    "check_estimators_pickle": _SISO,
-    "check_f_contiguous_array_estimator": _SISO,
-    "check_regressors_train": _SISO + "; and the check scores shuffled i.i.d. rows, " + _ORDER,
-    "check_regressor_data_not_an_array": _SISO,
-    "check_regressors_no_decision_function": _SISO,
-    "check_supervised_y_2d": _SISO,
-    "check_regressors_int": _SISO,
+_SISO = ("the check fits on several input columns; a single-input model takes one (this "
+         "behaviour is tested on one column in tests/test_estimators.py)")
+_ORDER = "rows are consecutive samples of one record: a dynamic model's output depends on order"
+# sklearn's generic checks that cannot hold for a single-input dynamic model, and why; tests/
+# test_estimators.py runs check_estimator with them expected to fail and every other passing
+EXPECTED_FAILED_CHECKS = {name: _SISO for name in (
+    "check_fit_score_takes_y", "check_estimators_overwrite_params",
+    "check_dont_overwrite_parameters", "check_estimators_fit_returns_self",
+    "check_readonly_memmap_input", "check_n_features_in_after_fitting",
+    "check_positive_only_tag_during_fit", "check_estimators_dtypes", "check_dtype_object",
+    "check_pipeline_consistency", "check_estimators_nan_inf", "check_estimators_pickle",
+    "check_f_contiguous_array_estimator", "check_regressors_train",
+    "check_regressor_data_not_an_array", "check_regressors_no_decision_function",
+    "check_supervised_y_2d", "check_regressors_int", "check_dict_unchanged",
+    "check_fit_idempotent", "check_fit_check_is_fitted", "check_n_features_in",
+    "check_fit2d_predict1d", "check_fit2d_1sample", "check_non_transformer_estimators_n_iter")}
+EXPECTED_FAILED_CHECKS |= {
     "check_methods_sample_order_invariance": _ORDER,
-    "check_methods_subset_invariance": _ORDER + ": predicting a subset is a different record",
-    "check_fit_idempotent": _SISO,
-    "check_n_features_in": _SISO,
-    "check_fit_check_is_fitted": _SISO,
-    "check_positive_only_tag_during_fit": _SISO,
-    "check_dict_unchanged": _SISO,
-    "check_dont_overwrite_parameters": _SISO,
-    "check_fit2d_predict1d": _SISO,
-    "check_estimators_empty_data": "refused, but with the workbench's one-line ConfigError "
-                                   "naming the history the lags need",
-    "check_fit2d_1sample": "one sample cannot hold the lags' history: refused with a "
-                           "ConfigError saying how many samples are needed",
-    "check_requires_y_none": _SISO,
-    "check_n_features_in_after_fitting": _SISO,
-    "check_sample_weight_equivalence_on_dense_data": "no sample weights in a record",
-    "check_readonly_memmap_input": _SISO,
-    "check_estimators_unfitted": "passes",
+    "check_methods_subset_invariance": _ORDER + "; predicting a subset is another record",
+    "check_fit1d": "a record of one input is naturally 1-D: u of shape (n,) is accepted on "
+                   "purpose, as (n, 1)",
 }
 
 
@@ -96,28 +78,41 @@ def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
     return float(100.0 * (1.0 - np.linalg.norm(y - y_hat) / spread))
 
 
+def _column(x, name: str) -> np.ndarray:
+    """``x`` as a finite float64 (n,) column: sklearn's own checks (complex, sparse, empty,
+    NaN), then one column. Refused in one line, as a `ConfigError` (a ValueError)."""
+    from sklearn.utils.validation import check_array
+
+    try:
+        x = check_array(x, ensure_2d=False, dtype=np.float64, input_name=name)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{name}: {str(exc).splitlines()[0]}") from None
+    if x.ndim == 2 and x.shape[1] == 1:
+        x = x[:, 0]
+    if x.ndim != 1:
+        raise ConfigError(f"{name} has shape {x.shape}: give one column, (n,) or (n, 1); "
+                          f"{_SISO}")
+    return np.ascontiguousarray(x)
+
+
 def _record(u, y=None) -> tuple[np.ndarray, np.ndarray | None]:
     """u as (n,) float64 from (n,) or (n, 1); y as (n,). Refused in one line otherwise."""
-    u = np.asarray(u, dtype=np.float64)
-    if u.ndim == 2 and u.shape[1] == 1:
-        u = u[:, 0]
-    if u.ndim != 1:
-        raise ConfigError(f"u has shape {u.shape}: give one input column, (n,) or (n, 1); "
-                          f"{_SISO}")
-    if not np.all(np.isfinite(u)):
-        raise ConfigError(f"u has {int(np.sum(~np.isfinite(u)))} non-finite value(s) (NaN or "
-                          "inf); clean the record first")
+    u = _column(u, "u")
     if y is None:
-        return np.ascontiguousarray(u), None
-    y = np.asarray(y, dtype=np.float64).reshape(-1) if np.ndim(y) == 2 and np.shape(y)[1] == 1 \
-        else np.asarray(y, dtype=np.float64)
+        return u, None
+    y = _column(y, "y")
     if y.shape != u.shape:
-        raise ConfigError(f"y has shape {y.shape} but u has {u.size} samples; give one output "
-                          "per input sample")
-    if not np.all(np.isfinite(y)):
-        raise ConfigError(f"y has {int(np.sum(~np.isfinite(y)))} non-finite value(s); clean "
-                          "the record first")
-    return np.ascontiguousarray(u), np.ascontiguousarray(y)
+        raise ConfigError(f"y has {y.size} samples but u has {u.size}; give one output per "
+                          "input sample")
+    return u, y
+
+
+def _fit_record(u, y, name: str):
+    """The record ``fit`` takes; y is required (sklearn's wording, so its checks know it)."""
+    if y is None:
+        raise ConfigError(f"{name} requires y to be passed, but the target y is None: a "
+                          "dynamic model is fitted on a record of inputs and outputs")
+    return _record(u, y)
 
 
 class _Dynamic(RegressorMixin, BaseEstimator):
@@ -129,8 +124,8 @@ class _Dynamic(RegressorMixin, BaseEstimator):
 
     def _need(self, n: int, span: int, what: str) -> None:
         if n <= span:
-            raise ConfigError(f"{what}: the lags need more than {span} samples of history, got "
-                              f"{n}; give a longer record or shorter lags")
+            raise ConfigError(f"{what}: {n} sample(s), but the lags need more than {span} "
+                              "samples of history; give a longer record or shorter lags")
 
     def predict(self, u, y=None):
         """One step ahead from measured outputs ``y``; the free run when ``y`` is omitted.
@@ -255,7 +250,7 @@ class NarmaxRegressor(_Dynamic):
         self.max_iter, self.patience = max_iter, patience
         self.validation_fraction, self.rate_hz, self.seed = validation_fraction, rate_hz, seed
 
-    def fit(self, u, y):
+    def fit(self, u, y=None):
         """Train on one contiguous record.
 
         Parameters
@@ -272,7 +267,7 @@ class NarmaxRegressor(_Dynamic):
         from workbench.models.narmax import NarmaxConfig
         from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 
-        u, y = _record(u, y)
+        u, y = _fit_record(u, y, type(self).__name__)
         config = NarmaxConfig(na=self.na, nb=self.nb, nk=self.nk, hidden=self.hidden,
                               form=self.form, creep_taus_s=tuple(self.creep_taus_s))
         span = config.lags().span
@@ -305,11 +300,11 @@ class ArxRegressor(_Dynamic):
     def __init__(self, na=3, nb=2, nk=0, rate_hz=1.0):
         self.na, self.nb, self.nk, self.rate_hz = na, nb, nk, rate_hz
 
-    def fit(self, u, y):
+    def fit(self, u, y=None):
         """Least squares on one contiguous record (u (n, 1) or (n,), y (n,)); returns self."""
         from workbench.models.arx import ArxConfig, ArxModel
 
-        u, y = _record(u, y)
+        u, y = _fit_record(u, y, type(self).__name__)
         config = ArxConfig(na=int(self.na), nb=int(self.nb), nk=int(self.nk))
         self._need(u.size, config.span + 1, "fit")
         self.model_ = ArxModel.fit(config=config, segments=[(u, y)], rate_hz=float(self.rate_hz))
