@@ -62,20 +62,33 @@ def add(sub, parents) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_viewer_option(p)
     g = p.add_argument_group("excitation parameters")
-    g.add_argument("--amplitude", type=finite_float, metavar="V")
-    g.add_argument("--offset", type=finite_float, metavar="V")
-    g.add_argument("--frequency", type=positive_float, metavar="HZ")
-    g.add_argument("--phase", type=finite_float, metavar="DEG")
-    g.add_argument("--band", type=band, metavar="LO:HI")
-    g.add_argument("--rms", type=positive_float, metavar="V")
-    g.add_argument("--periods", type=int, metavar="N")
-    g.add_argument("--sweep", choices=["linear", "log"])
-    g.add_argument("--rise", type=finite_float, metavar="FRACTION")
-    g.add_argument("--delay", type=finite_float, metavar="S")
-    g.add_argument("--levels", type=int, metavar="N")
-    g.add_argument("--hold", type=positive_float, metavar="S")
-    g.add_argument("--max-hold", type=positive_float, metavar="S")
-    g.add_argument("--components", type=int, metavar="N")
+    g.add_argument("--amplitude", type=finite_float, metavar="V",
+                   help="peak deviation from --offset, V (default: fills the command range)")
+    g.add_argument("--offset", type=finite_float, metavar="V",
+                   help="centre of the signal, V (default: the middle of the command range)")
+    g.add_argument("--frequency", type=positive_float, metavar="HZ",
+                   help="sine, triangle, sawtooth: frequency in Hz")
+    g.add_argument("--phase", type=finite_float, metavar="DEG",
+                   help="sine: phase in degrees (default -90: starts at the minimum)")
+    g.add_argument("--band", type=band, metavar="LO:HI",
+                   help="multisine, chirp, mixed-sines: frequency band in Hz")
+    g.add_argument("--rms", type=positive_float, metavar="V",
+                   help="multisine: RMS in V instead of --amplitude")
+    g.add_argument("--periods", type=int, metavar="N",
+                   help="multisine: periods in --duration")
+    g.add_argument("--sweep", choices=["linear", "log"], help="chirp: frequency sweep law")
+    g.add_argument("--rise", type=finite_float, metavar="FRACTION",
+                   help="sawtooth: fraction of a period spent rising")
+    g.add_argument("--delay", type=finite_float, metavar="S",
+                   help="step: seconds before the step")
+    g.add_argument("--levels", type=int, metavar="N",
+                   help="staircase: levels up (then down)")
+    g.add_argument("--hold", type=positive_float, metavar="S",
+                   help="aprbs: shortest hold in s")
+    g.add_argument("--max-hold", type=positive_float, metavar="S",
+                   help="aprbs: longest hold in s")
+    g.add_argument("--components", type=int, metavar="N",
+                   help="mixed-sines: number of random sines")
     p.declare(writes=("out",))
     p.set_defaults(run=run)
 

@@ -23,10 +23,12 @@ def add(sub, parents) -> None:
     p = sub.add_parser("benchmark", help="regenerate a public identification benchmark's records",
                        description=__doc__, epilog=EPILOG, parents=parents,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=["boucwen"])
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("name", choices=["boucwen"], help="the benchmark to regenerate")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="the folder to write")
     p.add_argument("--seed", type=seed, default=0, help="multisine phases and noise (default 0)")
-    p.add_argument("--format", choices=["csv", "parquet"], default="csv")
+    p.add_argument("--format", choices=["csv", "parquet"], default="csv",
+                   help="file format (default: %(default)s)")
     p.add_argument("--noisy-tests", action="store_true",
                    help="add the benchmark's output noise to the test records too")
     p.add_argument("--force", action="store_true", help="replace existing files in --out")

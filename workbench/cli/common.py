@@ -106,7 +106,7 @@ def seed(text: str) -> int:
 def add_plant_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant", default="p753", metavar="SPEC",
                         help="a simulator preset (p753, pk4fyc2, selfsensing250, passd; "
-                             "see `workbench plants list`) or a plugin py:MODULE:CLASS "
+                             "see: workbench plants list) or a plugin py:MODULE:CLASS "
                              "(default: %(default)s)")
     parser.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE",
                         help="override a preset parameter (e.g. payload_g=260, "

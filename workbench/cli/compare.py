@@ -25,24 +25,33 @@ def add(sub, parents) -> None:
     add_plant_options(p)
     p.add_argument("--controllers", required=True, metavar="A,B,…",
                    help="e.g. pid,nmpc,dlmpc (the first is the baseline of the ratios)")
-    p.add_argument("--model", type=Path, metavar="models/NAME")
+    p.add_argument("--model", type=Path, metavar="models/NAME",
+                   help="the model every model-based controller predicts with")
     p.add_argument("--references", action="append", required=True, metavar="KIND:F1,F2,…",
                    help="e.g. sine:1,5,10,20,50,100 (repeatable)")
-    p.add_argument("--amplitude", type=finite_float, default=4.0, metavar="UM")
-    p.add_argument("--offset", type=finite_float, default=4.0, metavar="UM")
-    p.add_argument("--duration", type=positive_float, default=1.0, metavar="S")
-    p.add_argument("--settle", type=settle_seconds, default=0.2, metavar="S")
-    p.add_argument("--seed", type=seed, metavar="N")
+    p.add_argument("--amplitude", type=finite_float, default=4.0, metavar="UM",
+                   help="every reference's peak deviation, um (default: %(default)s)")
+    p.add_argument("--offset", type=finite_float, default=4.0, metavar="UM",
+                   help="every reference's centre, um (default: %(default)s)")
+    p.add_argument("--duration", type=positive_float, default=1.0, metavar="S",
+                   help="seconds of tracking per trial (default: %(default)s)")
+    p.add_argument("--settle", type=settle_seconds, default=0.2, metavar="S",
+                   help="settling before each tracking phase, s (default: %(default)s)")
+    p.add_argument("--seed", type=seed, metavar="N",
+                   help="the simulator's noise seed, the same for every trial (random and "
+                        "recorded when omitted)")
     p.add_argument("--set", action="append", default=[], metavar="CONTROLLER.KEY=VALUE",
                    help="an option for one controller, e.g. nmpc.rho=0.1, or a model of its "
                         "own: nmpc-multistep.model=models/ms (default: --model)")
-    p.add_argument("--out-dir", type=Path, default=Path("runs/compare"), metavar="DIR")
-    p.add_argument("--markdown", type=Path, metavar="FILE.md")
+    p.add_argument("--out-dir", type=Path, default=Path("runs/compare"), metavar="DIR",
+                   help="where the trial logs go (default: %(default)s)")
+    p.add_argument("--markdown", type=Path, metavar="FILE.md",
+                   help="also write the table as Markdown")
     p.add_argument("--metrics", default="rmse,max", metavar="A,B,…",
                    help="columns per controller: mae, rmse, max, iae, mean_iae, rrmse, "
                         "final_error (default: %(default)s; the first gives the ratios)")
     p.add_argument("--force", action="store_true", help="replace existing trial logs")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
     p.declare(reads=("model",), writes=("out-dir", "markdown"), 
               set_models=("model", *MODEL_OPTIONS))
     p.set_defaults(run=run)

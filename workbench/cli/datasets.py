@@ -26,23 +26,27 @@ def add(sub, parents) -> None:
     create = verbs.add_parser("create", parents=parents, help="build a version from session logs",
                               epilog=CREATE_EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    create.add_argument("name")
+    create.add_argument("name", help="the dataset's name; the version is NAME@vN")
     create.add_argument("--from", dest="sources", action="append", required=True,
                         metavar="LOG", help="a session log (repeatable)")
-    create.add_argument("--split", default="0.7,0.15,0.15", metavar="TRAIN,VAL,TEST")
-    create.add_argument("--split-by", choices=["segment", "log"], default="segment")
-    create.add_argument("--resample", type=positive_float, metavar="HZ")
+    create.add_argument("--split", default="0.7,0.15,0.15", metavar="TRAIN,VAL,TEST",
+                        help="contiguous fractions per segment (default: %(default)s)")
+    create.add_argument("--split-by", choices=["segment", "log"], default="segment",
+                        help="split each segment in time, or whole logs in the order given "
+                             "(default: %(default)s)")
+    create.add_argument("--resample", type=positive_float, metavar="HZ",
+                        help="resample every source to this rate (default: keep the logs' rate)")
     create.add_argument("--segment", action="append", default=[], metavar="START:END",
                         help="keep only these seconds of each log (repeatable)")
     create.add_argument("--columns", metavar="A,B,…", help="default: all that every log shares")
     create.add_argument("--allow-truncated", action="store_true",
                         help="use what a log cut short by a crash recovered")
-    create.add_argument("--json", action="store_true")
+    create.add_argument("--json", action="store_true", help="print the version as JSON")
     create.declare(reads=("from",), dataset_out=True)
     create.set_defaults(run=run_create)
     build = verbs.add_parser("build", parents=parents, help="build from datasets/NAME.toml")
-    build.add_argument("spec", type=Path, metavar="NAME.toml")
-    build.add_argument("--json", action="store_true")
+    build.add_argument("spec", type=Path, metavar="NAME.toml", help="a committed dataset recipe")
+    build.add_argument("--json", action="store_true", help="print the version as JSON")
     build.set_defaults(run=run_build)
     ls = verbs.add_parser("list", parents=parents, help="datasets and their versions")
     ls.add_argument("--json", action="store_true",
@@ -51,8 +55,8 @@ def add(sub, parents) -> None:
     for name, helptext in (("show", "a version's manifest"),
                            ("verify", "re-hash manifest, data and sources (NAME: every version)")):
         v = verbs.add_parser(name, parents=parents, help=helptext)
-        v.add_argument("ref", metavar="NAME[@vN]")
-        v.add_argument("--json", action="store_true")
+        v.add_argument("ref", metavar="NAME[@vN]", help="a dataset (its latest version) or one version")
+        v.add_argument("--json", action="store_true", help="print the result as JSON")
         v.set_defaults(run=run_show if name == "show" else run_verify)
 
 

@@ -11,14 +11,16 @@ from workbench.pipeline.recipe import ARGS
 def add(sub, parents) -> None:
     p = sub.add_parser("evaluate", help="one-step and free-run errors of a model",
                        description=__doc__, parents=parents)
-    p.add_argument("model", type=Path, metavar="models/NAME")
+    p.add_argument("model", type=Path, metavar="models/NAME", help="the model folder")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--log", type=Path, action="append", metavar="FILE.mcap",
                      help="a session log (repeatable: one table row each, e.g. sines of "
                           "several frequencies)")
-    src.add_argument("--dataset", metavar="NAME[@vN]")
-    p.add_argument("--split", default="test", choices=["train", "val", "test"])
-    p.add_argument("--json", action="store_true")
+    src.add_argument("--dataset", metavar="NAME[@vN]",
+                     help="a dataset version: evaluate on its --split")
+    p.add_argument("--split", default="test", choices=["train", "val", "test"],
+                   help="the dataset split (default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="print the errors as JSON")
     p.declare(reads=(ARGS, "log"), datasets=("dataset",))
     p.set_defaults(run=run)
 

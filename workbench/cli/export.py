@@ -37,7 +37,7 @@ def add(sub, parents) -> None:
     p.add_argument("--model", type=Path, metavar="models/NAME",
                    help="the model the controller predicts with (nmpc, dlmpc)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="controller option, as for `workbench trial` (repeatable)")
+                   help="controller option, as for workbench trial (repeatable)")
     add_plant_options(p)
     p.add_argument("--float", action="store_true",
                    help="single precision (C and ONNX; default double)")

@@ -31,7 +31,8 @@ def add(sub, parents) -> None:
                        description=__doc__, epilog=EPILOG, parents=parents,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("source", type=Path, metavar="FILE", help=".csv/.tsv/.txt, .parquet or .mat")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap",
+                   help="the session log to write")
     p.add_argument("--command", required=True, metavar="COL", help="the input column")
     p.add_argument("--displacement", required=True, metavar="COL", help="the output column")
     p.add_argument("--reference", metavar="COL", help="a reference column, if the record has one")

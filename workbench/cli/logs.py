@@ -16,7 +16,7 @@ def add(sub, parents) -> None:
                                         "warning saying how much was recovered. For NAME.mcap "
                                         "of a session that did not finish, its "
                                         "NAME.partial.mcap is read, with a warning.")
-    info.add_argument("file", type=Path, metavar="FILE.mcap")
+    info.add_argument("file", type=Path, metavar="FILE.mcap", help="a session log")
     info.add_argument("--json", action="store_true", help="machine-readable output")
     info.set_defaults(run=run_info)
 

@@ -15,8 +15,8 @@ from workbench.pipeline.recipe import ARGS
 def add(sub, parents) -> None:
     p = sub.add_parser("metrics", help="tracking errors of trial logs", description=__doc__,
                        parents=parents)
-    p.add_argument("logs", nargs="+", type=Path, metavar="LOG.mcap")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("logs", nargs="+", type=Path, metavar="LOG.mcap", help="trial logs")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.declare(reads=(ARGS,))
     p.set_defaults(run=run)
 

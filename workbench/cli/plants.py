@@ -17,7 +17,7 @@ def add(sub, parents) -> None:
     ls.set_defaults(run=run_list)
     show = verbs.add_parser("show", help="a preset's parameters and where they come from",
                             parents=parents)
-    show.add_argument("name", help="a preset (see `workbench plants list`)")
+    show.add_argument("name", help="a preset (see: workbench plants list)")
     show.add_argument("--json", action="store_true", help="print the parameters as JSON")
     show.set_defaults(run=run_show)
 

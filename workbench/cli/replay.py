@@ -19,14 +19,16 @@ from workbench.pipeline.recipe import ARGS
 def add(sub, parents) -> None:
     p = sub.add_parser("replay", help="re-run a trial log's reference through a controller",
                        description=__doc__, parents=parents)
-    p.add_argument("log", type=Path, metavar="TRIAL.mcap")
+    p.add_argument("log", type=Path, metavar="TRIAL.mcap", help="the trial log to replay")
     add_controller_options(p)
     p.add_argument("--plant", metavar="SPEC", help="a preset, py:MODULE:CLASS or "
                    "model:models/NAME (default: the logged plant)")
-    p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
-    p.add_argument("--force", action="store_true")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a --plant parameter (repeatable; default: the logged ones)")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap",
+                   help="the replay's trial log")
+    p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
     p.declare(reads=(ARGS, "model", "plant"), writes=("out",), set_models=MODEL_OPTIONS)
     p.set_defaults(run=run)
 

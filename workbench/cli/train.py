@@ -40,10 +40,14 @@ def add(sub, parents) -> None:
                        description=__doc__, epilog=FAMILY_HELP, parents=parents,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("family", choices=["narmax", "ss", "multistep", "cascade", "gru", "inverse",
-                                      "feedforward", "arx"])
-    p.add_argument("--dataset", required=True, metavar="NAME[@vN]")
-    p.add_argument("--out", type=Path, required=True, metavar="models/NAME")
-    p.add_argument("--seed", type=seed, default=0)
+                                      "feedforward", "arx"],
+                   help="the model family (see below)")
+    p.add_argument("--dataset", required=True, metavar="NAME[@vN]",
+                   help="the dataset version to train on (NAME: its latest)")
+    p.add_argument("--out", type=Path, required=True, metavar="models/NAME",
+                   help="the model folder to write")
+    p.add_argument("--seed", type=seed, default=0,
+                   help="initial weights and batches (default: %(default)s)")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--json", action="store_true", help="print the training summary as JSON")
     g = p.add_argument_group("model")
@@ -76,12 +80,16 @@ def add(sub, parents) -> None:
                         "only); the others name the one they train on, or refuse with why")
     t.add_argument("--windows", metavar="N,N,…", help="NARMAX simulation windows in samples")
     t.add_argument("--max-iter", type=count(1), help="iterations (per stage); ≥ 1")
-    t.add_argument("--patience", type=count(1))
-    t.add_argument("--lr", type=positive_float)
+    t.add_argument("--patience", type=count(1),
+                   help="iterations without a better validation score before a stage stops "
+                        "(default: the family's, e.g. 15 for narmax)")
+    t.add_argument("--lr", type=positive_float,
+                   help="Adam learning rate (default: the family's)")
     t.add_argument("--l2", type=nonnegative_float, help="L2 weight penalty (000_ eq. 6)")
     t.add_argument("--window", type=count(1), help="GRU / Adam window length in samples")
     t.add_argument("--burn-in", type=count(0), help="GRU burn-in samples per window")
-    t.add_argument("--batch", type=count(1))
+    t.add_argument("--batch", type=count(1),
+                   help="Adam: windows per batch (default: the family's, 64 for narmax)")
     t.add_argument("--sections", type=count(1),
                    help="ss: steps per truncated-simulation section T (default 40)")
     t.add_argument("--stride", type=count(1),

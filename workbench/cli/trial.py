@@ -62,7 +62,8 @@ def add(sub, parents) -> None:
                         "before the tracking phase (default: %(default)s)")
     p.add_argument("--seed", type=seed, metavar="N", help="the simulator's noise seed "
                    "(random and recorded when omitted)")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap",
+                   help="the trial log")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--realtime", action="store_true", help="pace the loop at wall-clock speed")
     p.add_argument("--divergence", type=positive_float, metavar="UM",
@@ -99,16 +100,25 @@ def add_controller_options(p) -> None:
 def add_reference_options(p) -> None:
     g = p.add_argument_group("reference")
     g.add_argument("--reference", default="sine", metavar="KIND",
-                   help="sine, triangle, step, staircase, mixed-sines, … or file:PATH.csv")
-    g.add_argument("--amplitude", type=finite_float, metavar="UM")
-    g.add_argument("--offset", type=finite_float, metavar="UM")
+                   help="sine, triangle, step, staircase, mixed-sines, … or file:PATH.csv "
+                        "(default: %(default)s)")
+    g.add_argument("--amplitude", type=finite_float, metavar="UM",
+                   help="peak deviation from --offset, um (default: fills the model's range)")
+    g.add_argument("--offset", type=finite_float, metavar="UM",
+                   help="centre of the reference, um (default: the model's range's middle)")
     g.add_argument("--target", type=finite_float, metavar="UM", help="step: the final position")
-    g.add_argument("--frequency", type=positive_float, metavar="HZ")
-    g.add_argument("--phase", type=finite_float, metavar="DEG")
-    g.add_argument("--band", type=band, metavar="LO:HI")
-    g.add_argument("--delay", type=finite_float, metavar="S")
-    g.add_argument("--levels", type=int, metavar="N")
-    g.add_argument("--components", type=int, metavar="N")
+    g.add_argument("--frequency", type=positive_float, metavar="HZ",
+                   help="sine, triangle: frequency in Hz")
+    g.add_argument("--phase", type=finite_float, metavar="DEG",
+                   help="sine: phase in degrees (default -90: starts at the minimum)")
+    g.add_argument("--band", type=band, metavar="LO:HI",
+                   help="mixed-sines, multisine, chirp: frequency band in Hz")
+    g.add_argument("--delay", type=finite_float, metavar="S",
+                   help="step: seconds before the step")
+    g.add_argument("--levels", type=int, metavar="N",
+                   help="staircase: levels up (then down)")
+    g.add_argument("--components", type=int, metavar="N",
+                   help="mixed-sines: number of random sines")
     for flag in ("rms", "periods", "sweep", "rise", "hold", "max_hold"):
         p.set_defaults(**{flag: None})
 
