@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+import bench_api  # noqa: E402
 import bench_cli  # noqa: E402
 import bench_control  # noqa: E402
 import bench_datasets  # noqa: E402
@@ -30,7 +31,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="skip the 1-hour memory run")
     args = parser.parse_args()
-    suites = [bench_simulation, bench_logs, bench_datasets, bench_viz, bench_rig, bench_cli]
+    suites = [bench_simulation, bench_logs, bench_datasets, bench_viz, bench_rig, bench_cli,
+              bench_api]
     suites += [] if args.quick else [bench_memory, bench_identification, bench_control,
                                     bench_paper_controllers, bench_export]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "

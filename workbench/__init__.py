@@ -20,7 +20,8 @@ only this file: no numba, polars, torch or rerun until a function needs them.
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+
+TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing (25 ms)
 
 __version__ = "0.1.0"
 
@@ -38,7 +39,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; never executed
     from workbench.estimators import ArxRegressor, NarmaxRegressor
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     module = _LAZY.get(name)
     if module is None:  # a subpackage (workbench.datasets …) is found by the import system
         raise AttributeError(f"module 'workbench' has no attribute {name!r}")
