@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import importlib
 
-TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing (25 ms)
-
 __version__ = "0.1.0"
 
 # public name -> the module that defines it (imported on first access)
@@ -32,11 +30,6 @@ _LAZY = {name: "workbench.api" for name in (
 _LAZY |= {"NarmaxRegressor": "workbench.estimators", "ArxRegressor": "workbench.estimators"}
 
 __all__ = ["__version__", *_LAZY]
-
-if TYPE_CHECKING:  # for type checkers and IDEs; never executed
-    from workbench.api import (Workspace, WorkbenchError, acquire, compare, create_dataset,
-                               load_model, read_log, replay, train, trial)
-    from workbench.estimators import ArxRegressor, NarmaxRegressor
 
 
 def __getattr__(name: str) -> object:
