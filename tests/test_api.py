@@ -115,3 +115,19 @@ def test_the_lazy_names_resolve_and_unknown_ones_do_not():
     assert "NarmaxRegressor" in dir(wb)
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         wb.nope  # noqa: B018
+
+
+def test_a_trial_through_the_api_is_the_clis_trial(flow):
+    """Same arguments, same seed: the same request, so the same reference record and the same
+    tracking, sample for sample."""
+    ws, tr = flow[0], flow[4]
+    assert main(["trial", "--plant", "p753", "--controller", "pid", "--model", "models/n",
+                 "--reference", "sine", "--frequency", "10", "--amplitude", "2", "--offset",
+                 "4", "--duration", "0.1", "--settle", "0.02", "--seed", "3", "--set",
+                 "kp=0.5", "--set", "ki=2000", "--set", "kd=0", "--out", "runs/cli.mcap",
+                 "--workspace", str(ws)]) == 0
+    api_log, cli_log = (wb.read_log(p, workspace=ws) for p in ("runs/t.mcap", "runs/cli.mcap"))
+    assert api_log.session["reference"] == cli_log.session["reference"]
+    for column in ("reference", "displacement", "command"):
+        np.testing.assert_array_equal(api_log.frame()[column].to_numpy(),
+                                      cli_log.frame()[column].to_numpy())

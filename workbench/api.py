@@ -216,14 +216,19 @@ def load_model(folder: PathLike, *, workspace: PathLike | Workspace | None = Non
 
 def _reference(kind: str, amplitude_um, offset_um, target_um, shape: dict):
     """The `ReferenceSpec` ``trial`` tracks: a shape in um (the excitation's fields)."""
-    from workbench.references import ReferenceSpec
+    from workbench.excitation import make_excitation
+    from workbench.references import KINDS, ReferenceSpec
 
     params = dict(shape)
     if amplitude_um is not None:
         params["amplitude_v"] = amplitude_um  # the shape's field; a reference's unit is um
     if offset_um is not None:
         params["offset_v"] = offset_um
-    return ReferenceSpec.parse(kind, {} if kind.startswith("file:") else params, target_um)
+    if kind.startswith("file:") or kind not in KINDS:  # parse refuses, or takes, it by name
+        return ReferenceSpec.parse(kind, params, target_um)
+    # as `workbench trial` records it: every field of the shape that has a value
+    filled = {k: v for k, v in vars(make_excitation(kind, **params)).items() if v is not None}
+    return ReferenceSpec.parse(kind, filled, target_um)
 
 
 def trial(out: PathLike, *, controller: str, plant: str = "p753",

@@ -55,7 +55,8 @@ def add(sub, parents) -> None:
     for name, helptext in (("show", "a version's manifest"),
                            ("verify", "re-hash manifest, data and sources (NAME: every version)")):
         v = verbs.add_parser(name, parents=parents, help=helptext)
-        v.add_argument("ref", metavar="NAME[@vN]", help="a dataset (its latest version) or one version")
+        v.add_argument("ref", metavar="NAME[@vN]",
+                       help="a dataset (its latest version) or one version")
         v.add_argument("--json", action="store_true", help="print the result as JSON")
         v.set_defaults(run=run_show if name == "show" else run_verify)
 

@@ -19,11 +19,13 @@ def add(sub, parents) -> None:
     verbs = p.add_subparsers(dest="rig_verb", metavar="VERB", required=True)
     c = verbs.add_parser("check", help="identity, limits, servo state, round-trip latency")
     c.add_argument("spec", metavar="gcs:PORT[?baud=…]", help="the controller's serial port")
-    c.add_argument("--trips", type=count(1, 1_000_000), default=200, help="round trips to time (default: %(default)s)")
+    c.add_argument("--trips", type=count(1, 1_000_000), default=200,
+                   help="round trips to time (default: %(default)s)")
     c.add_argument("--json", action="store_true", help="print the check as JSON")
     c.set_defaults(run=check)
     e = verbs.add_parser("emulate", help="serve GCS 2.0 on a pseudo-terminal")
-    e.add_argument("--plant", default="p753", help="preset or py:MODULE:CLASS behind it (default: %(default)s)")
+    e.add_argument("--plant", default="p753",
+                   help="preset or py:MODULE:CLASS behind it (default: %(default)s)")
     e.add_argument("--plant-arg", action="append", default=[], metavar="KEY=VALUE",
                    help="override a preset parameter or pass a plugin argument (repeatable)")
     e.add_argument("--link", type=Path, help="make PATH a symlink to the pty")
