@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 DEMO   ?= demo
 WB     := $(BIN)/workbench
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench docs clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
@@ -28,6 +28,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+
+# the API reference from the docstrings (docs/api.md is the guide): docs/reference/index.html
+docs: $(STAMP)
+	$(BIN)/python -m pdoc --docformat numpy -o docs/reference workbench.api workbench.estimators \
+		workbench.logs workbench.datasets workbench.models.narmax workbench.trials workbench.errors
 
 clean:
 	rm -rf $(VENV) $(DEMO) .pytest_cache
