@@ -78,8 +78,8 @@ def acquire(out: PathLike, *, plant: str = "p753", excitation: str = "multisine"
     on_block : callable, optional
         ``on_block(block, done, total)`` for every logged block of samples.
     **shape
-        The excitation's own fields, units in their names: ``amplitude_v``, ``offset_v``,
-        ``frequency_hz``, ``phase_deg``, ``band_hz=(lo, hi)``, ``rms_v``, ``periods``, …
+        The excitation's own fields: ``amplitude``, ``offset``, ``rms`` [V], ``frequency_hz``,
+        ``phase_deg``, ``band_hz=(lo, hi)``, ``periods``, ``delay_s``, …
 
     Returns
     -------
@@ -221,9 +221,9 @@ def _reference(kind: str, amplitude_um, offset_um, target_um, shape: dict):
 
     params = dict(shape)
     if amplitude_um is not None:
-        params["amplitude_v"] = amplitude_um  # the shape's field; a reference's unit is um
+        params["amplitude"] = amplitude_um  # the shape's field, in the reference's unit (um)
     if offset_um is not None:
-        params["offset_v"] = offset_um
+        params["offset"] = offset_um
     if kind.startswith("file:") or kind not in KINDS:  # parse refuses, or takes, it by name
         return ReferenceSpec.parse(kind, params, target_um)
     # as `workbench trial` records it: every field of the shape that has a value
