@@ -6,8 +6,9 @@ limit, finite values only) is applied independently of the controller; the plant
 for one period and returns y(k). The loop knows only the `Plant` and `Controller` protocols.
 
 Nothing is lost on a bad ending: Ctrl-C, SIGTERM, a controller exception or the divergence
-detector (the tracking error beyond a bound for a sustained time, or a non-finite value)
-ramp the command to the plant's rest value within its slew limit, log that ramp, and end the
+detector (the tracking error beyond a bound for a sustained time, its envelope growing window
+after window — an oscillation building up long before it reaches the bound — or a non-finite
+value) ramp the command to the plant's rest value within its slew limit, log that ramp, and end the
 run with its status (``interrupted``, ``failed``, ``diverged``).
 
 The module also holds what acquisitions and trials share about a session's timeline: the block
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -68,10 +70,27 @@ class Diverged(Exception):
 
 @dataclass(frozen=True)
 class Divergence:
-    """Stop when |r − y| > ``bound`` [um] for ``samples`` periods in a row, or on NaN/inf."""
+    """Stop when |r − y| > ``bound`` [um] for ``samples`` periods in a row, or on NaN/inf; and,
+    with ``window`` > 0, on an oscillation of the error e = r − y: its envelope (half its
+    peak-to-peak over a window of ``window`` samples) above ``floor_um`` and either grown past
+    ``growth``^``windows`` × its least over the `HISTORY` windows before, or swinging — e
+    crossing the band around the last window's middle, from one side to the other, three
+    times or more — for ``windows`` windows in a row. An error that merely grows does not
+    swing; a limit cycle the command range bounds swings without ever tripping the span
+    bound (a rail-to-rail cycle crosses it for a sample or two at a time)."""
 
     bound: float
     samples: int
+    window: int = 0
+    growth: float = 1.5
+    windows: int = 3
+    floor_um: float = math.inf
+
+    def with_envelope(self, *, rate_hz: float, floor_um: float, window_s: float = 0.004,
+                      growth: float = 1.5, windows: int = 3) -> Divergence:
+        """This detector plus the envelope's: windows of ``window_s`` (at least 16 samples)."""
+        return Divergence(self.bound, self.samples, max(16, round(window_s * rate_hz)), growth,
+                          windows, floor_um)
 
     @classmethod
     def for_reference(cls, ref: np.ndarray, rate_hz: float, bound: float | None = None, *,
@@ -82,6 +101,44 @@ class Divergence:
         span = float(np.ptp(ref)) if ref.size else 0.0
         return cls(bound if bound is not None else span + slack_um,
                    max(1, round(0.005 * rate_hz)))
+
+
+HISTORY = 20  # windows of envelope the growth is measured against
+SWINGS = 3  # band crossings in a window that make it an oscillating one
+
+
+class _Envelope:
+    """The envelope half of `Divergence`, sample by sample: a few comparisons per period."""
+
+    def __init__(self, d: Divergence):
+        self.on = d.window > 0
+        self.d, self.n, self.hi, self.lo = d, 0, -math.inf, math.inf
+        self.ratio = d.growth ** d.windows
+        self.past: deque[float] = deque(maxlen=HISTORY)
+        self.mid, self.half, self.side, self.swings, self.swinging = 0.0, math.inf, 0, 0, 0
+
+    def add(self, e: float, t_ns: int) -> None:
+        self.hi, self.lo = max(self.hi, e), min(self.lo, e)
+        side = 1 if e > self.mid + self.half else -1 if e < self.mid - self.half else 0
+        if side and side != self.side:
+            self.swings += self.side != 0
+            self.side = side
+        self.n += 1
+        if self.n < self.d.window:
+            return
+        env = (self.hi - self.lo) / 2
+        base = min(self.past) if self.past else math.inf
+        big = env > self.d.floor_um
+        self.swinging = self.swinging + 1 if big and self.swings >= SWINGS else 0
+        grown = big and env > self.ratio * base and self.swings >= 1
+        self.past.append(env)
+        self.mid, self.half = (self.hi + self.lo) / 2, env / 2
+        self.n, self.hi, self.lo, self.swings, self.side = 0, -math.inf, math.inf, 0, 0
+        if grown or self.swinging >= self.d.windows:
+            how = (f"{env / base:.3g}× its least over the {len(self.past) - 1} windows before"
+                   if grown else f"swinging for {self.swinging} windows")
+            raise Diverged(f"the error oscillates: its envelope reached {env:.4g} um, {how} "
+                           f"({self.d.window}-sample windows, at t = {t_ns / 1e9:.4f} s)")
 
 
 @dataclass
@@ -130,6 +187,7 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
     tracked, observes, step = controller.tracks, controller.observes, controller.step
     padded, preview, buf, row = run.padded, run.preview, run.buf, run.row
     u_prev, above = rest.command_v, 0
+    envelope = _Envelope(divergence) if divergence is not None else None
     timer = LoopTimer(plant.info.period_ns) if realtime else None
     try:
         for k in range(reference.size):
@@ -149,6 +207,8 @@ def closed_loop(plant, controller: Controller, reference: np.ndarray, *, seed: i
                 if above >= divergence.samples:
                     raise Diverged(f"|r − y| stayed above {divergence.bound:.4g} um for "
                                    f"{divergence.samples} samples (at t = {s.t_ns / 1e9:.4f} s)")
+                if envelope.on:
+                    envelope.add(reference[k] - y, s.t_ns)
             if len(buf) >= run.block_n:
                 buf = run.flush()
             if timer is not None and timer.wait():

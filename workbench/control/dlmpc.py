@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
+from workbench.control.aim import StageAim
 from workbench.control.base import ControllerBase, Limits, internal
 from workbench.models.narmax_runtime import NarmaxState, creep_free, predict, workspace
 from workbench.errors import ConfigError
@@ -28,6 +29,9 @@ from workbench.errors import ConfigError
 
 @dataclass(frozen=True)
 class DlmpcConfig:
+    """DL-MPC settings: the prediction horizon Ny [samples] and the move penalty ρ of its
+    closed-form law on the model linearised each period."""
+
     ny: int = 7
     rho: float = 2.0  # measured on p753: ρ ≤ 0.5 chatters (the closed form has no line search)
 
@@ -89,11 +93,28 @@ CHANNELS = (
 
 
 class DlmpcController(ControllerBase):
+    """Predictive control on the NARMAX linearised around each period's state (a closed-form
+    law, no iterations), on creep-free outputs.
+
+    Parameters
+    ----------
+    model : NarmaxModel
+        The identified model.
+    limits : Limits
+        The command range [V] and slew limit.
+    config : DlmpcConfig
+        Horizon and penalty.
+    latency_periods : float
+        The reading's latency in control periods (the stage aim).
+    """
+
     name = "dlmpc"
     channels = CHANNELS
 
-    def __init__(self, model, limits: Limits, config: DlmpcConfig = DlmpcConfig()):
+    def __init__(self, model, limits: Limits, config: DlmpcConfig = DlmpcConfig(), *,
+                 latency_periods: float = 0.0):
         self.config, self.limits = config, limits
+        self.aim = StageAim(latency_periods)
         self.state = NarmaxState(model)
         self.preview = config.ny
         st = self.state
@@ -108,9 +129,12 @@ class DlmpcController(ControllerBase):
         self.dp[:] = 0.0
         self._prev = float(self.state.hist[0]) if self.state.na else 0.0
         self.u = command
+        self.aim.reset(measurement)
 
     def step(self, *, reference, measurement: float) -> float:
         st, c = self.state, self.config
+        if self.aim.active:  # aim the stage: r at the instants the readings measure
+            reference = self.aim.shift(np.asarray(reference[:c.ny], dtype=np.float64))
         st.measured(measurement)
         if st.na:
             self.dp[1:] = self.dp[:-1]
@@ -156,4 +180,5 @@ class DlmpcController(ControllerBase):
         return u
 
     def describe(self) -> dict:
-        return {"controller": self.name, "config": asdict(self.config)}
+        return {"controller": self.name, "config": asdict(self.config),
+                "latency_periods": self.aim.latency}

@@ -70,8 +70,8 @@ def _lagged(doc, w):
     c = doc["config"]
     config = LaggedConfig(c["kind"], tuple(tuple(t) for t in c["terms"]),
                           tuple(tuple(t) for t in c["targets"]), tuple(c["base"]), c["hidden"],
-                          c.get("meta", {}))
-    d, h, nt = len(config.terms), config.hidden, len(config.targets)
+                          c.get("meta", {}), c.get("form", "raw"))
+    d, h, nt = config.width, config.hidden, len(config.targets)
     check_shapes(config.kind, w, {"W1": (h, d), "b1": (h,), "W2": (nt, h), "b2": (nt,),
                                   "x_mean": (d,), "x_std": (d,), "t_std": (nt,)})
     return LaggedModel(config, w["x_mean"], w["x_std"], w["t_std"], w["W1"], w["b1"], w["W2"],
@@ -131,7 +131,7 @@ def _weights(model) -> dict[str, np.ndarray]:
 
 
 def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any],
-         force: bool = False) -> Path:
+         force: bool = False, latency: dict[str, Any] | None = None) -> Path:
     """Write the artifact into a temporary folder beside ``folder`` and move it into place;
     an existing folder is replaced only with ``force``, and only once the new one is whole.
 
@@ -149,6 +149,9 @@ def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any]
         The training report (errors, timings), stored as ``report.json``.
     force : bool
         Replace an existing ``folder``.
+    latency : dict, optional
+        The reading latency the model was identified with (``s`` [s], ``source`` declared or
+        identified, ``detail``), for the controllers that aim the stage.
 
     Returns
     -------
@@ -167,6 +170,7 @@ def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any]
         np.savez(tmp / WEIGHTS, **weights)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json))
         doc = {"format": FORMAT, **model.describe(), "dataset": dataset,
+               **({"latency": latency} if latency is not None else {}),
                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                "software": software(), "files": listing(tmp, [WEIGHTS, "report.json"]),
                "arrays": {k: {"shape": list(v.shape), "dtype": "float64"}

@@ -9,12 +9,14 @@ measured (capacitive sensor on the stack, inductive sensor on the end-effector).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 import workbench.plants.kernels as K
 from workbench.plants.packing import pack_friction, pack_pea, pack_sensor
 from workbench.plants.params import StickSlipParams
-from workbench.plants.pea import KernelPlant, pea_rest_state
+from workbench.plants.pea import KernelPlant, pea_rest_state, sensor_latency_s
 from workbench.signals import END_EFFECTOR, PIEZO_VOLTAGE, TRUE_DISPLACEMENT, TRUE_END_EFFECTOR
 
 # layout after the stack's own parameters / states
@@ -47,6 +49,12 @@ class StickSlipSimulator(KernelPlant):
         r = self._rand
         K.stickslip_run(self._P, self._S, commands, out, r.normal, r.uniform, r.cursor,
                         PO2, SO2, FO, EO)
+
+    def _latencies(self, params: StickSlipParams) -> dict[str, float]:
+        """The end-effector sensor's latency: as the stack's would be with its parameters
+        (the end-effector moves with the stack while they stick)."""
+        stack = dataclasses.replace(params.pea, sensor=params.end_effector_sensor)
+        return {END_EFFECTOR.name: sensor_latency_s(stack, self._period_ns * 1e-9)}
 
     def _sensor_offsets(self) -> list[tuple[int, int]]:
         return [(K.PEA_P, K.PEA_S), (PO2, SO2)]

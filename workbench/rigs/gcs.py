@@ -30,7 +30,7 @@ TIMEOUT_RANGE_S = (0.001, 60.0)
 AXIS = re.compile(r"^[A-Za-z0-9_]{1,16}$")  # a GCS axis identifier: one token, no spaces
 MAX_DIM = 64  # DRR? columns: a controller has a handful of record tables
 MAX_LINES = 100_000  # of one answer: a DRR? of 5000 rows is the longest the client asks for
-EXAMPLES = {"baud": "115200", "rate": "1000", "timeout": "0.5"}
+EXAMPLES = {"baud": "115200", "rate": "1000", "timeout": "0.5", "latency": "0.0012"}
 
 # PI GCS error codes (PI's "GCS error codes" list; the subset a piezo controller raises here)
 ERRORS = {
@@ -54,13 +54,16 @@ ERRORS = {
 
 @dataclass(frozen=True)
 class GcsSpec:
-    """``gcs:PORT[?baud=115200&axis=1&rate=HZ&timeout=S]``, validated before any port opens."""
+    """``gcs:PORT[?baud=115200&axis=1&rate=HZ&timeout=S&latency=S]``, validated before any
+    port opens; ``latency_s`` is the reading latency the user declares (`workbench rig check`
+    measures the stage's response delay), None when not given."""
 
     port: str
     baud: int = 115200
     axis: str = "1"
     rate_hz: float | None = None
     timeout_s: float = 0.5
+    latency_s: float | None = None
 
 
 def parse_spec(spec: str) -> GcsSpec:
@@ -70,21 +73,23 @@ def parse_spec(spec: str) -> GcsSpec:
     if not port:
         raise ConfigError(f"plant {spec!r}: name the port, e.g. gcs:/dev/ttyUSB0?baud=115200")
     options = {k: v[-1] for k, v in parse_qs(query, keep_blank_values=True).items()}
-    unknown = set(options) - {"baud", "axis", "rate", "timeout"}
+    unknown = set(options) - {"baud", "axis", "rate", "timeout", "latency"}
     if unknown:
         raise ConfigError(f"plant {spec!r}: unknown option(s) {', '.join(sorted(unknown))}; "
-                          "gcs: takes baud, axis, rate, timeout")
+                          "gcs: takes baud, axis, rate, timeout, latency")
     baud = _number(spec, "baud", options["baud"], int, BAUD_RANGE) if "baud" in options \
         else GcsSpec.baud
     rate = _number(spec, "rate", options["rate"], float, (1e-3, 1e6)) if "rate" in options \
         else None
     timeout = _number(spec, "timeout", options["timeout"], float, TIMEOUT_RANGE_S) \
         if "timeout" in options else GcsSpec.timeout_s
+    latency = _number(spec, "latency", options["latency"], float, (0.0, 1.0)) \
+        if "latency" in options else None
     axis = options.get("axis", GcsSpec.axis)
     if not AXIS.match(axis):
         raise ConfigError(f"plant {spec!r}: axis={axis!r} is not a GCS axis identifier "
                           "(letters, digits, '_'), e.g. axis=1")
-    return GcsSpec(port, baud, axis, rate, timeout)
+    return GcsSpec(port, baud, axis, rate, timeout, latency)
 
 
 def _number(spec: str, key: str, text: str, kind, bounds: tuple[float, float]):
