@@ -4,12 +4,13 @@ step against a reference built on filterpy's ``ExtendedKalmanFilter``.
 What is compared: the controller's recursion (`MultistepNmpc._fuse`, plain Python fed by the
 numba kernel `forward`, which gives the prediction ŷ⁻ and its Jacobian g) and filterpy's EKF
 with the same process model — x⁻ = ŷ⁻ (the network's prediction through the applied command),
-F = g, Q = c_Q, H = 1 — and the adaptive R of eq. 27–29 computed here from the logged command
-and reading histories, independently of the controller's buffers. filterpy updates P in
+F = g, Q = c_Q, H = 1 — and the adaptive R of eq. 27–29 computed here from the logged
+predictions and readings, independently of the controller's buffers. filterpy updates P in
 Joseph form, (1 − KH)P⁻(1 − KH)ᵀ + KRKᵀ; the paper's (1 − K)P⁻ (eq. 24) is the same number
 for the optimal gain, so they agree to rounding.
 """
 
+import dataclasses
 import math
 from collections import deque
 
@@ -35,6 +36,8 @@ class DelayEkfReference:
     """`000_…` eq. 20–29 with filterpy: one scalar state, the displacement the reading lags."""
 
     def __init__(self, config: MultistepConfig, y0_um: float):
+        if config.c_r1 is None:  # R of a fresh reading: the reading's variance, as the NMPC
+            config = dataclasses.replace(config, c_r1=config.sigma ** 2)
         c = self.config = config
         self.ekf = _NetworkEkf(dim_x=1, dim_z=1)
         self.ekf.x = np.array([[y0_um]])
@@ -43,16 +46,18 @@ class DelayEkfReference:
         self.ratios = deque([0.0] * c.n_r, maxlen=c.n_r)
         self.ys_prev = y0_um
 
-    def noise(self, ys_um: float, du_v: float) -> float:
-        """Adaptive R (eq. 27–29) [um²] from the reading and the last command step."""
+    def noise(self, ys_um: float, prediction_um: float) -> float:
+        """Adaptive R (eq. 27–29) [um²]: the ratio of the move the model predicts to the move
+        the reading shows (a stale reading does not move), over the last n_r periods."""
         c = self.config
-        self.ratios.append(du_v**2 / ((ys_um - self.ys_prev) ** 2 + 0.1))       # eq. 27
+        moved = prediction_um - self.ys_prev
+        self.ratios.append(moved**2 / ((ys_um - self.ys_prev) ** 2 + 2 * c.sigma**2))  # eq. 27
         self.ys_prev = ys_um
-        return c.c_r1 + c.c_r2 / (1.0 + math.exp(-c.a * (max(self.ratios) - c.b_s)))
+        return c.c_r1 + c.c_r2 / (1.0 + math.exp(-min(c.a * (max(self.ratios) - c.b_s), 700)))
 
-    def step(self, ys_um: float, prediction_um: float, g: float, du_v: float):
+    def step(self, ys_um: float, prediction_um: float, g: float):
         """Fuse one reading; returns (estimate [um], gain K, P [um²], R [um²])."""
-        R = self.noise(ys_um, du_v)
+        R = self.noise(ys_um, prediction_um)
         self.ekf.prediction = prediction_um
         self.ekf.F = np.array([[g]])
         self.ekf.predict()                                                        # eq. 20–22
@@ -64,7 +69,7 @@ class DelayEkfReference:
 def _controller(seed: int = 4) -> MultistepNmpc:
     """A multi-step NMPC on a random (untrained) 3-step network: the EKF sees whatever ŷ⁻ and
     g the network gives, so the network need not be good."""
-    cfg = multistep_config(na=3, nb=2, horizon=3, hidden=6)
+    cfg = multistep_config(na=3, nb=2, horizon=3, nk=0, hidden=6)
     rng = np.random.default_rng(seed)
     d, h = len(cfg.terms), cfg.hidden
     model = LaggedModel(cfg, np.full(d, 5.0), np.full(d, 3.0), np.full(3, 0.05),
@@ -75,13 +80,13 @@ def _controller(seed: int = 4) -> MultistepNmpc:
 
 def _run(steps: int = 400, delay: int = 3):
     """Close the loop on a first-order stage whose reading lags ``delay`` periods; record what
-    the controller's EKF saw (ŷ⁻, g, y_s, Δu) and what it made of it (ŷ, K, P, R)."""
+    the controller's EKF saw (y_s, ŷ⁻, g) and what it made of it (ŷ, K, P, R)."""
     ctl = _controller()
     ctl.reset(measurement=0.0, command=0.0)
     y, readings, commands, seen, made = 0.0, deque([0.0] * (delay + 1)), [0.0, 0.0], [], []
     for k in range(steps):
         ys = readings[0]
-        seen.append((ys, ctl.pred, ctl.g, commands[-1] - commands[-2]))
+        seen.append((ys, ctl.pred, ctl.g))
         r = 4.0 + 3.0 * math.sin(2 * math.pi * k / 80)
         u = ctl.step(reference=np.array([r, 4.0 + 3.0 * math.sin(2 * math.pi * (k + 1) / 80)]),
                      measurement=ys)

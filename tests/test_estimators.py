@@ -130,10 +130,17 @@ def test_sklearns_estimator_checks_pass_where_they_apply(est):
         status.setdefault(r["check_name"], set()).add(r["status"])
     failed = {name for name, s in status.items() if "failed" in s}
     expected = set(EXPECTED_FAILED_CHECKS)
-    if isinstance(est, ArxRegressor):  # ARX has no max_iter, so no n_iter_ to expect
-        expected.discard("check_non_transformer_estimators_n_iter")
+    if isinstance(est, ArxRegressor):  # ARX has no max_iter, so no n_iter_ to expect, and
+        expected.discard("check_non_transformer_estimators_n_iter")  # few parameters
+        expected.discard("check_fit2d_1feature")
     assert failed == expected
     assert {"check_complex_data", "check_estimators_empty_data_messages",
             "check_estimator_sparse_array", "check_requires_y_none", "check_estimators_unfitted",
             "check_get_params_invariance", "check_estimator_cloneable"} <= \
         {name for name, s in status.items() if s == {"passed"}}
+
+
+def test_a_record_shorter_than_the_networks_parameters_is_refused():
+    u, y = second_order(20)
+    with pytest.raises(ConfigError, match="18 training row.*cannot identify the 22 parameters"):
+        NarmaxRegressor(hidden=3, validation_fraction=0).fit(u, y)

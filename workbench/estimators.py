@@ -56,6 +56,9 @@ EXPECTED_FAILED_CHECKS = {name: _SISO for name in (
 EXPECTED_FAILED_CHECKS |= {
     "check_methods_sample_order_invariance": _ORDER,
     "check_methods_subset_invariance": _ORDER + "; predicting a subset is another record",
+    "check_fit2d_1feature": "NarmaxRegressor: the check's 10 samples are fewer than the "
+                            "network's parameters, refused with a ConfigError saying so (the "
+                            "ARX has few enough parameters and passes)",
     "check_fit1d": "a record of one input is naturally 1-D: u of shape (n,) is accepted on "
                    "purpose, as (n, 1)",
 }
@@ -264,7 +267,7 @@ class NarmaxRegressor(_Dynamic):
         -------
         self
         """
-        from workbench.models.narmax import NarmaxConfig
+        from workbench.models.narmax import NarmaxConfig, n_params
         from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 
         u, y = _fit_record(u, y, type(self).__name__)
@@ -273,6 +276,11 @@ class NarmaxRegressor(_Dynamic):
         span = config.lags().span
         train, val = _split(u, y, self.validation_fraction, span, self.rate_hz)
         self._need(train.inputs[0].size, span + 1, "fit")
+        rows, params = train.inputs[0].size - span, n_params(config)
+        if rows <= params:  # the trainer's parameter covariance needs more residuals
+            raise ConfigError(f"fit: {rows} training row(s) cannot identify the {params} "
+                              "parameters of this network; give a longer record, or fewer "
+                              "hidden neurons or lags")
         fit = NarmaxFitConfig(windows=tuple(int(w) for w in self.windows),
                               max_iter=int(self.max_iter), patience=int(self.patience),
                               seed=int(self.seed))
