@@ -26,31 +26,38 @@ def add(sub, parents) -> None:
     create = verbs.add_parser("create", parents=parents, help="build a version from session logs",
                               epilog=CREATE_EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    create.add_argument("name")
+    create.add_argument("name", help="the dataset's name; the version is NAME@vN")
     create.add_argument("--from", dest="sources", action="append", required=True,
                         metavar="LOG", help="a session log (repeatable)")
-    create.add_argument("--split", default="0.7,0.15,0.15", metavar="TRAIN,VAL,TEST")
-    create.add_argument("--split-by", choices=["segment", "log"], default="segment")
-    create.add_argument("--resample", type=positive_float, metavar="HZ")
+    create.add_argument("--split", default="0.7,0.15,0.15", metavar="TRAIN,VAL,TEST",
+                        help="contiguous fractions per segment (default: %(default)s)")
+    create.add_argument("--split-by", choices=["segment", "log"], default="segment",
+                        help="split each segment in time, or whole logs in the order given "
+                             "(default: %(default)s)")
+    create.add_argument("--resample", type=positive_float, metavar="HZ",
+                        help="resample every source to this rate (default: keep the logs' rate)")
     create.add_argument("--segment", action="append", default=[], metavar="START:END",
                         help="keep only these seconds of each log (repeatable)")
     create.add_argument("--columns", metavar="A,B,…", help="default: all that every log shares")
     create.add_argument("--allow-truncated", action="store_true",
                         help="use what a log cut short by a crash recovered")
-    create.add_argument("--json", action="store_true")
+    create.add_argument("--json", action="store_true", help="print the version as JSON")
     create.declare(reads=("from",), dataset_out=True)
     create.set_defaults(run=run_create)
     build = verbs.add_parser("build", parents=parents, help="build from datasets/NAME.toml")
-    build.add_argument("spec", type=Path, metavar="NAME.toml")
-    build.add_argument("--json", action="store_true")
+    build.add_argument("spec", type=Path, metavar="NAME.toml", help="a committed dataset recipe")
+    build.add_argument("--json", action="store_true", help="print the version as JSON")
     build.set_defaults(run=run_build)
     ls = verbs.add_parser("list", parents=parents, help="datasets and their versions")
+    ls.add_argument("--json", action="store_true",
+                    help="print the versions as JSON: id, rows, rate, sources, created, ok")
     ls.set_defaults(run=run_list)
     for name, helptext in (("show", "a version's manifest"),
                            ("verify", "re-hash manifest, data and sources (NAME: every version)")):
         v = verbs.add_parser(name, parents=parents, help=helptext)
-        v.add_argument("ref", metavar="NAME[@vN]")
-        v.add_argument("--json", action="store_true")
+        v.add_argument("ref", metavar="NAME[@vN]",
+                       help="a dataset (its latest version) or one version")
+        v.add_argument("--json", action="store_true", help="print the result as JSON")
         v.set_defaults(run=run_show if name == "show" else run_verify)
 
 
@@ -94,25 +101,36 @@ def _build(config, args) -> int:
 
 def run_list(args) -> int:
     from workbench.datasets import Store
-    from workbench.errors import LogFormatError
 
     store = Store(workspace(args))
-    names = store.names()
-    if not names:
+    rows = [_listed(store, name, v) for name in store.names() for v in store.versions(name)]
+    if args.json:
+        print_json(rows)
+        return 0
+    if not rows:
         print(f"no datasets in {store.root}")
-    for name in names:
-        for v in store.versions(name):
-            ref = store.resolve(f"{name}@v{v}")
-            try:
-                m = store.manifest(ref)
-            except LogFormatError:
-                print(f"{ref.id:<24} DAMAGED: its manifest is unreadable or changed; run "
-                      f"`workbench datasets verify {ref.id}`")
-                continue
-            rows = sum(s["rows"] for s in m["splits"].values())
-            print(f"{ref.id:<24} {rows:>10} rows  {m['rate_hz']:>8g} Hz  "
-                  f"{len(m['sources'])} source(s)  {m.get('created_utc', '?')}")
+    for r in rows:
+        if not r["ok"]:
+            print(f"{r['id']:<24} DAMAGED: its manifest is unreadable or changed; run "
+                  f"`workbench datasets verify {r['id']}`")
+            continue
+        print(f"{r['id']:<24} {r['rows']:>10} rows  {r['rate_hz']:>8g} Hz  "
+              f"{r['sources']} source(s)  {r['created_utc'] or '?'}")
     return 0
+
+
+def _listed(store, name: str, version: int) -> dict:
+    """One version as `datasets list` shows it; ``ok`` False for an unreadable manifest."""
+    from workbench.errors import LogFormatError
+
+    ref = store.resolve(f"{name}@v{version}")
+    try:
+        m = store.manifest(ref)
+    except LogFormatError:
+        return {"id": ref.id, "ok": False, "path": str(ref.path)}
+    return {"id": ref.id, "ok": True, "rows": sum(s["rows"] for s in m["splits"].values()),
+            "rate_hz": m["rate_hz"], "sources": len(m["sources"]),
+            "created_utc": m.get("created_utc"), "path": str(ref.path)}
 
 
 def run_show(args) -> int:
