@@ -180,6 +180,9 @@ def _covariance(model: NarmaxModel, last: dict) -> dict:
     """σ²(JᵀJ)⁻¹ summary at the kept parameters on the last LM stage's residuals (the model
     early stopping kept, which may precede LM's final iterate: its J is formed again here)."""
     e, J = _residuals(model, last["problem"])(model.theta, True)
+    if e.size <= J.shape[1]:  # too few residuals to say anything of the parameters' spread
+        return {"available": False, "reason": f"{e.size} residuals for {J.shape[1]} "
+                "parameters", "stage": last["stage"]}
     out = jacobian_covariance(J, e, frozen=last["frozen"])
     return {**out, "stage": last["stage"],
             "units": "residual in output σ (normalised), θ of the normalised network"}
