@@ -130,7 +130,9 @@ class _Envelope:
         base = min(self.past) if self.past else math.inf
         big = env > self.d.floor_um
         self.swinging = self.swinging + 1 if big and self.swings >= SWINGS else 0
-        grown = big and env > self.ratio * base and self.swings >= 1
+        # a grown envelope must swing too: a reference step (an error that jumps, then
+        # overshoots once) is not an oscillation, however small the envelope before it
+        grown = big and env > self.ratio * base and self.swings >= SWINGS
         self.past.append(env)
         self.mid, self.half = (self.hi + self.lo) / 2, env / 2
         self.n, self.hi, self.lo, self.swings, self.side = 0, -math.inf, math.inf, 0, 0
