@@ -1,6 +1,8 @@
 """One conformance check, run against every plant the workbench knows."""
 
+import dataclasses
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -9,6 +11,8 @@ from conftest import doc_blocks
 from workbench.errors import ConfigError, ProtocolError, UnknownPlantError
 from workbench.composition import make_plant
 from workbench.plants import PRESETS, check_conformance
+from workbench.plants.protocol import Sample
+from workbench.rigs.emulator import Device, PtyServer
 
 
 @pytest.fixture
@@ -32,6 +36,69 @@ def test_documented_plugin_conforms(doc_plugin):
     plant = make_plant(doc_plugin, args={"tau_s": 0.005}, rate_hz=2000.0)
     assert plant.info.rate_hz == 2000.0
     assert check_conformance(plant) == []
+
+
+def _twin(tmp_path, form="hysteretic"):
+    """The model twin of a NARMAX model with random weights, saved and loaded as a user's
+    `--plant model:models/NAME` would be (creep gains non-zero so its state matters)."""
+    from workbench.models import artifacts
+    from workbench.models.features import Scales
+    from workbench.models.narmax import NarmaxConfig, NarmaxModel, initial_theta
+
+    config = NarmaxConfig(form=form, na=3, nb=2, hidden=4)
+    theta = initial_theta(config, seed=3)
+    theta[-3:] = [0.02, 0.01, 0.03]
+    model = NarmaxModel(config, Scales(50.0, 15.0, 6.0, 2.0, 0.3, 0.02), 5000.0, theta)
+    ranges = {"command": [0.0, 100.0], "displacement": [0.0, 15.0]}
+    artifacts.save(model, tmp_path / "models" / "twin", dataset={"id": "x@v1", "ranges": ranges},
+                   report={})
+    return make_plant("model:models/twin", resolve=lambda p: tmp_path / p)
+
+
+@pytest.mark.parametrize("form", ["hysteretic", "paper"])
+def test_the_model_twin_conforms(tmp_path, form):
+    plant = _twin(tmp_path, form)
+    assert plant.info.kind == "model" and plant.info.rate_hz == 5000.0
+    assert (plant.info.command_min_v, plant.info.command_max_v) == (0.0, 100.0)
+    assert check_conformance(plant) == []
+
+
+def test_conformance_catches_a_twin_that_forgets_its_reset(tmp_path):
+    plant = _twin(tmp_path)
+    plant.reset()
+    rest = plant.info.rest_v
+
+    def forgetful(seed=None):  # restarts the clock but keeps the model's past outputs
+        plant.k = 0
+        return Sample(0, rest, plant.y, {})
+
+    plant.reset = forgetful
+    assert any("reproduce" in p or "bit-identical" in p for p in check_conformance(plant))
+
+
+@pytest.fixture
+def rig():
+    """The GCS rig as a plant, host-paced at 1 kHz through the emulator on a real pty."""
+    server = PtyServer(Device(make_plant("p753"), name="p753"), baud=460800)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    plant = make_plant(f"gcs:{server.tty}?baud=460800", rate_hz=1000.0)
+    yield plant
+    plant.close()  # the server's daemon thread ends with the process, as in test_rig.py
+
+
+def test_the_gcs_rig_conforms_through_the_emulator(rig):
+    assert rig.info.kind == "gcs" and not rig.info.simulated
+    assert (rig.info.command_min_v, rig.info.command_max_v) == (-20.0, 120.0)  # VMI?/VMA?
+    assert check_conformance(rig, n=100) == []
+
+
+def test_conformance_catches_a_rig_that_sends_unclamped_commands(rig):
+    # a rig told of a narrower range (0…100 V) than the device's that still clamps to the
+    # device's: the commands it applies leave its declared range
+    rig.info = dataclasses.replace(rig.info, command_min_v=0.0, command_max_v=100.0)
+    rig._clamp = lambda u: min(120.0, max(-20.0, u))
+    problems = check_conformance(rig, n=40)
+    assert any("clip" in p for p in problems), problems
 
 
 def test_conformance_catches_a_plant_whose_simulate_differs_from_stepping(doc_plugin):

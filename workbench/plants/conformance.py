@@ -36,7 +36,12 @@ def check_protocol(plant: object, *, what: str) -> None:
 
 
 def check_conformance(plant, *, seed: int = 7, n: int = 200) -> list[str]:
-    """Exercise ``plant`` and list every way it breaks the protocol."""
+    """Exercise ``plant`` and list every way it breaks the protocol.
+
+    A plant with ``info.simulated`` false (a serial rig) is held to everything but the
+    bit-identity and reproducibility of its measurements, which no real stage can give:
+    its applied commands must still equal stepping's and reproduce, its readings be finite.
+    """
     problems: list[str] = []
     try:
         check_protocol(plant, what=type(plant).__name__)
@@ -72,6 +77,13 @@ def check_conformance(plant, *, seed: int = 7, n: int = 200) -> list[str]:
             continue
         columns[c.name] = [s.states[c.name] for s in stepped]
     for name, values in columns.items():
+        if not info.simulated and name != COMMAND.name:
+            # a real device's readings differ run to run: only the applied command (the
+            # clamp) is deterministic; its measurements must still be finite numbers
+            if not np.isfinite(np.asarray(values, dtype=np.float64)).all() or \
+                    not np.isfinite(block[name]).all():
+                problems.append(f"column {name!r} has non-finite values")
+            continue
         if not np.array_equal(np.asarray(values, dtype=np.float64), block[name]):
             problems.append(f"simulate() column {name!r} is not bit-identical to stepping")
     applied = block[COMMAND.name]
@@ -83,7 +95,8 @@ def check_conformance(plant, *, seed: int = 7, n: int = 200) -> list[str]:
             problems.append("applied commands change faster than info.slew_v_per_s")
     plant.reset(seed)
     again = plant.simulate(commands)
-    if any(not np.array_equal(again[k], block[k]) for k in block):
+    reproducible = block if info.simulated else {COMMAND.name: block[COMMAND.name]}
+    if any(not np.array_equal(again[k], reproducible[k]) for k in reproducible):
         problems.append(f"reset({seed}) does not reproduce the same run")
     for bad in (math.nan, math.inf):
         try:
