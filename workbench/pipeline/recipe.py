@@ -13,6 +13,8 @@
     out = "runs/multisine.mcap"
     note = "…"                  # Markdown put beside the stage's output in report.md
     accept-exit = [0, 3]        # exit codes that count as done (3: a trial that diverged)
+    json = true                 # its figures as JSON, so that it can carry the bands they
+    expect = { rmse = [0.9e-3, 1.1e-3] }   # were recorded in: report.md flags one outside
 
     [stage.emulator]            # a server the later stages talk to, e.g. `rig emulate`:
     verb = "rig emulate"        # started in the background, ready once the path ``ready``
@@ -37,7 +39,7 @@ from typing import Any
 from workbench.config import parse_value
 from workbench.errors import ConfigError
 
-RESERVED = ("verb", "args", "note", "background", "ready", "accept-exit")
+RESERVED = ("verb", "args", "note", "background", "ready", "accept-exit", "expect")
 BUILTINS = ("workspace",)  # variables the runner provides: ${workspace} is its absolute root
 STAGE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
@@ -91,6 +93,7 @@ class Stage:
     background: bool = False
     ready: str | None = None
     accept_exit: tuple[int, ...] = (0,)  # e.g. (0, 3): a trial that diverged is a result too
+    expect: tuple[tuple[str, float, float], ...] = ()  # (dotted key of its --json, lo, hi)
 
     def argv(self) -> list[str]:
         """The command line this stage runs, e.g. ``["train", "narmax", "--dataset", "d"]``."""
@@ -333,8 +336,33 @@ def _stage(sname: str, table: Any, verbs: Mapping[str, Verb], sets: Mapping[str,
 
     def sub(value, key):
         return _substitute(value, key, variables, used, sname, tag, where)
-    return Stage(name=sname, verb=verb_name, args=tuple(_text(a) for a in sub(list(args), "args")),
+    expect = _expect(sname, table.get("expect", {}), options, tag, where)
+    return Stage(expect=expect, name=sname, verb=verb_name, args=tuple(_text(a) for a in sub(list(args), "args")),
                  options={k: sub(v, k) for k, v in options.items()},
                  note=str(table.get("note", "")), line=lines.of(tag), background=background,
                  accept_exit=tuple(accept), ready=None if ready is None else _text(sub(ready,
                                                                                      "ready")))
+
+
+def _expect(sname: str, bands: Any, options: Mapping[str, Any], tag: str,
+            where) -> tuple[tuple[str, float, float], ...]:
+    """``expect = { "free_run.nrmse" = [lo, hi], … }``: the bands a stage's figures were
+    recorded in, each a dotted key into the JSON the stage prints with ``json = true``."""
+    if not bands:
+        return ()
+    if not isinstance(bands, dict):
+        raise RecipeError(f"{where(tag, 'expect')}: stage {sname!r}: expect is a table of "
+                          "KEY = [low, high], e.g. expect = { rmse = [1e-3, 2e-3] }")
+    if options.get("json") is not True:
+        raise RecipeError(f"{where(tag, 'expect')}: stage {sname!r}: expect reads the figures "
+                          "from the command's --json output; add json = true to the stage")
+    out = []
+    for key, band in bands.items():
+        ok = (isinstance(band, list) and len(band) == 2
+              and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in band)
+              and band[0] <= band[1])
+        if not ok:
+            raise RecipeError(f"{where(tag, 'expect')}: stage {sname!r}: expect.{key} must be "
+                              f"[low, high] with low <= high, got {band!r}")
+        out.append((str(key), float(band[0]), float(band[1])))
+    return tuple(out)
