@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 DEMO   ?= demo
 WB     := $(BIN)/workbench
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench mutation clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
@@ -28,6 +28,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+
+# deliberate breakages of the package, each in a temporary copy: does the suite catch them?
+# (not part of `make test`: minutes; tools/mutation_smoke.py --list names them)
+mutation: $(STAMP)
+	$(BIN)/python tools/mutation_smoke.py
 
 clean:
 	rm -rf $(VENV) $(DEMO) .pytest_cache
