@@ -336,12 +336,12 @@ def _stage(sname: str, table: Any, verbs: Mapping[str, Verb], sets: Mapping[str,
 
     def sub(value, key):
         return _substitute(value, key, variables, used, sname, tag, where)
-    expect = _expect(sname, table.get("expect", {}), options, tag, where)
-    return Stage(expect=expect, name=sname, verb=verb_name, args=tuple(_text(a) for a in sub(list(args), "args")),
+    return Stage(name=sname, verb=verb_name, args=tuple(_text(a) for a in sub(list(args), "args")),
                  options={k: sub(v, k) for k, v in options.items()},
                  note=str(table.get("note", "")), line=lines.of(tag), background=background,
                  accept_exit=tuple(accept), ready=None if ready is None else _text(sub(ready,
-                                                                                     "ready")))
+                                                                                     "ready")),
+                 expect=_expect(sname, table.get("expect", {}), options, tag, where))
 
 
 def _expect(sname: str, bands: Any, options: Mapping[str, Any], tag: str,
