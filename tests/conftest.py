@@ -1,3 +1,5 @@
+import contextlib
+import io
 import os
 import re
 import subprocess
@@ -25,6 +27,23 @@ def run_cli(*args, cwd=None, check=True, timeout=120) -> subprocess.CompletedPro
     if check and proc.returncode != 0:
         raise AssertionError(f"workbench {' '.join(map(str, args))} failed "
                              f"({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def run_main(*args, check=True, timeout=None) -> subprocess.CompletedProcess:
+    """`run_cli` in this process (``workbench.cli.main``): the same exit code, stdout and
+    stderr without a new interpreter's imports and numba's cache loads — for tests that need
+    no process of their own (no signals, no crash, no import isolation). ``timeout`` is
+    accepted for a drop-in swap and ignored."""
+    from workbench.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in args])
+    proc = subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+    if check and code != 0:
+        raise AssertionError(f"workbench {' '.join(map(str, args))} failed ({code}):\n"
+                             f"{proc.stdout}\n{proc.stderr}")
     return proc
 
 

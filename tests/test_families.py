@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
 from workbench.models import artifacts
 from workbench.workspace import Workspace
@@ -54,7 +54,11 @@ def test_cascade_uses_both_datasets(ws):
     assert model.family == "cascade"
     assert model.artifact["hysteresis"]["config"]["form"] == "hysteretic"
     assert model.artifact["dynamic"]["config"]["form"] == "increment"
-    assert np.isfinite(result["free_run"]["rmse"])
+    # the free run on the held-out 1–50 Hz record, measured when written: RMSE 0.355 um, fit
+    # 62.9 % (a constant output scores fit 0 %, RMSE ≈ 0.96 um); bounds at 1.5× that error
+    free = result["free_run"]
+    assert free["samples"] == 5000
+    assert free["fit_percent"] > 45.0 and free["rmse"] < 0.53, free
 
 
 def test_inverse_motion_pair_on_the_stick_slip_device(ws):
@@ -70,7 +74,11 @@ def test_gru_inverse_model(ws):
     result, model = _train_eval(ws, "gru", "--inverse", "--hidden", "8", "--max-iter", "150",
                                 "--window", "256", "--burn-in", "64")
     assert model.config.roles == ("displacement", "command")
-    assert np.isfinite(result["free_run"]["rmse"])
+    # the inverse run on the held-out record (command predicted from displacement), measured
+    # when written: RMSE 4.12 V, fit 55.3 % (a constant scores fit 0 %, ≈ 9.2 V); bounds at 1.5×
+    free = result["free_run"]
+    assert result["unit"] == "V" and free["samples"] == 5000
+    assert free["fit_percent"] > 33.0 and free["rmse"] < 6.2, free
 
 
 def test_cascade_without_its_second_dataset_is_refused(ws):
@@ -80,6 +88,21 @@ def test_cascade_without_its_second_dataset_is_refused(ws):
     bad = run_cli("train", "inverse", "--dataset", "dyn", "--out", "models/i2", "--workspace",
                   ws.root, check=False)
     assert bad.returncode == 2 and "no column 'end_effector'" in bad.stderr
+
+
+def _forward_model(ws) -> str:
+    """A forward NARMAX (random weights, saved as training would): what feedforward refuses.
+    Made here so this test does not depend on another having trained one."""
+    from workbench.models.features import Scales
+    from workbench.models.narmax import NarmaxConfig, NarmaxModel, initial_theta
+
+    config = NarmaxConfig(hidden=3)
+    model = NarmaxModel(config, Scales(60.0, 30.0, 0.5, 7.0, 3.5, 0.05), 5000.0,
+                        initial_theta(config, seed=1))
+    artifacts.save(model, ws.models / "forward", report={},
+                   dataset={"id": "x@v1", "ranges": {"command": [0.0, 120.0],
+                                                     "displacement": [0.0, 15.0]}})
+    return "models/forward"
 
 
 def test_the_inverse_gru_drives_an_open_loop_feedforward_trial(ws):
@@ -94,7 +117,7 @@ def test_the_inverse_gru_drives_an_open_loop_feedforward_trial(ws):
     # holding the rest command would leave r − y ≈ 6.6 um RMS; the inverse model follows
     assert result["status"] == "completed" and result["rmse"] < 3.0
     bad = run_cli("trial", "--plant", "p753", "--rate", "5000", "--controller", "feedforward",
-                  "--model", "models/multistep", "--reference", "sine", "--frequency", "5",
+                  "--model", _forward_model(ws), "--reference", "sine", "--frequency", "5",
                   "--amplitude", "4", "--offset", "6", "--duration", "0.1", "--out",
                   "runs/ff2.mcap", "--workspace", ws.root, check=False)
     assert bad.returncode == 2 and "inverse model" in bad.stderr

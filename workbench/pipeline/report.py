@@ -101,8 +101,20 @@ def _figure(stdout: str, key: str) -> float | None:
 
 
 def expectations(stage, result: StageResult) -> list[tuple[str, float | None, float, float, str]]:
-    """(key, value, low, high, verdict) for each band ``stage.expect`` records; the verdict is
-    ``within``, ``OUTSIDE`` or ``missing`` (no such number in the stage's output)."""
+    """Each band a stage's ``expect`` records, against what the stage printed.
+
+    Parameters
+    ----------
+    stage : Stage
+        The recipe's stage; ``stage.expect`` holds (key, low, high) in the figure's own unit.
+    result : StageResult
+        Its result this run (ran or reused: a reused stage keeps its stdout).
+
+    Returns
+    -------
+    list of (key, value, low, high, verdict)
+        ``verdict`` is ``within``, ``OUTSIDE``, or ``missing`` (no finite number at ``key``).
+    """
     out = []
     for key, lo, hi in stage.expect:
         value = _figure(result.stdout, key)
@@ -115,6 +127,8 @@ def expectations(stage, result: StageResult) -> list[tuple[str, float | None, fl
 
 
 def expectation_table(checks) -> list[str]:
+    """The Markdown lines of `expectations`' result: figure, value, band, verdict in bold
+    when it is not ``within``."""
     lines = ["| figure | value | recorded band | |", "|---|---:|---|---|"]
     for key, value, lo, hi, verdict in checks:
         shown = "—" if value is None else f"{value:.4g}"
