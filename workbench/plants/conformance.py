@@ -38,6 +38,11 @@ def check_protocol(plant: object, *, what: str) -> None:
 def check_conformance(plant, *, seed: int = 7, n: int = 200) -> list[str]:
     """Exercise ``plant`` and list every way it breaks the protocol.
 
+    ``n`` commands (half seeded-random over the command range widened by 20 % at each end,
+    to exercise clipping and slew limiting, half a ramp across it) go through ``step`` one by
+    one and through ``simulate`` as one block after a reset with ``seed``. Returns one
+    message per problem; empty when the plant conforms.
+
     A plant with ``info.simulated`` false (a serial rig) is held to everything but the
     bit-identity and reproducibility of its measurements, which no real stage can give:
     its applied commands must still equal stepping's and reproduce, its readings be finite.
