@@ -131,7 +131,7 @@ def _weights(model) -> dict[str, np.ndarray]:
 
 
 def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any],
-         force: bool = False) -> Path:
+         force: bool = False, latency: dict[str, Any] | None = None) -> Path:
     """Write the artifact into a temporary folder beside ``folder`` and move it into place;
     an existing folder is replaced only with ``force``, and only once the new one is whole.
 
@@ -149,6 +149,9 @@ def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any]
         The training report (errors, timings), stored as ``report.json``.
     force : bool
         Replace an existing ``folder``.
+    latency : dict, optional
+        The reading latency the model was identified with (``s`` [s], ``source`` declared or
+        identified, ``detail``), for the controllers that aim the stage.
 
     Returns
     -------
@@ -167,6 +170,7 @@ def save(model, folder: Path, *, dataset: dict[str, Any], report: dict[str, Any]
         np.savez(tmp / WEIGHTS, **weights)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json))
         doc = {"format": FORMAT, **model.describe(), "dataset": dataset,
+               **({"latency": latency} if latency is not None else {}),
                "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                "software": software(), "files": listing(tmp, [WEIGHTS, "report.json"]),
                "arrays": {k: {"shape": list(v.shape), "dtype": "float64"}

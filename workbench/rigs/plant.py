@@ -1,8 +1,16 @@
 """A GCS controller as a Plant: ``--plant gcs:/dev/ttyUSB0[?baud=115200&axis=1&rate=HZ]``.
 
-Host-paced: each step waits for its tick of the control clock, sets the open-loop voltage
-(``SVA``) and reads the position (``POS?``); the measurement therefore arrives one link round
-trip after the command — the delayed feedback of `000_…`. The default rate is the largest of
+Host-paced: each step sets the open-loop voltage (``SVA``) at once, waits for the period's
+tick of the control clock, then reads the position (``POS?``): the reading measures the stage
+under the command held over the whole period, as the log's convention says (u(k) held over
+period k, y(k) at its end). Sending ``SVA`` and ``POS?`` back to back at the tick instead
+read the stage a few milliseconds after the new command — at 100 Hz behind the emulated
+`duhem_stage` the readings correlated 0.44 with u(k) and 0.75 with u(k−1), a mixture no model
+identifies (2.7 µm free run against 13 nm simulated). The reading is taken when the device
+parses ``POS?``, the query's wire time after the tick (0.6 ms at 115200 baud), and is
+available one answer later; the next command leaves right after it. A host that falls behind
+its clock (counted in ``late``) still holds each command half a period before reading it. The
+default rate is the largest of
 a few round numbers that leaves 40 % margin over what the baud rate can carry for one step
 (a fixed number, so models identified on one session fit the next); every step's round trip
 is logged (``round_trip_us``) and late ticks are counted. Limits come from the device
@@ -13,6 +21,7 @@ Closing sets the rest voltage while the link is up.
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 from workbench.errors import ConfigError, RigError
@@ -21,7 +30,7 @@ from workbench.rigs.gcs import PREFIX, GcsClient, parse_spec
 from workbench.signals import Channel, Role
 
 ROUND_TRIP = Channel("round_trip_us", "us", Role.STATE,
-                     "host-paced step: SVA sent to POS? answered, wall clock")
+                     "host-paced step: POS? sent at the tick to its answer, wall clock")
 STEP_BYTES = 40  # "SVA 1 xx.xxxxxx\n" + "POS? 1\n" + "1=xx.xxxxxx\n", with room
 RATES = (5000, 2000, 1000, 500, 250, 200, 100, 50, 20, 10)
 
@@ -60,8 +69,9 @@ class GcsPlant(SteppedPlant):
                               channels=(ROUND_TRIP,),
                               parameters={"identity": self.identity, "port": port,
                                           "baud": baud, "axis": self.axis,
-                                          "travel_um": list(self.travel)})
-        self.late = 0
+                                          "travel_um": list(self.travel), "paced": "host"},
+                              latency_s=parsed.latency_s)
+        self.late = self.steps = 0  # over the plant's life (a trial's check, then its run)
         self._up = True
 
     def _clamp(self, u: float) -> float:
@@ -78,19 +88,59 @@ class GcsPlant(SteppedPlant):
         return Sample(0, self.info.rest_v, y, {ROUND_TRIP.name: 0.0})
 
     def step(self, command_v: float) -> Sample:
+        """Send u(k) now, wait for the end of period k, read y(k) (see the module docstring)."""
         u = self._clamp(command_v)
         self.k += 1
-        period = 1.0 / self.info.rate_hz
-        wait = self.t0 + (self.k - 1) * period - time.perf_counter()
-        if wait > 0:
-            time.sleep(wait)
-        elif wait < -period:
-            self.late += 1
-        t0 = time.perf_counter()
+        self.steps += 1
         self.client._write(f"SVA {self.axis} {u:.6f}")  # not ERR?-checked: one trip per step
+        sent, period = time.perf_counter(), 1.0 / self.info.rate_hz
+        wait = self.t0 + self.k * period - sent
+        if wait < -period:
+            self.late += 1
+        # a late host still lets the stage take the command before reading it: at least half a
+        # period (reading at once would mix u(k) and u(k − 1) again)
+        time.sleep(max(wait, 0.5 * period))
+        t0 = time.perf_counter()
         y = self.client.values("POS?", self.axis)
         rtt = (time.perf_counter() - t0) * 1e6
         return Sample(self.k * self.info.period_ns, u, y, {ROUND_TRIP.name: rtt})
+
+    def response_delay_s(self, *, steps: int = 6, window_s: float = 0.03) -> dict:
+        """How long the stage's reading takes to show a command: ``steps`` small voltage steps
+        (1 % of the range, alternately up and down from the present voltage, open loop), each
+        followed by back-to-back ``POS?`` for ``window_s``; the delay is from the ``SVA``'s
+        arrival (sent + its wire time) to the first reading past half the step's final change
+        as the device parsed it (sent + the query's wire time). Resolution: one round trip,
+        dithered by a random pause before each step. Leaves the stage at the voltage it found."""
+        import random
+
+        c, ax = self.client, self.axis
+        u0 = c.values("SVA?", ax)
+        span = self.info.command_max_v - self.info.command_min_v
+        du = 0.01 * span * (1 if u0 + 0.01 * span <= self.info.command_max_v else -1)
+        bits = 10 / c.baud
+        delays = []
+        for i in range(steps):
+            target = u0 + du if i % 2 == 0 else u0
+            before = c.values("POS?", ax)
+            time.sleep(random.uniform(0.0, 0.003))
+            sent = time.perf_counter()
+            c._write(f"SVA {ax} {target:.6f}")
+            landed = sent + len(f"SVA {ax} {target:.6f}\n") * bits
+            polls = []
+            while time.perf_counter() - sent < window_s:
+                t = time.perf_counter() + len(f"POS? {ax}\n") * bits
+                polls.append((t, c.values("POS?", ax)))
+            final = polls[-1][1]
+            half = before + (final - before) / 2
+            moved = [t for t, y in polls if (y - half) * (final - before) > 0]
+            if moved and abs(final - before) > 0:
+                delays.append(moved[0] - landed)
+        c.command(f"SVA {ax} {u0:.6f}")
+        if not delays:
+            return {"steps": steps, "delay_s": None}
+        return {"steps": steps, "delay_s": float(sorted(delays)[len(delays) // 2]),
+                "spread_s": float(max(delays) - min(delays)), "step_v": abs(du)}
 
     # -- device-paced: the controller's wave generator and data recorder ---------------------
     def servo_rate_hz(self) -> float:
@@ -130,6 +180,12 @@ class GcsPlant(SteppedPlant):
     def close(self) -> None:
         if self._up:
             self._up = False
+            if self.late:  # the record's instants are the clock's, not when the steps were
+                print(f"warning: {self.late} of {self.steps} host-paced steps on {self.info.name} "
+                      f"came more than a period late (the host, the link or the device was "
+                      f"slower than {self.info.rate_hz:g} Hz): their commands were held "
+                      "shorter than the log says; on a loaded machine, acquire again",
+                      file=sys.stderr)
             try:  # leave the stage at rest while the link is still there
                 self.client._write(f"SVA {self.axis} {self.info.rest_v:.6f}")
                 self.client.raise_error("SVA (rest on close)")
