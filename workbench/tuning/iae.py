@@ -58,16 +58,17 @@ class IaeRun:
     seed: int | None
     divergence: Divergence
     stalled: float
+    score: str = "displacement"  # or "true_displacement": a simulated twin's truth
 
     @classmethod
     def of(cls, twin, reference: np.ndarray, *, settle_n: int, seed: int | None,
-           latency_periods: float = 0.0) -> IaeRun:
+           latency_periods: float = 0.0, score: str = "displacement") -> IaeRun:
         rate = twin.info.rate_hz
         ref = tuning_window(reference, rate, settle_n)
         aimed = reference_at_readings(ref, latency_periods)[settle_n:]
         stalled = float(np.sum(np.abs(ref[settle_n:] - ref[0])) / rate) + 1e-12
         return cls(twin, ref, aimed, settle_n, seed, Divergence.for_reference(ref, rate),
-                   stalled)
+                   stalled, score)
 
     def cost(self, controller) -> tuple[float, bool]:
         """(IAE of ``controller`` [um·s], completed). A run that the divergence detector
@@ -77,14 +78,17 @@ class IaeRun:
         cols, n = result.columns, self.ref.size
         if result.status != "completed":
             return self.stalled * (2.0 + (n - cols["t_ns"].size) / n), False
-        e = self.aimed - cols["displacement"][1 + self.settle_n:]
+        if self.score != "displacement" and self.score in cols:  # the stage itself, now
+            e = self.ref[self.settle_n:] - cols[self.score][1 + self.settle_n:]
+        else:  # the readings, against r at the instants they measured
+            e = self.aimed - cols["displacement"][1 + self.settle_n:]
         return float(np.sum(np.abs(e)) / self.twin.info.rate_hz), True
 
 
 def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
              x0: np.ndarray, *, seed: int | None, settle_n: int = 0, max_evals: int = 120,
              step: float = 0.7, backtrack: int = 0, latency_periods: float = 0.0,
-             progress: Callable[[int, float], None] | None = None
+             score: str = "displacement", progress: Callable[[int, float], None] | None = None
              ) -> tuple[np.ndarray | None, float, int, float]:
     """Nelder–Mead over log10-parameters ``x`` minimising the closed-loop IAE of
     ``build(10**x)`` on ``twin`` tracking ``reference``; returns (best 10**x or None, its IAE,
@@ -93,9 +97,11 @@ def tune_iae(twin, reference: np.ndarray, build: Callable[[np.ndarray], object],
     they measured (``latency_periods`` late). With ``backtrack`` = n, a start that tracks worse
     than holding still is scaled down a decade at a time, up to n times, before the search:
     from an unstable start every simplex vertex may be unstable too, and the "best" would be
-    the mildest limit cycle."""
+    the mildest limit cycle. ``score`` is the column the IAE is taken on
+    (``true_displacement``: a simulated twin's truth, where it has one; the readings
+    otherwise)."""
     run = IaeRun.of(twin, reference, settle_n=settle_n, seed=seed,
-                    latency_periods=latency_periods)
+                    latency_periods=latency_periods, score=score)
     evals = 0
     best: tuple[float, np.ndarray | None] = (math.inf, None)
 
