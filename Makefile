@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 DEMO   ?= demo
 WB     := $(BIN)/workbench
 
-.PHONY: demo test bench docs clean
+.PHONY: demo test bench docs mutation clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
@@ -36,6 +36,11 @@ bench: $(STAMP)
 docs: $(STAMP)
 	$(BIN)/python -m pdoc --docformat numpy -o docs/reference workbench.api workbench.estimators \
 		workbench.logs workbench.datasets workbench.models.narmax workbench.trials workbench.errors
+
+# deliberate breakages of the package, each in a temporary copy: does the suite catch them?
+# (not part of `make test`: minutes; tools/mutation_smoke.py --list names them)
+mutation: $(STAMP)
+	$(BIN)/python tools/mutation_smoke.py
 
 clean:
 	rm -rf $(VENV) $(DEMO) .pytest_cache
