@@ -215,8 +215,9 @@ def _run(request: TrialRequest, built: _Built, on_progress, on_block) -> TrialSu
     reference = np.concatenate([built.settle, built.track])
     divergence = Divergence.for_reference(reference, info.rate_hz, request.divergence_um,
                                           slack_um=controller.divergence_slack_um)
-    divergence = divergence.with_envelope(rate_hz=info.rate_hz,
-                                          floor_um=ENVELOPE_FLOOR * divergence.bound)
+    if controller.oscillation_check:
+        divergence = divergence.with_envelope(rate_hz=info.rate_hz,
+                                              floor_um=ENVELOPE_FLOOR * divergence.bound)
     channels = (*info.all_channels(), REFERENCE, *controller.channels, COMPUTE)
     session = trial_session(request, info, built)
     started = time.perf_counter()

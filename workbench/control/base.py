@@ -74,6 +74,10 @@ class Controller(Protocol):
     divergence_slack_um : float
         How far beyond the reference's span the tracked channel may stray before the loop
         calls the run diverged [um].
+    oscillation_check : bool
+        Whether the loop's envelope detector may stop the run for an error that swings; a
+        stick–slip positioner's error swings by design (each slip drags the end-effector
+        back), so it turns the check off and keeps the span bound.
     observes : bool
         Whether ``observe(sample)`` wants every sample before the step.
     """
@@ -84,6 +88,7 @@ class Controller(Protocol):
     internals: dict[str, float]
     tracks: str
     divergence_slack_um: float
+    oscillation_check: bool
     observes: bool
 
     def reset(self, *, measurement: float, command: float) -> None:
@@ -125,6 +130,7 @@ class ControllerBase:
 
     tracks: str = DISPLACEMENT.name
     divergence_slack_um: float = 1.0
+    oscillation_check: bool = True
     observes: bool = False
     preview: int = 1
 

@@ -81,6 +81,7 @@ class PassdController(ControllerBase):
 
     name = "passd"
     tracks = "end_effector"
+    oscillation_check = False  # each slip drags the end-effector back: its error swings
     observes = True
     channels = CHANNELS
     preview = 1

@@ -27,6 +27,7 @@ class CController(ControllerBase):
         self.name = twin.name
         self.preview = twin.preview
         self.tracks, self.divergence_slack_um = twin.tracks, twin.divergence_slack_um
+        self.oscillation_check = twin.oscillation_check
         self.channels = twin.channels
         self.limits = twin.limits
         aim = getattr(twin, "aim", None)  # `workbench.control.aim.StageAim`, in Python
