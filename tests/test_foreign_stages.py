@@ -8,6 +8,7 @@ robust PID) is ``tools/foreign_stages.py``; these tests keep to seconds."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -133,14 +134,25 @@ def test_a_host_paced_reading_measures_the_command_of_its_own_period(tmp_path):
     assert np.ptp(u) > 20 and np.max(np.abs(y - 0.2 * u)) < 1e-5
 
 
+def _require_real_time(output: str, share: float = 0.05) -> None:
+    """The test's premise is a real-time record: when the host could not keep the pace (the
+    rig plant warns "N of M host-paced steps … came more than a period late"), the record is
+    the machine's load, not the stage's dynamics, and nothing about identification follows."""
+    late = re.search(r"(\d+) of (\d+) host-paced steps", output)
+    if late and int(late[1]) > share * int(late[2]):
+        pytest.skip(f"this machine did not keep the 500 Hz host pace ({late[1]} of {late[2]} "
+                    "steps more than a period late): the record is not a real-time one")
+
+
 def test_a_foreign_stage_end_to_end_through_the_emulator(emulated_pi_stage, tmp_path):
     """Host-paced at 500 Hz over the link: the record identifies, the tuned PID passes its
     check on the device and completes, and the NMPC tracks it closer."""
     spec = f"gcs:{emulated_pi_stage}?baud=921600&rate=500&timeout=2"  # a loaded machine stalls
     ws = tmp_path / "ws"
-    run_cli("acquire", "--plant", spec, "--excitation", "multisine", "--band", "0.5:40",
-            "--duration", "6", "--seed", "3", "--out", "runs/id.mcap", "--workspace", ws,
-            timeout=120)
+    acq = run_cli("acquire", "--plant", spec, "--excitation", "multisine", "--band", "0.5:40",
+                  "--duration", "6", "--seed", "3", "--out", "runs/id.mcap", "--workspace", ws,
+                  timeout=120)
+    _require_real_time(acq.stdout + acq.stderr)
     run_cli("datasets", "create", "id", "--from", "runs/id.mcap", "--workspace", ws)
     out = run_cli("train", "narmax", "--dataset", "id", "--out", "models/m", "--hidden", "6",
                   "--windows", "200,1000", "--max-iter", "25", "--json", "--workspace", ws,

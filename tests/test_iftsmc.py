@@ -99,12 +99,16 @@ def test_iftsmc_ablations_and_refusals(ws):
              "--set", "beta=0.001"]  # fixed: no tuning in the ablation
     full = json.loads(_trial(ws, "iftsmc", *gains).stdout)
     no_eq = json.loads(_trial(ws, "iftsmc", *gains, "--set", "equivalent=false").stdout)
-    no_ff = json.loads(_trial(ws, "iftsmc", *gains, "--set", "feedforward=false").stdout)
-    assert {full["status"], no_eq["status"], no_ff["status"]} == {"completed"}
+    no_ff = json.loads(_trial(ws, "iftsmc", *gains, "--set", "feedforward=false",
+                              check=False).stdout)
+    assert {full["status"], no_eq["status"]} == {"completed"}
     e_full, e_eq, e_ff = (d["metrics_true"]["rmse"] for d in (full, no_eq, no_ff))
     # measured with these gains (far from the tuner's for p/q = 3/2): 1.13, 2.84, 26.4 um
     assert e_eq > 1.5 * e_full  # u_eq (eq. 9's plant) carries what the GRU leaves
-    assert e_ff > 10 * e_full  # the GRU's feedforward carries the hysteresis
+    # the GRU's feedforward carries the hysteresis: without it the error is ten times larger,
+    # or swings out until the loop's oscillation detector stops the trial
+    assert (no_ff["status"] == "completed" and e_ff > 10 * e_full) or (
+        no_ff["status"] == "diverged" and "oscillates" in no_ff["reason"]), no_ff["status"]
     out = ws / "runs" / "fixed.mcap"
     fixed = run_cli("trial", "--plant", "pk4fyc2", "--controller", "iftsmc", "--model",
                     "models/gru", "--reference", "sine", "--frequency", "1", "--amplitude", "17",

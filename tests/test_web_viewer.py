@@ -100,9 +100,8 @@ def test_bad_bind_addresses_and_combinations_are_one_line_refusals(ws, capsys):
     err = _refused(capsys, "view", "runs/a.mcap", "--save", "x.rrd", "--port", "9000",
                    "--workspace", ws)
     assert "--port is for --web and --serve" in err
-    with pytest.raises(SystemExit) as exit_:  # argparse: --save and --web exclude each other
-        main(["view", "runs/a.mcap", "--web", "--save", "x.rrd", "--workspace", str(ws)])
-    assert exit_.value.code == 2
+    # argparse: --save and --web exclude each other (a usage error, exit 2, no traceback)
+    assert main(["view", "runs/a.mcap", "--web", "--save", "x.rrd", "--workspace", str(ws)]) == 2
     assert "not allowed with argument --web" in capsys.readouterr().err
 
 
