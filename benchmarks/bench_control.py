@@ -135,7 +135,7 @@ def _replay_rate(source, model, options: dict, tmp) -> float:
     from pathlib import Path
 
     from workbench.models import artifacts
-    from workbench.replay import run_replay
+    from workbench.replaying import run_replay
 
     folder = artifacts.save(model, Path(tmp) / "model", dataset={"id": "bench", "ranges": {}},
                             report={}, force=True)

@@ -131,3 +131,19 @@ def test_a_trial_through_the_api_is_the_clis_trial(flow):
     for column in ("reference", "displacement", "command"):
         np.testing.assert_array_equal(api_log.frame()[column].to_numpy(),
                                       cli_log.frame()[column].to_numpy())
+
+
+def test_the_api_names_stay_functions_whatever_submodules_were_imported():
+    """A submodule named like an API function would replace it on the package once imported
+    (`workbench.replay` the module shadowed `workbench.replay` the function in CI)."""
+    import importlib
+    import pkgutil
+
+    import workbench as wb
+
+    for m in pkgutil.iter_modules(wb.__path__):
+        if not m.ispkg and m.name != "__main__":
+            importlib.import_module(f"workbench.{m.name}")
+    for name in ("acquire", "read_log", "create_dataset", "train", "load_model", "trial",
+                 "replay", "compare"):
+        assert callable(getattr(wb, name)) and not isinstance(getattr(wb, name), type(wb)), name

@@ -83,7 +83,8 @@ def rig():
     threading.Thread(target=server.serve_forever, daemon=True).start()
     plant = make_plant(f"gcs:{server.tty}?baud=460800", rate_hz=1000.0)
     yield plant
-    plant.close()  # the server's daemon thread ends with the process, as in test_rig.py
+    plant.close()
+    server.close()  # its ticker stops (it would tick, and warn of a slipping clock, for good)
 
 
 def test_the_gcs_rig_conforms_through_the_emulator(rig):

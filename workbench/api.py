@@ -321,7 +321,7 @@ def replay(log: PathLike, out: PathLike, *, controller: str, model: PathLike | N
     -------
     workbench.trials.TrialSummary
     """
-    from workbench.replay import run_replay
+    from workbench.replaying import run_replay
 
     ws = _ws(workspace)
     return run_replay(ws.input(log), controller=controller, out=ws.output(out), plant=plant,
@@ -358,7 +358,7 @@ def compare(controllers: Iterable[str], references: Iterable[str], *, plant: str
         ``status`` and ``log`` (the CLI's ``--json`` ``rows``).
     """
     from workbench.composition.plants import PlantSpec
-    from workbench.compare import CompareRequest, parse_references, run_compare
+    from workbench.comparing import CompareRequest, parse_references, run_compare
 
     ws = _ws(workspace)
     names = [c.strip() for c in controllers if c.strip()]

@@ -14,7 +14,7 @@ Python call). So where they run changes only how long they take, never what they
   cluster, whose workers must see the workspace at the same path (`check_shared` proves it with
   a probe file read on every node).
 
-`map_calls` is the door for Python calls (`workbench.compare`, and the tuners' ensembles:
+`map_calls` is the door for Python calls (`workbench.comparing`, and the tuners' ensembles:
 ``for i, value in map_calls(fn, items, spec): …``); `CommandPool` the one for command lines
 (`workbench.pipeline.runner`). This module imports nothing of the workbench but its errors,
 and Ray only when asked for.

@@ -61,7 +61,7 @@ def add(sub, parents) -> None:
 
 
 def run(args) -> int:
-    from workbench.compare import METRICS, CompareRequest, markdown, parse_references, \
+    from workbench.comparing import METRICS, CompareRequest, markdown, parse_references, \
         run_compare
 
     spec = executor_spec(args)

@@ -34,7 +34,7 @@ def add(sub, parents) -> None:
 
 
 def run(args) -> int:
-    from workbench.replay import run_replay
+    from workbench.replaying import run_replay
 
     ws = workspace(args)
     bar = Progress(f"replay {args.controller}")

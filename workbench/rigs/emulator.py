@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import threading
 import time
 import tty
@@ -327,7 +328,7 @@ class PtyServer:
             if slipped - told >= max(0.1, told):  # at each doubling: a note, not a flood
                 print(f"warning: the emulator is {slipped:.2f} s behind real time in all: the "
                       "plant simulates slower than the wall clock on this machine (its clock "
-                      "slips; records taken now are not real-time)", flush=True)
+                      "slips; records taken now are not real-time)", file=sys.stderr, flush=True)
                 told = slipped
             time.sleep(self.TICK_S)
 
