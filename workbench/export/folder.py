@@ -10,7 +10,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from workbench.errors import OutputExistsError, OutputPathError
+from workbench.errors import OutputExistsError
+from workbench.logs.output import ensure_parent
 
 
 def check_output(out: Path, *, force: bool) -> Path:
@@ -19,14 +20,7 @@ def check_output(out: Path, *, force: bool) -> Path:
     if out.exists() and not force:
         raise OutputExistsError(f"{out} exists; choose another --out or pass --force to "
                                 "replace it")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputPathError(f"cannot create the directory {out.parent}: {exc.strerror}") \
-            from exc
-    if not os.access(out.parent, os.W_OK):
-        raise OutputPathError(f"cannot write into {out.parent}: permission denied; choose "
-                              "another --out")
+    ensure_parent(out)
     return out
 
 

@@ -21,6 +21,18 @@ def partial_path(target: str | os.PathLike) -> Path:
     return target.with_name(f"{target.stem}.partial{target.suffix}")
 
 
+def ensure_parent(out: Path) -> None:
+    """Create ``out``'s folder, refusing (`OutputPathError`) one that cannot be made or
+    written into — before any work, for every kind of output."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputPathError(f"cannot create the directory {out.parent}: {exc.strerror}") from exc
+    if not os.access(out.parent, os.W_OK):
+        raise OutputPathError(f"cannot write into {out.parent}: permission denied; choose another "
+                              "--out")
+
+
 def prepare_output(path: str | os.PathLike, *, force: bool) -> Path:
     """Check an output path before any work starts: refuse to overwrite (the target, or the
     partial log of an earlier unfinished session), create parents."""
@@ -33,13 +45,7 @@ def prepare_output(path: str | os.PathLike, *, force: bool) -> Path:
     if partial.exists() and not force:
         raise OutputExistsError(f"{partial} exists: the log of an earlier session to {out} that "
                                 "did not finish; move it away, or pass --force to replace it")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputPathError(f"cannot create the directory {out.parent}: {exc.strerror}") from exc
-    if not os.access(out.parent, os.W_OK):
-        raise OutputPathError(f"cannot write into {out.parent}: permission denied; choose another "
-                              "--out")
+    ensure_parent(out)
     return out
 
 
