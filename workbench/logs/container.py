@@ -29,7 +29,8 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, ChunkIndex, Data
 
 MAGIC = b"\x89MCAP0\r\n"
 MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish time
-ZSTD_LEVEL = 1  # on these signals level 1 compresses as well as 3 at twice the speed
+ZSTD_LEVEL = -1  # sampled doubles barely compress (level 1: 0.79 of the size, -1: 0.85) and
+# -1 compresses 2x and decompresses 2.6x faster than 1 (64 KB chunks, this VM)
 
 
 def _bytes(record: McapRecord) -> bytes:

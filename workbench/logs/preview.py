@@ -113,6 +113,31 @@ class WindowMeans:
         return t, means
 
 
+class Pending:
+    """Samples queued for `WindowMeans.add`, copied into one preallocated buffer: the caller's
+    block arrays may be reused once ``write`` returns, and a list of copies joined per batch
+    cost twice the allocations."""
+
+    def __init__(self, k: int, capacity: int):
+        self.capacity, self.count = capacity, 0
+        self._t = np.empty(capacity, np.int64)
+        self._values = np.empty((k, capacity))
+
+    def append(self, t_ns: np.ndarray, columns: list) -> None:
+        """Queue ``t_ns`` (n,) and the k ``columns`` (each (n,)); n ≤ capacity − count."""
+        end = self.count + t_ns.size
+        self._t[self.count:end] = t_ns
+        for row, column in zip(self._values, columns):
+            row[self.count:end] = column
+        self.count = end
+
+    def take(self) -> tuple[np.ndarray, np.ndarray]:
+        """The queued samples, (n,) times and (k, n) values — views, valid until the next
+        `append` — and an empty queue."""
+        n, self.count = self.count, 0
+        return self._t[:n], self._values[:, :n]
+
+
 @functools.lru_cache(maxsize=16)
 def message_dtype(k: int) -> np.dtype:
     """One MCAP Message record holding one Preview message of k values, field by field."""

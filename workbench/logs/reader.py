@@ -30,6 +30,38 @@ from workbench.logs.records import NotMcap, RawMessage, RecordWalker
 from workbench.signals import SAMPLE_TOPIC
 
 
+class ColumnBuffer:
+    """Growing arrays, one per column, that a topic's blocks are copied into as they are
+    decoded. Why not keep the blocks (zero-copy views of the chunks) and join them at the
+    end: that keeps every decompressed chunk alive and allocates the columns again, and on
+    this VM the first touch of those small buffers' pages cost as much as decoding them; a
+    chunk copied out is freed at once and its memory reused, and the columns grow by doubling
+    into large allocations (numpy asks for huge pages from 4 MB). A reader reserves the
+    rows 1.25 times the file's size could hold (its chunks compress to about 0.85): an
+    untouched page of ``np.empty`` costs no memory, and the columns seldom grow."""
+
+    def __init__(self, dtypes: list[np.dtype], capacity: int = 0):
+        self.n = 0
+        self._arrays = [np.empty(capacity, dtype=dt) for dt in dtypes]
+
+    def append(self, block: list[np.ndarray]) -> None:
+        """Copy one block's columns (each (m,)) after the rows held."""
+        end = self.n + block[0].size
+        if end > self._arrays[0].size:
+            capacity = max(end, 2 * self._arrays[0].size, 4096)
+            grown = [np.empty(capacity, dtype=a.dtype) for a in self._arrays]
+            for new, old in zip(grown, self._arrays):
+                new[:self.n] = old[:self.n]
+            self._arrays = grown
+        for a, values in zip(self._arrays, block):
+            a[self.n:end] = values
+        self.n = end
+
+    def arrays(self) -> list[np.ndarray]:
+        """The rows held, one (n,) view per column."""
+        return [a[:self.n] for a in self._arrays]
+
+
 class RecoveredLogWarning(UserWarning):
     """A log without its footer was read up to its last complete chunk."""
 
@@ -48,28 +80,42 @@ class Topic:
         How its protobuf fields map onto the columns; None for a format-1 topic.
     messages : int
         Messages decoded.
-    parts : list of list of ndarray
-        Per message, one (n_k,) array per column.
     """
 
     name: str
     columns: tuple[Column, ...]
     layout: BlockLayout | None = field(default=None, repr=False)  # None: format 1
     messages: int = 0
-    parts: list[list[np.ndarray]] = field(default_factory=list, repr=False)
+    rows_hint: int = 0  # rows to reserve at the first block (address space, not memory)
+    _data: ColumnBuffer | None = field(default=None, repr=False)
 
     @property
     def samples(self) -> int:
         """Samples decoded so far (rows over every message)."""
-        return sum(len(p[0]) for p in self.parts)
+        return self._data.n if self._data else 0
+
+    @property
+    def arrays(self) -> list[np.ndarray]:
+        """The samples decoded so far, one (n,) array per column."""
+        if self._data is None:
+            return [np.empty(0, dtype=c.dtype) for c in self.columns]
+        return self._data.arrays()
+
+    @property
+    def last_t_ns(self) -> int | None:
+        """The time stamp of the last sample decoded, ns (None before any)."""
+        return int(self._data.arrays()[0][-1]) if self.samples else None
 
     def decode(self, data, path: Path) -> None:
         """Decode one message's ``data`` and keep its columns; ``path`` names it in an error."""
         self.messages += 1
         if self.layout is None:
-            self.parts.append(decode_legacy_block(self.columns, data, where=self._where(path)()))
+            block = decode_legacy_block(self.columns, data, where=self._where(path)())
         else:
-            self.parts.append(decode_block(self.layout, data, where=self._where(path)))
+            block = decode_block(self.layout, data, where=self._where(path))
+        if self._data is None:
+            self._data = ColumnBuffer([np.dtype(c.dtype) for c in self.columns], self.rows_hint)
+        self._data.append(block)
 
     def _where(self, path: Path):
         return lambda: f"{path} {self.name} message {self.messages}"  # built only for an error
@@ -143,11 +189,7 @@ class SessionLog:
             raise LogFormatError(f"{self.path}: no block topic {topic!r}; it has "
                                  f"{', '.join(self.topics) or 'none'}")
         t = self.topics[topic]
-        data = {}
-        for i, c in enumerate(t.columns):
-            arrays = [p[i] for p in t.parts]
-            data[c.name] = np.concatenate(arrays) if arrays else np.empty(0, dtype=c.dtype)
-        return pl.DataFrame(data)
+        return pl.DataFrame({c.name: a for c, a in zip(t.columns, t.arrays)})
 
     def units(self, topic: str = SAMPLE_TOPIC) -> dict[str, str]:
         """Column name -> unit (``"ns"``, ``"V"``, ``"um"``, …) of ``topic``."""
@@ -192,6 +234,7 @@ def read_log(path: str | os.PathLike, *, topics: set[str] | None = None) -> Sess
 class _State:
     path: Path
     wanted: set[str] | None
+    size: int = 0  # the file's, bytes
     schemas: dict[int, Schema] = field(default_factory=dict)
     by_channel: dict[int, Topic] = field(default_factory=dict)
     other: dict[int, str] = field(default_factory=dict)
@@ -204,6 +247,7 @@ class _State:
 def _read(path: Path, stream, wanted: set[str] | None) -> SessionLog:
     state, failure = _State(path, wanted), None
     walker = RecordWalker(stream, keep=state.by_channel)  # grows as channels are registered
+    state.size = walker.size
     try:
         for record in walker:
             _take(state, record)
@@ -258,7 +302,9 @@ def _register(state: _State, record: Channel) -> None:
     if state.wanted is not None and record.topic not in state.wanted:
         state.other[record.id] = record.topic
         return
-    topic = state.topics.setdefault(record.topic, Topic(record.topic, columns, layout))
+    row_bytes = sum(np.dtype(c.dtype).itemsize for c in columns)
+    topic = state.topics.setdefault(record.topic, Topic(
+        record.topic, columns, layout, rows_hint=min(state.size * 5 // 4 // row_bytes, 1 << 26)))
     if topic.columns != columns or topic.layout != layout:
         raise LogFormatError(f"{state.path}: topic {record.topic} changes its columns")
     state.by_channel[record.id] = topic
@@ -301,8 +347,7 @@ def _loss(log: SessionLog, walker: RecordWalker) -> dict[str, Any]:
     start_ns, end_ns, period_ns = _planned(log.session)
     if end_ns is not None and period_ns:
         topic = log.topics.get(SAMPLE_TOPIC)
-        last = next((int(p[0][-1]) for p in reversed(topic.parts) if p[0].size), None) \
-            if topic else None
+        last = topic.last_t_ns if topic else None
         missing = (end_ns - last) / period_ns if last is not None else \
             (end_ns - start_ns) / period_ns + 1
         loss.update(planned_end_s=end_ns * 1e-9, samples_missing=max(0, round(missing)))
@@ -327,7 +372,7 @@ def _recovery_note(log: SessionLog, failure: Exception | None) -> str:
     kept = []
     for t in log.topics.values():
         if t.samples:
-            last = next(p[0][-1] for p in reversed(t.parts) if p[0].size) * 1e-9
+            last = t.last_t_ns * 1e-9
             kept.append(f"{t.samples} samples of {t.name} up to t = {last:.3f} s")
     what = "; ".join(kept) or "no samples"
     loss = log.loss or {}

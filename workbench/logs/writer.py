@@ -123,8 +123,7 @@ class SessionWriter:
             {preview.FIELDS_KEY: json.dumps({c.field: c.name for c in columns})})
         self._preview_names = [c.name for c in columns]
         self._preview = preview.WindowMeans(round(1e9 / preview_hz), len(columns))
-        self._pending: list[tuple[np.ndarray, np.ndarray]] = []  # samples not yet previewed
-        self._pending_n = 0
+        self._pending = preview.Pending(len(columns), 2 * PREVIEW_BATCH)
 
     def write(self, topic: str, block: Mapping[str, np.ndarray]) -> None:
         """Append a block of samples (columns by channel name, each (n,)) to ``topic``.
@@ -149,11 +148,7 @@ class SessionWriter:
                                                  for c in layout.columns}
             self._write_part(topic, layout, part, t[start:start + step])
         if topic == SAMPLE_TOPIC and self._preview is not None:
-            self._pending.append((t.copy(), np.vstack([np.asarray(block[n], dtype=np.float64)
-                                                       for n in self._preview_names])))
-            self._pending_n += t.size
-            if self._pending_n >= PREVIEW_BATCH:
-                self._write_preview()
+            self._preview_block(t, [block[n] for n in self._preview_names])
         if self._flush_every and time.monotonic() - self._last_flush > self._flush_every:
             self.flush()
 
@@ -166,13 +161,23 @@ class SessionWriter:
         self._chunk_samples += t.size
         self.samples[topic] += t.size
 
+    def _preview_block(self, t: np.ndarray, columns: list) -> None:
+        """Queue a block for the preview; average the queue once it holds a batch (numpy's
+        per-call cost is paid per batch, not per block)."""
+        pending = self._pending
+        if pending.count + t.size > pending.capacity:
+            self._write_preview()
+        if t.size > pending.capacity:
+            self._add_preview(*self._preview.add(t, np.vstack(columns).astype(np.float64)))
+            return
+        pending.append(t, columns)
+        if pending.count >= PREVIEW_BATCH:
+            self._write_preview()
+
     def _write_preview(self, last: bool = False) -> None:
         """Preview messages for the windows completed by the samples pending (all, if last)."""
-        if self._pending:
-            t = np.concatenate([p[0] for p in self._pending])
-            values = np.concatenate([p[1] for p in self._pending], axis=1)
-            self._pending, self._pending_n = [], 0
-            self._add_preview(*self._preview.add(t, values))
+        if self._pending.count:
+            self._add_preview(*self._preview.add(*self._pending.take()))
         if last:
             self._add_preview(*self._preview.flush())
 

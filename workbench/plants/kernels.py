@@ -16,6 +16,8 @@ import math
 import numba
 import numpy as np
 
+from workbench.expm import expm
+
 MAX_CREEP = 8
 QUEUE = 8  # sensor samples in flight; bounds delay_periods + jitter
 
@@ -252,7 +254,7 @@ def foh_second_order(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, 
     a[:2, :2] = [[0.0, 1.0], [-omega**2, -2 * zeta * omega]]
     a[1, 2] = omega**2
     a[2, 3] = 1.0 / dt  # w' = (w_{k+1} − w_k) / dt, carried by the fourth state
-    m = _expm(a * dt)
+    m = expm(a * dt)
     return m[:2, :2].copy(), m[:2, 2].copy(), m[:2, 3].copy()
 
 
@@ -303,8 +305,3 @@ def foh_first_order(bandwidth_hz: float, dt: float) -> tuple[float, float]:
     a = -math.expm1(-w * dt)
     return a, 1.0 - a / (w * dt)
 
-
-def _expm(m: np.ndarray) -> np.ndarray:
-    from scipy.linalg import expm
-
-    return expm(m)

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from workbench.expm import expm
 from workbench.plants.protocol import SteppedPlant
 from workbench.tuning.linear import LinearModel
 from workbench.tuning.margins import closed_loop_radius, margins, pid_polynomials, response
@@ -74,20 +75,6 @@ class Member:
         return cached
 
 
-def _expm(M: np.ndarray) -> np.ndarray:
-    """e^M by scaling and squaring of its Taylor series (a 3×3 here; no scipy.signal import,
-    which costs a second)."""
-    k = max(0, int(math.ceil(math.log2(max(np.abs(M).sum(axis=1).max(), 1e-300)))) + 1)
-    A = M / 2.0 ** k
-    E, term = np.eye(M.shape[0]), np.eye(M.shape[0])
-    for i in range(1, 20):
-        term = term @ A / i
-        E = E + term
-    for _ in range(k):
-        E = E @ E
-    return E
-
-
 def second_order_zoh(f_hz: float, zeta: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH equivalent of ω²/(s² + 2ζωs + ω²) at ``rate_hz``: (numerator without its leading
     zero, denominator), powers of q⁻¹. From x' = Ax + Bu, y = x₁: [Φ Γ] = e^{[A B; 0 0]T},
@@ -96,7 +83,7 @@ def second_order_zoh(f_hz: float, zeta: float, rate_hz: float) -> tuple[np.ndarr
     M = np.zeros((3, 3))
     M[:2, :2] = [[0.0, 1.0], [-w * w, -2 * zeta * w]]
     M[1, 2] = w * w
-    E = _expm(M * T)
+    E = expm(M * T)
     phi, gamma = E[:2, :2], E[:2, 2]
     den = np.array([1.0, -np.trace(phi), np.linalg.det(phi)])
     # C adj(zI − Φ) Γ with C = [1, 0]: adj row 0 = [z − Φ11, Φ01]
