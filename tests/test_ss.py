@@ -98,6 +98,35 @@ def test_short_fit_identifies_a_nonlinear_system():
     assert report["best_val"] < 0.1 * yv.std()
 
 
+def _scripted_fit(monkeypatch, scores, **fit):
+    """Train briefly with the validation free run replaced by ``scores``, one per check."""
+    import workbench.training.ss_fit as ss_fit
+
+    it = iter(scores)
+    monkeypatch.setattr(ss_fit, "validation_rmse", lambda model, records: next(it))
+    u, y = _system(400, 6)
+    records = Records([u], [y], 10.0, [True])
+    config = SsFitConfig(sections=10, stride=10, eval_every=1, time_budget_s=600, **fit)
+    return fit_ss(SMALL, config, records, records)[1]
+
+
+def test_plateau_is_judged_on_the_gain_over_the_patience_window(monkeypatch):
+    # a steady 0.2 % a check is 1.2 % over 6 checks: still learning (a per-check 0.5 % rule
+    # stopped here after 6 checks); it runs on to max_iter
+    falling = [10.0 * 0.998 ** k for k in range(200)]
+    report = _scripted_fit(monkeypatch, falling, patience=6, max_iter=40)
+    assert report["reason"].startswith("max_iter"), report["reason"]
+    assert report["best_val"] == pytest.approx(falling[len(report["curve"]) - 1])
+    # 0.05 % a check is 0.3 % over 6: a plateau, found 6 checks after the first one
+    slow = [10.0 * 0.9995 ** k for k in range(200)]
+    report = _scripted_fit(monkeypatch, slow, patience=6, max_iter=1000)
+    assert report["reason"].startswith("validation plateau") and len(report["curve"]) == 7
+    # a worse check does not count as progress, and the best model seen is the one kept
+    bumpy = [10.0, 9.0, 9.5, 9.2, 9.1, 9.3, 9.05, 9.2, 9.2]
+    report = _scripted_fit(monkeypatch, bumpy, patience=3, max_iter=1000)
+    assert len(report["curve"]) == 5 and report["best_val"] == 9.0
+
+
 def test_bad_input_is_refused_with_what_to_change():
     _, model = _model()
     u, y = _system(50, 5)

@@ -15,8 +15,9 @@ measured on the regenerated Bouc–Wen benchmark (docs/models.md):
   states (`linear_start`), the best-linear-approximation start of the SUBNET follow-up work.
 
 The iteration budget follows the validation error, not a fixed count: training stops after
-``patience`` validations without a 0.5 % better free-run RMSE, at ``max_iter`` loss evaluations
-or at the wall-clock ``time_budget_s``, whichever comes first, and keeps the best model seen.
+its best free-run RMSE gained under 0.5 % over ``patience`` validations, at ``max_iter`` loss
+evaluations or at the wall-clock ``time_budget_s``, whichever comes first, and keeps the best
+model seen.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ class SsFitConfig:
     lr: float | None = None  # default 1 (lbfgs, scaled by its line search) or 2e-3 (adam)
     max_iter: int = 100_000  # loss evaluations (lbfgs) or steps (adam)
     eval_every: int = 20  # lbfgs iterations (adam: ×10 steps) between validations
-    patience: int = 6  # validations without a 0.5 % better free run before stopping
+    patience: int = 6  # stop once the best free run gained under 0.5 % over this many checks
     time_budget_s: float = 420.0  # wall clock; the best model so far is kept when it runs out
     seed: int = 0
 
@@ -288,13 +289,23 @@ def _whiten(A, b, C, E, X, n):
     return S @ A @ Si, S @ b, C @ Si, S @ E
 
 
+def _plateau(bests: list[float], patience: int) -> bool:
+    """Whether the best validation error gained under 0.5 % over the last ``patience`` checks.
+
+    The gain is cumulative over the window, not required of one check: the validation free run
+    of a noisy record falls by a steady ~0.1 % a check long after the fast phase (Bouc–Wen,
+    7.4 µm noise under a ~5 µm model error), which a per-check 0.5 % rule took for a plateau
+    while the test errors were still falling (docs/models.md)."""
+    return len(bests) > patience and bests[-1] > bests[-1 - patience] * (1 - 5e-3)
+
+
 def _train(config, fit, scales, data, rate_hz, val, gen, progress):
     U, Y, starts = data
     net = TorchSs(config)
     start = linear_start(net, U, Y, starts)
     step = _stepper(net, fit, data, gen)
     best = {"val": math.inf, "weights": net.weights(), "iteration": 0}
-    curve, started, evals, stale = [], time.perf_counter(), 0, 0
+    curve, started, evals, bests = [], time.perf_counter(), 0, []
     reason = f"max_iter ({fit.max_iter} loss evaluations)"
     while evals < fit.max_iter:
         loss, used = step()
@@ -309,11 +320,11 @@ def _train(config, fit, scales, data, rate_hz, val, gen, progress):
         if not math.isfinite(loss):
             reason = f"diverged after {evals} evaluations: kept the best model (lower --lr)"
             break
-        stale = 0 if score < best["val"] * (1 - 5e-3) else stale + 1
         if score < best["val"]:
             best = {"val": score, "weights": candidate.weights, "iteration": evals}
-        if stale >= fit.patience:
-            reason = f"validation plateau ({fit.patience} checks without a 0.5 % gain)"
+        bests.append(best["val"])
+        if _plateau(bests, fit.patience):
+            reason = f"validation plateau (under a 0.5 % gain over {fit.patience} checks)"
             break
         if time.perf_counter() - started > fit.time_budget_s:
             reason = f"time budget of {fit.time_budget_s:g} s"
