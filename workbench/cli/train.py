@@ -82,7 +82,8 @@ def add(sub, parents) -> None:
     t.add_argument("--max-iter", type=count(1), help="iterations (per stage); ≥ 1")
     t.add_argument("--patience", type=count(1),
                    help="iterations without a better validation score before a stage stops "
-                        "(default: the family's, e.g. 15 for narmax)")
+                        "(default: the family's, e.g. 15 for narmax; ss: validation checks "
+                        "over which its best free run must gain 0.5 %%)")
     t.add_argument("--lr", type=positive_float,
                    help="Adam learning rate (default: the family's)")
     t.add_argument("--l2", type=nonnegative_float, help="L2 weight penalty (000_ eq. 6)")

@@ -44,7 +44,7 @@ class SsFitConfig:
     lr: float | None = None  # default 1 (lbfgs, scaled by its line search) or 2e-3 (adam)
     max_iter: int = 100_000  # loss evaluations (lbfgs) or steps (adam)
     eval_every: int = 20  # lbfgs iterations (adam: ×10 steps) between validations
-    patience: int = 6  # stop once the best free run gained under 0.5 % over this many checks
+    patience: int = 20  # stop once the best free run gained under 0.5 % over this many checks
     time_budget_s: float = 420.0  # wall clock; the best model so far is kept when it runs out
     seed: int = 0
 
