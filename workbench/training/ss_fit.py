@@ -294,7 +294,7 @@ def _plateau(bests: list[float], patience: int) -> bool:
 
     The gain is cumulative over the window, not required of one check: the validation free run
     of a noisy record falls by a steady ~0.1 % a check long after the fast phase (Bouc–Wen,
-    7.4 µm noise under a ~5 µm model error), which a per-check 0.5 % rule took for a plateau
+    7.4 µm of noise over a ~5 µm model error), which a per-check 0.5 % rule took for a plateau
     while the test errors were still falling (docs/models.md)."""
     return len(bests) > patience and bests[-1] > bests[-1 - patience] * (1 - 5e-3)
 
