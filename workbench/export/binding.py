@@ -3,8 +3,11 @@ through cffi (API mode: the compiler lays out the structs, calls cost ~0.1 µs),
 into this process.
 
 The binding compiles the export's units with the host helpers (`host/wb_host.c`: replay of
-recorded inputs and per-step timing inside C). Flags: ``-O2 -ffp-contract=off``; contraction
-into fused multiply-adds would change the last bits against numba, which never fuses.
+recorded inputs and per-step timing inside C). Flags: ``-O3 -march=native -ffp-contract=fast
+-fno-math-errno``: this machine's vector units and fused multiply-adds (the NMPC step is 1.2×
+faster with contraction, and vectorises over the decisions); the last bits then differ from
+numba's, which never fuses, within the verification's bounds. ``-march=native`` is for the
+binding alone: a target's build picks its own architecture (the folder's README).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from pathlib import Path
 from workbench.errors import ConfigError, WorkbenchError
 from workbench.export.cgen import Generated
 
-FLAGS = ("-O2", "-ffp-contract=off")
+FLAGS = ("-O3", "-march=native", "-ffp-contract=fast", "-fno-math-errno")
 _COUNTER = itertools.count()
 
 
