@@ -1,8 +1,6 @@
-"""Export: the generated C reproduces the Python runtime (to the verification's bounds in
-double; the NMPC computes its Hessian's curvature by a reverse sweep and its tanh with a
-vectorisable exp, so its commands agree to rounding, not bit for bit), refuses what it cannot
-export, runs in a trial as `--backend c`, and the ONNX / .npz / .mat exports reproduce their
-models."""
+"""Export: the generated C reproduces the Python runtime (bit for bit in double where the
+Python runs numba), refuses what it cannot export, runs in a trial as `--backend c`, and the
+ONNX / .npz / .mat exports reproduce their models."""
 
 import json
 import shutil
@@ -57,11 +55,9 @@ def compiled(gen, tmp_path):
 
 @pytest.mark.parametrize("form,state", [("hysteretic", "filtered"), ("paper", "model"),
                                         ("increment", "measured")])
-def test_c_nmpc_is_the_numba_nmpc_to_rounding(tmp_path, form, state):
+def test_c_nmpc_is_the_numba_nmpc_bit_for_bit(tmp_path, form, state):
     """Every regressor form and predictor state, with a slew limit that clamps (the filtered
-    and model states then predict the applied command again). On 1,200 steps the commands
-    agree to ~1e-15 (a wrong Hessian term, e.g. the curvature through the lags left out,
-    moves them by ~1e-6: the Levenberg–Marquardt steps differ)."""
+    and model states then predict the applied command again)."""
     ctl = NmpcController(random_model(form), LIMITS,
                          NmpcConfig(state=state, noise_um=0.0005, disturbance_pole=0.5))
     binding = compiled(controller_sources(ctl), tmp_path)
@@ -69,7 +65,7 @@ def test_c_nmpc_is_the_numba_nmpc_to_rounding(tmp_path, form, state):
     python = V.python_commands(ctl, rec)
     c, _ = V.c_commands(binding, rec)
     assert np.any(np.abs(np.diff(python)) >= LIMITS.slew_per_step - 1e-12)  # clamped somewhere
-    assert V.agreement(python, c, 1e-12)["max_rel_diff"] <= 1e-12
+    assert np.array_equal(c, python)
 
 
 def test_c_pid_is_the_python_pid_bit_for_bit_through_saturation(tmp_path):
@@ -92,15 +88,14 @@ def test_c_dlmpc_follows_the_python_dlmpc_within_its_bound(tmp_path):
 
 
 @pytest.mark.parametrize("form,creep", [("hysteretic", (0.1, 1.0, 10.0)), ("paper", ())])
-def test_c_free_run_is_narmax_simulate_to_rounding(tmp_path, form, creep):
-    """Bit for bit but for the binding's fused multiply-adds (-ffp-contract=fast)."""
+def test_c_free_run_is_narmax_simulate_bit_for_bit(tmp_path, form, creep):
     model = random_model(form, creep)
     binding = compiled(model_sources(model), tmp_path)
     u = 48 + 15 * np.sin(np.linspace(0, 20, 3000)) + np.random.default_rng(1).normal(0, 1, 3000)
     y = np.full(u.size, 6.0) + np.arange(u.size) * 1e-4
     python = model.simulate(u, y_init=y)
     c = V.c_free_run(binding, u, y[:model.config.na])
-    assert V.agreement(python, c, 1e-12)["max_rel_diff"] <= 1e-13
+    assert np.array_equal(c, python)
 
 
 def test_the_generated_c_is_strict_c99_without_a_warning(tmp_path):
@@ -252,9 +247,7 @@ def test_trial_with_the_c_backend_is_the_numba_trial(wb):
     numba, c = trial(), trial("--backend", "c")
     assert c["controller"]["backend"] == "c" and "backend" not in numba["controller"]
     assert c["status"] == numba["status"] == "completed"
-    # the same trial to rounding: the C's fused multiply-adds and reverse-swept curvature
-    assert c["rmse"] == pytest.approx(numba["rmse"], rel=1e-9)
-    assert c["max"] == pytest.approx(numba["max"], rel=1e-9)
+    assert c["rmse"] == numba["rmse"] and c["max"] == numba["max"]
 
 
 def test_bad_exports_are_refused_with_one_line(ws, wb):

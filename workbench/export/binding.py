@@ -3,11 +3,12 @@ through cffi (API mode: the compiler lays out the structs, calls cost ~0.1 µs),
 into this process.
 
 The binding compiles the export's units with the host helpers (`host/wb_host.c`: replay of
-recorded inputs and per-step timing inside C). Flags: ``-O3 -march=native -ffp-contract=fast
--fno-math-errno``: this machine's vector units and fused multiply-adds (the NMPC step is 1.2×
-faster with contraction, and vectorises over the decisions); the last bits then differ from
-numba's, which never fuses, within the verification's bounds. ``-march=native`` is for the
-binding alone: a target's build picks its own architecture (the folder's README).
+recorded inputs and per-step timing inside C). Flags: ``-O3 -march=native -ffp-contract=off
+-fno-math-errno``: this machine's instruction set (the binding runs here only; a target's
+build picks its own: the folder's README) and sqrt without errno, the NMPC step 1.25× faster
+than at ``-O2`` with the same bits; no contraction into fused multiply-adds, which would change
+the last bits against numba (which never fuses), and the verification's open-loop replay
+amplifies any last-bit difference far past its 1e-9 bound (`docs/export.md`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pathlib import Path
 from workbench.errors import ConfigError, WorkbenchError
 from workbench.export.cgen import Generated
 
-FLAGS = ("-O3", "-march=native", "-ffp-contract=fast", "-fno-math-errno")
+FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno")
 _COUNTER = itertools.count()
 
 

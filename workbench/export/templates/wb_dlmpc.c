@@ -13,7 +13,7 @@ static wb_real ync_at(wb_dlmpc *c, const wb_narmax_state *s, wb_real du0)
     int q;
     wb_real U[1], y[1], acc, den = WB_K(1.0);
     U[0] = du0;
-    wb_narmax_predict(s, U, 1, 1, 0, y, 0, &c->w);
+    wb_narmax_predict(s, U, 1, 1, 0, y, 0, 0, &c->w);
     acc = y[0];
     for (q = 0; q < WB_NC; ++q) {
         acc -= wb_narmax_creep[q] * wb_narmax_poles[q] * s->z[q];
@@ -126,6 +126,7 @@ void wb_dlmpc_reset(wb_dlmpc *c, wb_real measurement_um, wb_real command_v)
 {
     int i;
     wb_narmax_reset(&c->s, measurement_um, command_v);
+    c->w.reuse = 0;
     for (i = 0; i < WB_NA_N; ++i)
         c->dp[i] = WB_K(0.0);
     c->prev = WB_NA > 0 ? c->s.hist[0] : WB_K(0.0);

@@ -5,7 +5,6 @@
  * operation (every sum in the same order), so that a double build reproduces it to the last
  * bit where the compiler keeps IEEE semantics.
  */
-#include <string.h>
 #include "wb_narmax.h"
 
 ${constants}
@@ -72,79 +71,35 @@ static wb_real du_at(int i, int l, int nu)
     return (i >= 0 && l <= i && l < nu) ? WB_K(1.0) : WB_K(0.0);
 }
 
-#if !WB_FLOAT
-/* e^x for the predictor's tanh, in plain C so that a compiler vectorises it over the hidden
- * units (libm's exp is a call per unit: 280 calls, ~5 µs of a 20 µs step at N2 = 7, H = 5).
- * x = k·ln2 + r, |r| ≤ ln2/2 (Cody–Waite: ln2 in two parts, k·LN2_HI exact for |k| < 2^11),
- * e^r by its Taylor series to r^13 (truncation < 4e-18 relative) evaluated by Estrin's scheme
- * (the predictor's recursion waits on this value: a short dependency chain matters more than
- * the operation count), 2^k from the exponent bits.
- * Within 2 ulp of libm's exp (measured: `docs/export.md`). |x| is capped at 40, where
- * 1 − 2/(e^x + 1) is already ±1 to the last bit; a NaN stays a NaN. */
-static wb_real tanh_exp(wb_real x)
-{
-    const double shift = 6755399441055744.0;  /* 1.5·2^52: adding it rounds to an integer */
-    const double ln2_hi = 6.93147180369123816490e-01, ln2_lo = 1.90821492927058770002e-10;
-    double kd, r, r2, r4, p01, p23, p45, p67, p89, pab, pcd, lo, hi, p, scale;
-    unsigned long long bits, ref;
-    x = x > 40.0 ? 40.0 : x;
-    x = x < -40.0 ? -40.0 : x;
-    kd = x * 1.44269504088896338700 + shift;
-    memcpy(&bits, &kd, sizeof bits);
-    memcpy(&ref, &shift, sizeof ref);
-    kd -= shift;
-    r = (x - kd * ln2_hi) - kd * ln2_lo;
-    r2 = r * r;  /* Estrin's scheme: 5 dependent steps where Horner's takes 13 */
-    r4 = r2 * r2;
-    p01 = 1.0 + r;
-    p23 = 1.0 / 2.0 + r * (1.0 / 6.0);
-    p45 = 1.0 / 24.0 + r * (1.0 / 120.0);
-    p67 = 1.0 / 720.0 + r * (1.0 / 5040.0);
-    p89 = 1.0 / 40320.0 + r * (1.0 / 362880.0);
-    pab = 1.0 / 3628800.0 + r * (1.0 / 39916800.0);
-    pcd = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0);
-    lo = (p01 + r2 * p23) + r4 * (p45 + r2 * p67);
-    hi = (p89 + r2 * pab) + r4 * pcd;
-    p = lo + (r4 * r4) * hi;
-    bits = (bits - ref + 1023ULL) << 52;  /* 2^k; unsigned: defined for any bits (NaN) */
-    memcpy(&scale, &bits, sizeof scale);
-    return p * scale;
-}
-#else
-#define tanh_exp WB_EXP
-#endif
-
-/* tanh(a[i]) for n units as narmax_runtime.predict writes it, 1 − 2/(e^{2a} + 1) */
-static void tanh_all(int n, const wb_real *restrict a, wb_real *restrict t)
-{
-    int i;
-    for (i = 0; i < n; ++i)
-        t[i] = WB_K(1.0) - WB_K(2.0) / (tanh_exp(WB_K(2.0) * a[i]) + WB_K(1.0));
-}
-
 /* workbench.models.narmax_runtime.predict, the exogenous columns of ŷ(k+j) and their
- * derivatives in U: linear in U except |Δu| (the derivative's sign, no curvature). A command
- * column's derivative is a step, 1/u_std in the lanes l ≤ i (dx, all WB_DL lanes: the
- * decisions that cannot reach ŷ(k+j) get zeros); an increment's (and |Δu|'s) is ±1/du_std in
- * lane i alone (xl[m] = i, or −1 when no decision moves it; xv[m] the value): the values of
- * numba's dense dx, its zeros left out. */
-static void exogenous(int j, int nu, int want, const wb_real *restrict uf,
-                      wb_real *restrict x, wb_narmax_work *restrict w)
+ * derivatives in U: linear in U except |Δu| (the derivative's sign, no curvature) */
+static void exogenous(int j, int nl, int nu, int want, const wb_real *restrict uf,
+                      wb_real *restrict x, wb_real (*restrict dx)[WB_DECISIONS])
 {
     const int P = WB_P;
-    const wb_real inv_u = WB_K(1.0) / wb_narmax_scale.u_std;
+    const wb_real inv_u = WB_K(1.0) / wb_narmax_scale.u_std;  /* du_at(…)/u_std, no division */
     const wb_real inv_du = WB_K(1.0) / wb_narmax_scale.du_std;
     int i, l, m;
-    wb_real d, sg;
-    for (m = 0; m < WB_NSTEP; ++m) {
-        i = j - WB_NK - m;
-        x[m] = (uf[P + i] - wb_narmax_scale.u_mean) / wb_narmax_scale.u_std;
-        if (want)
-            for (l = 0; l < WB_DL; ++l)
-                w->dx[m][l] = du_at(i, l, nu) != WB_K(0.0) ? inv_u : WB_K(0.0);
-    }
-    if (WB_FORM == WB_PAPER)
+    wb_real d, sg, g;
+    if (want)
+        for (m = 0; m < WB_NX; ++m)
+            for (l = 0; l < nu; ++l)
+                dx[m][l] = WB_K(0.0);
+    if (WB_FORM == WB_PAPER) {
+        for (m = 0; m < WB_NB + 1; ++m) {
+            i = j - WB_NK - m;
+            x[m] = (uf[P + i] - wb_narmax_scale.u_mean) / wb_narmax_scale.u_std;
+            if (want)
+                for (l = 0; l < nl; ++l)
+                    dx[m][l] = du_at(i, l, nu) != WB_K(0.0) ? inv_u : WB_K(0.0);
+        }
         return;
+    }
+    i = j - WB_NK;
+    x[0] = (uf[P + i] - wb_narmax_scale.u_mean) / wb_narmax_scale.u_std;
+    if (want)
+        for (l = 0; l < nl; ++l)
+            dx[0][l] = du_at(i, l, nu) != WB_K(0.0) ? inv_u : WB_K(0.0);
     for (m = 0; m < WB_NB; ++m) {
         i = j - WB_NK - m;
         d = (uf[P + i] - uf[P + i - 1]) / wb_narmax_scale.du_std;
@@ -153,129 +108,128 @@ static void exogenous(int j, int nu, int want, const wb_real *restrict uf,
             x[1 + WB_NB + m] = WB_FABS(d);
         if (want) {
             sg = d >= WB_K(0.0) ? WB_K(1.0) : WB_K(-1.0);
-            w->xl[1 + m] = i >= 0 && i < nu ? i : -1;
-            w->xv[1 + m] = inv_du;
-            if (WB_FORM == WB_HYSTERETIC) {
-                w->xl[1 + WB_NB + m] = w->xl[1 + m];
-                w->xv[1 + WB_NB + m] = sg * inv_du;
+            for (l = 0; l < nl; ++l) {
+                /* (du_at(i) − du_at(i − 1))/du_std: 1/du_std where they differ (l = i) */
+                g = du_at(i, l, nu) != du_at(i - 1, l, nu) ? inv_du : WB_K(0.0);
+                dx[1 + m][l] = g;
+                if (WB_FORM == WB_HYSTERETIC)
+                    dx[1 + WB_NB + m][l] = sg * g;
             }
         }
     }
 }
 
-/* workbench.models.narmax_runtime.predict: the activations of every hidden unit, at x
- * (a[0]) and, eq, at the rest point (a[1]: the static columns y_nc(k−1), u(k−nk) alone) */
-static void activations(const wb_real *restrict hist, const wb_real *restrict x,
-                        wb_real (*restrict a)[WB_H])
-{
-    const int D = WB_D, na = WB_NA;
-    int hj, m, q;
-    wb_real v;
-    for (hj = 0; hj < WB_H; ++hj) {
-        v = THETA[WB_H * D + hj];  /* the exogenous terms first: the lags are the last known */
-        for (m = 0; m < D - na; ++m)
-            v += THETA[hj * D + na + m] * x[m];
-        for (q = 0; q < na; ++q)
-            v += WH[hj][q] * hist[q];
-        a[0][hj] = v;
-    }
-    if (WB_EQ)
-        for (hj = 0; hj < WB_H; ++hj)
-            a[WB_NR - 1][hj] = THETA[WB_H * D + hj] + (THETA[hj * D] * hist[0] +
-                                                        THETA[hj * D + na] * x[0]);
-}
-
-/* workbench.models.narmax_runtime.predict: ∂a/∂U of hidden unit hj (rest: at the rest point)
- * from the lags' and the exogenous columns' derivatives, in all WB_DL lanes */
-static void activation_gradient(int hj, int rest, const wb_narmax_work *restrict w,
-                                wb_real *restrict da)
+/* workbench.models.narmax_runtime.predict: the hidden unit hj's activation a, its gradient da
+ * in U (want ≥ 1); `rest` evaluates the static columns alone (y_nc(k−1), u(k−nk)) */
+static wb_real activation(int hj, int rest, int nl, int want, const wb_real *restrict hist,
+                          const wb_real *restrict x, wb_narmax_work *restrict w)
 {
     const int D = WB_D, na = WB_NA;
     int l, m, q;
-    wb_real c, c2;
+    wb_real a = THETA[WB_H * D + hj], c, c2;
+    if (rest == 0) {
+        for (q = 0; q < na; ++q)
+            a += WH[hj][q] * hist[q];
+        for (m = 0; m < D - na; ++m)
+            a += THETA[hj * D + na + m] * x[m];
+    } else {
+        a += THETA[hj * D] * hist[0] + THETA[hj * D + na] * x[0];
+    }
+    if (!want)
+        return a;
     if (rest == 0) {
         c = na > 0 ? WH[hj][0] : WB_K(0.0);
-        for (l = 0; l < WB_DL; ++l)
-            da[l] = na > 0 ? c * w->dh[0][l] : WB_K(0.0);
+        for (l = 0; l < nl; ++l)
+            w->da[l] = na > 0 ? c * w->dh[0][l] : WB_K(0.0);
         for (q = 1; q < na; ++q) {
             c = WH[hj][q];
-            for (l = 0; l < WB_DL; ++l)
-                da[l] += c * w->dh[q][l];
+            for (l = 0; l < nl; ++l)
+                w->da[l] += c * w->dh[q][l];
         }
-        for (m = 0; m < WB_NSTEP; ++m) {
+        for (m = 0; m < D - na; ++m) {
             c = THETA[hj * D + na + m];
-            for (l = 0; l < WB_DL; ++l)
-                da[l] += c * w->dx[m][l];
+            for (l = 0; l < nl; ++l)
+                w->da[l] += c * w->dx[m][l];
         }
-        for (m = WB_NSTEP; m < D - na; ++m)  /* one lane each */
-            if (w->xl[m] >= 0)
-                da[w->xl[m]] += THETA[hj * D + na + m] * w->xv[m];
-        return;
+    } else {
+        c = THETA[hj * D];
+        c2 = THETA[hj * D + na];
+        for (l = 0; l < nl; ++l)
+            w->da[l] = c * w->dh[0][l] + c2 * w->dx[0][l];
     }
-    c = THETA[hj * D];
-    c2 = THETA[hj * D + na];
-    for (l = 0; l < WB_DL; ++l)
-        da[l] = c * w->dh[0][l] + c2 * w->dx[0][l];
+    return a;
 }
 
 /* workbench.models.narmax_runtime.predict: the net at ŷ(k+j) minus the same at the rest
- * point; with want, its gradient dn in U, and what the curvature needs of sample j: each
- * unit's ∂a/∂U and sign·w2·tanh''(a), and ∂y_nc(k+j)/∂y_nc(k+j−1−q) (`wb_narmax_curvature`) */
-static wb_real net_at(int j, int want, const wb_real *restrict hist, const wb_real *restrict x,
+ * point, with its gradient dn and curvature d2n in U */
+static wb_real net_at(int j, int nl, int nu, int want, const wb_real *restrict hist,
+                      const wb_real *restrict x, wb_real *restrict vq,
                       wb_narmax_work *restrict w)
 {
     const int H = WB_H, D = WB_D, na = WB_NA, W2 = WB_H * WB_D + WB_H;
-    int rest, hj, l, q;
-    wb_real a[WB_NR][WB_H], t[WB_NR][WB_H], out = WB_K(0.0), sign, acc, wt, t1;
-    wb_real da[WB_DL], dn[WB_DL];  /* locals, so that they stay in registers */
-    activations(hist, x, a);
-    tanh_all(WB_NR * WB_H, &a[0][0], &t[0][0]);
-    for (rest = 0; rest < WB_NR; ++rest) {
+    int rest, hj, l, m2, q;
+    wb_real out = WB_K(0.0), sign, acc, a, t, wt, t1, t2, v;
+    if (want) {
+        for (l = 0; l < nu; ++l)
+            w->dn[l] = WB_K(0.0);
+        if (want > 1)
+            for (l = 0; l < nu; ++l)
+                for (m2 = 0; m2 < nu; ++m2)
+                    w->d2n[l][m2] = WB_K(0.0);
+    }
+    for (rest = 0; rest < (WB_EQ ? 2 : 1); ++rest) {
         sign = rest == 0 ? WB_K(1.0) : WB_K(-1.0);
         acc = THETA[W2 + H];
-        for (hj = 0; hj < H; ++hj)
-            acc += THETA[W2 + hj] * t[rest][hj];
+        for (hj = 0; hj < H; ++hj) {
+            a = activation(hj, rest, nl, want, hist, x, w);
+            if (w->reuse)  /* the same activation as the latest prediction's: the same tanh */
+                t = w->tanh[j][rest][hj];
+            else
+                t = WB_K(1.0) - WB_K(2.0) / (WB_EXP(WB_K(2.0) * a) + WB_K(1.0));  /* tanh */
+            w->tanh[j][rest][hj] = t;
+            wt = THETA[W2 + hj];
+            acc += wt * t;
+            if (!want)
+                continue;
+            t1 = sign * wt * (WB_K(1.0) - t * t);
+            t2 = WB_K(-2.0) * t * t1;
+            for (l = 0; l < nl; ++l)
+                w->dn[l] += t1 * w->da[l];
+            if (want > 1) {
+                for (l = 0; l < nl; ++l)
+                    for (m2 = 0; m2 < l + 1; ++m2)
+                        w->d2n[l][m2] += t2 * w->da[l] * w->da[m2];
+                /* the curvature of the lags enters linearly: Σ_h t1_h W_hq, once */
+                if (rest == 0)
+                    for (q = 0; q < na; ++q)
+                        vq[q] += t1 * WH[hj][q];
+                else
+                    vq[0] += t1 * THETA[hj * D];
+            }
+        }
+        if (want > 1)
+            for (q = 0; q < (rest == 0 ? na : 1); ++q) {
+                v = vq[q];
+                vq[q] = WB_K(0.0);
+                for (l = 0; l < nl; ++l)
+                    for (m2 = 0; m2 < l + 1; ++m2)
+                        w->d2n[l][m2] += v * w->d2h[q][l][m2];
+            }
         out += sign * acc;
     }
-    if (!want)
-        return out;
-    for (l = 0; l < WB_DL; ++l)
-        dn[l] = WB_K(0.0);
-    for (q = 0; q < WB_NA_N; ++q)
-        w->sens[j][q] = WB_K(0.0);
-    for (rest = 0; rest < WB_NR; ++rest) {
-        sign = rest == 0 ? WB_K(1.0) : WB_K(-1.0);
-        for (hj = 0; hj < H; ++hj) {
-            wt = THETA[W2 + hj];
-            t1 = sign * wt * (WB_K(1.0) - t[rest][hj] * t[rest][hj]);
-            w->kappa[j][rest][hj] = WB_K(-2.0) * t[rest][hj] * t1;
-            activation_gradient(hj, rest, w, da);
-            for (l = 0; l < WB_DL; ++l) {
-                dn[l] += t1 * da[l];
-                w->da[j][rest][hj][l] = da[l];
-            }
-            if (rest == 0)
-                for (q = 0; q < na; ++q)
-                    w->sens[j][q] += t1 * WH[hj][q];
-            else
-                w->sens[j][0] += t1 * THETA[hj * D];
-        }
-    }
-    for (l = 0; l < WB_DL; ++l)
-        w->dn[l] = dn[l];
     return out;
 }
 
 /* workbench.models.narmax_runtime.predict: y_nc(k+j)'s derivatives from the net's, filtered
- * through the creep stages into dŷ(k+j)/dU */
-static void derivatives(int j, wb_real (*restrict dY)[WB_DL], wb_narmax_work *restrict w)
+ * through the creep stages into dŷ(k+j)/dU and d²ŷ(k+j)/dU² */
+static void derivatives(int j, int nl, int want, wb_real (*restrict dY)[WB_DECISIONS],
+                        wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
+                        wb_narmax_work *restrict w)
 {
     const int pm = WB_NTHETA - WB_NC;
-    int l, q;
-    wb_real g, vv;
-    for (q = 0; q < WB_NA_N; ++q)  /* in y_nc units: OSCALE·net, plus SKIP on the newest lag */
-        w->sens[j][q] = OSCALE * w->sens[j][q] + (q == 0 && WB_NA > 0 ? SKIP : WB_K(0.0));
-    for (l = 0; l < WB_DL; ++l) {
+    int l, m2, q;
+    wb_real g, vv, c2;
+    for (l = 0; l < nl; ++l) {
         g = OSCALE * w->dn[l] + (WB_NA > 0 ? SKIP * w->dh[0][l] : WB_K(0.0));
         w->dn[l] = g;
         vv = g;
@@ -285,30 +239,84 @@ static void derivatives(int j, wb_real (*restrict dY)[WB_DL], wb_narmax_work *re
         }
         dY[j][l] = vv;
     }
+    if (want < 2)
+        return;
+    for (l = 0; l < nl; ++l)
+        for (m2 = 0; m2 < l + 1; ++m2) {
+            c2 = OSCALE * w->d2n[l][m2] + (WB_NA > 0 ? SKIP * w->d2h[0][l][m2] : WB_K(0.0));
+            w->d2n[l][m2] = c2;
+            vv = c2;
+            for (q = 0; q < WB_NC; ++q) {
+                w->d2z[q][l][m2] = CA[q] * w->d2z[q][l][m2] + (WB_K(1.0) - CA[q]) * c2;
+                vv += THETA[pm + q] * w->d2z[q][l][m2];
+            }
+            d2Y[j][l][m2] = vv;
+            d2Y[j][m2][l] = vv;
+        }
 }
 
-/* workbench.models.narmax_runtime.predict: the lags' derivatives one sample on */
-static void shift(int want, wb_narmax_work *restrict w)
+/* workbench.models.narmax_runtime.predict: the lags (and their derivatives) one sample on */
+static void shift(wb_real ync, int nl, int want, wb_narmax_work *restrict w)
 {
-    int i, l;
-    for (i = WB_NA - 1; i > 0; --i)
+    int i, l, m2;
+    for (i = WB_NA - 1; i > 0; --i) {
+        w->hist[i] = w->hist[i - 1];
         if (want)
-            for (l = 0; l < WB_DL; ++l)
+            for (l = 0; l < nl; ++l) {
                 w->dh[i][l] = w->dh[i - 1][l];
-    if (WB_NA > 0 && want)
-        for (l = 0; l < WB_DL; ++l)
-            w->dh[0][l] = w->dn[l];
+                if (want > 1)
+                    for (m2 = 0; m2 < l + 1; ++m2)
+                        w->d2h[i][l][m2] = w->d2h[i - 1][l][m2];
+            }
+    }
+    if (WB_NA > 0) {
+        w->hist[0] = ync;
+        if (want)
+            for (l = 0; l < nl; ++l) {
+                w->dh[0][l] = w->dn[l];
+                if (want > 1)
+                    for (m2 = 0; m2 < l + 1; ++m2)
+                        w->d2h[0][l][m2] = w->d2n[l][m2];
+            }
+    }
 }
 
-/* workbench.models.narmax_runtime.predict (eq. 12 and the first derivatives of eq. 13): see
- * wb_narmax.h */
+static void zero_derivatives(int nu, int n2, int want, wb_real (*restrict dY)[WB_DECISIONS],
+                             wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
+                             wb_narmax_work *restrict w)
+{
+    int i, j, l, m;
+    for (i = 0; i < WB_NA_N; ++i)
+        for (l = 0; l < nu; ++l) {
+            w->dh[i][l] = WB_K(0.0);
+            for (m = 0; m < nu; ++m)
+                w->d2h[i][l][m] = WB_K(0.0);
+        }
+    for (i = 0; i < WB_NC_N; ++i)
+        for (l = 0; l < nu; ++l) {
+            w->dz[i][l] = WB_K(0.0);
+            for (m = 0; m < nu; ++m)
+                w->d2z[i][l][m] = WB_K(0.0);
+        }
+    for (j = 0; j < n2; ++j)
+        for (l = 0; l < nu; ++l) {
+            dY[j][l] = WB_K(0.0);
+            if (want > 1)
+                for (m = 0; m < nu; ++m)
+                    d2Y[j][l][m] = WB_K(0.0);
+        }
+}
+
+/* workbench.models.narmax_runtime.predict (eq. 12 and the derivatives of eq. 13) */
 void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restrict U, int nu,
-                       int n2, int want, wb_real *restrict yhat, wb_real (*restrict dY)[WB_DL],
+                       int n2, int want, wb_real *restrict yhat,
+                       wb_real (*restrict dY)[WB_DECISIONS],
+                       wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
                        wb_narmax_work *restrict w)
 {
     const int P = WB_P, pm = WB_NTHETA - WB_NC;
-    int i, j, l, q;
-    wb_real v, out, ync, y, x[WB_NX], hist[WB_NA_N], z[WB_NC_N];  /* in registers */
+    int i, j, q, nl;
+    wb_real v, out, ync, y, x[WB_NX], vq[WB_NA_N];
     for (i = 0; i < P; ++i)  /* uf[P + i] = u(k+i) */
         w->uf[P - 1 - i] = s->upast[i];
     v = s->upast[0];
@@ -317,87 +325,30 @@ void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restric
             v += U[i];
         w->uf[P + i] = v;
     }
-    for (i = 0; i < WB_NA_N; ++i)
-        hist[i] = WB_NA > 0 ? s->hist[i] : WB_K(0.0);
-    for (q = 0; q < WB_NC_N; ++q)
-        z[q] = WB_NC > 0 ? s->z[q] : WB_K(0.0);
+    for (i = 0; i < WB_NA; ++i)
+        w->hist[i] = s->hist[i];
+    for (q = 0; q < WB_NC; ++q)
+        w->z[q] = s->z[q];
     if (want)
-        for (l = 0; l < WB_DL; ++l) {
-            for (i = 0; i < WB_NA_N; ++i)
-                w->dh[i][l] = WB_K(0.0);
-            for (i = 0; i < WB_NC_N; ++i)
-                w->dz[i][l] = WB_K(0.0);
-        }
+        zero_derivatives(nu, n2, want, dY, d2Y, w);
+    for (q = 0; q < WB_NA_N; ++q)
+        vq[q] = WB_K(0.0);
     for (j = 0; j < n2; ++j) {
-        exogenous(j, nu, want, w->uf, x, w);
-        out = net_at(j, want, hist, x, w);
-        ync = OSCALE * out + (WB_NA > 0 ? SKIP * hist[0] : WB_K(0.0));
+        nl = j + 1 < nu ? j + 1 : nu;  /* the decisions that can reach ŷ(k+j) */
+        exogenous(j, nl, nu, want, w->uf, x, w->dx);
+        out = net_at(j, nl, nu, want, w->hist, x, vq, w);
+        ync = OSCALE * out + (WB_NA > 0 ? SKIP * w->hist[0] : WB_K(0.0));
         y = ync;
         for (q = 0; q < WB_NC; ++q) {
-            z[q] = CA[q] * z[q] + (WB_K(1.0) - CA[q]) * ync;
-            y += THETA[pm + q] * z[q];
+            w->z[q] = CA[q] * w->z[q] + (WB_K(1.0) - CA[q]) * ync;
+            y += THETA[pm + q] * w->z[q];
         }
         yhat[j] = y;
         if (want)
-            derivatives(j, dY, w);
-        for (i = WB_NA - 1; i > 0; --i)
-            hist[i] = hist[i - 1];
-        hist[0] = ync;
-        if (want)
-            shift(want, w);
+            derivatives(j, nl, want, dY, d2Y, w);
+        shift(ync, nl, want, w);
     }
-    if (want)
-        w->n2 = n2;
-}
-
-/* The curvature of eq. 13's Hessian, C = Σ_j e_j ∂²ŷ(k+j)/∂U², at the latest prediction
- * made with want = 1 (numba's narmax_runtime.predict carries ∂²ŷ forward through the horizon
- * instead: the same matrix, its sums in another order). The predictor is linear between its
- * tanh units, so C = Σ_{j,unit} ∂φ/∂tanh · tanh''(a) · ∂a/∂U ∂a/∂U^T for φ = Σ_j e_j ŷ(k+j):
- * one reverse sweep of the recursion gives ybar[j] = ∂φ/∂y_nc(k+j), then a rank-one update
- * per unit. e[j] for j < n2; C is nu × WB_DL, symmetric in its first nu columns. */
-void wb_narmax_curvature(const wb_narmax_work *restrict w, const wb_real *restrict e, int nu,
-                         wb_real (*restrict C)[WB_DL])
-{
-    const int pm = WB_NTHETA - WB_NC, n2 = w->n2;
-    int j, q, rest, hj, l, m;
-    wb_real zeta[WB_NC_N], ybar[WB_HORIZON], acc, cl;
-    wb_real coef[WB_HORIZON][WB_NR][WB_H], row[WB_NR][WB_DL];
-    const wb_real *da;
-    for (q = 0; q < WB_NC_N; ++q)
-        zeta[q] = WB_K(0.0);
-    for (j = n2 - 1; j >= 0; --j) {
-        acc = e[j];
-        for (q = 0; q < WB_NC; ++q) {  /* ∂φ/∂z_q(k+j): ŷ(k+j) and the stage's later samples */
-            zeta[q] = e[j] * THETA[pm + q] + CA[q] * zeta[q];
-            acc += (WB_K(1.0) - CA[q]) * zeta[q];
-        }
-        for (q = 0; q < WB_NA; ++q)  /* y_nc(k+j) is lag q of sample j + 1 + q */
-            if (j + 1 + q < n2)
-                acc += ybar[j + 1 + q] * w->sens[j + 1 + q][q];
-        ybar[j] = acc;
-    }
-    for (j = 0; j < n2; ++j)
-        for (rest = 0; rest < WB_NR; ++rest)
-            for (hj = 0; hj < WB_H; ++hj)
-                coef[j][rest][hj] = ybar[j] * OSCALE * w->kappa[j][rest][hj];
-    /* row l gathers the units of the samples Δu(k+l) reaches, j ≥ l, into accumulators held
-     * in registers (one per net evaluation: two chains of dependent sums, not one) */
-    for (l = 0; l < nu; ++l) {
-        for (rest = 0; rest < WB_NR; ++rest)
-            for (m = 0; m < WB_DL; ++m)
-                row[rest][m] = WB_K(0.0);
-        for (j = l; j < n2; ++j)
-            for (rest = 0; rest < WB_NR; ++rest)
-                for (hj = 0; hj < WB_H; ++hj) {
-                    da = w->da[j][rest][hj];
-                    cl = coef[j][rest][hj] * da[l];
-                    for (m = 0; m < WB_DL; ++m)
-                        row[rest][m] += cl * da[m];
-                }
-        for (m = 0; m < WB_DL; ++m)
-            C[l][m] = WB_NR > 1 ? row[0][m] + row[WB_NR - 1][m] : row[0][m];
-    }
+    w->reuse = 0;
 }
 
 /* workbench.models.narmax_kernels._net: net(x) with libm's tanh, as the free run has it */

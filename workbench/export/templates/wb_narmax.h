@@ -30,9 +30,6 @@
 #define WB_NA_N (WB_NA > 0 ? WB_NA : 1)
 #define WB_NC_N (WB_NC > 0 ? WB_NC : 1)
 #define WB_NX (WB_D - WB_NA)  /* exogenous columns */
-#define WB_NSTEP (WB_FORM == 0 ? WB_NX : 1)  /* exogenous columns that are commands */
-#define WB_NR (WB_EQ ? 2 : 1)  /* the net evaluated at x, and at the rest point when WB_EQ */
-#define WB_DL ((WB_DECISIONS + 3) / 4 * 4)  /* lanes of a derivative in U (see the work) */
 
 #define WB_PAPER 0
 #define WB_INCREMENT 1
@@ -54,21 +51,19 @@ typedef struct {
     wb_real un[WB_P];  /* u_n(k−1) … */
 } wb_narmax_run;
 
-/* Scratch of wb_narmax_predict (`nmpc_kernels.workspace`). Derivatives in U are stored in
- * WB_DL lanes, WB_DECISIONS rounded up to a multiple of 4, so that every loop over them has a
- * fixed trip count a compiler vectorises; the lanes past the decisions hold zeros. */
+/* Scratch of wb_narmax_predict (`nmpc_kernels.workspace`). */
 typedef struct {
-    wb_real dh[WB_NA_N][WB_DL], dz[WB_NC_N][WB_DL], dn[WB_DL];
-    wb_real dx[WB_NSTEP][WB_DL], xv[WB_NX];  /* the exogenous columns' derivatives */
-    int xl[WB_NX];
+    wb_real hist[WB_NA_N], z[WB_NC_N];
+    wb_real dh[WB_NA_N][WB_DECISIONS], d2h[WB_NA_N][WB_DECISIONS][WB_DECISIONS];
+    wb_real dz[WB_NC_N][WB_DECISIONS], d2z[WB_NC_N][WB_DECISIONS][WB_DECISIONS];
+    wb_real dx[WB_NX][WB_DECISIONS];
+    wb_real da[WB_DECISIONS], dn[WB_DECISIONS], d2n[WB_DECISIONS][WB_DECISIONS];
     wb_real uf[WB_P + WB_HORIZON];
-    /* what wb_narmax_curvature needs of the latest prediction with derivatives: per sample j
-     * and hidden unit (at x, and at the rest point when WB_EQ) ∂a/∂U and sign·w2·tanh''(a),
-     * and ∂y_nc(k+j)/∂y_nc(k+j−1−q), the recursion's weight on its lags */
-    wb_real da[WB_HORIZON][WB_NR][WB_H][WB_DL];
-    wb_real kappa[WB_HORIZON][WB_NR][WB_H];
-    wb_real sens[WB_HORIZON][WB_NA_N];
-    int n2;  /* the horizon of the latest derivatives (0: none yet) */
+    /* each prediction's tanh values (sample, net at x / at the rest point, unit); reuse = 1
+     * tells the next prediction that it repeats the latest one (the same state, U and n2)
+     * and may take them instead of calling exp again (it resets reuse) */
+    wb_real tanh[WB_HORIZON][2][WB_H];
+    int reuse;
 } wb_narmax_work;
 
 /* The normalisation (`workbench.models.features.Scales`). */
@@ -94,16 +89,13 @@ void wb_narmax_intake(wb_narmax_state *s, wb_real yn);
 void wb_narmax_commanded(wb_narmax_state *s, wb_real command_v);
 
 /* ŷ(k … k+n2−1), normalised, for the decisions U = [Δu(k) … Δu(k+nu−1)] held after nu (eq. 12),
- * with dŷ/dU (want = 1; dY[j][l] = ∂ŷ(k+j)/∂Δu(k+l), zero for l ≥ nu) (`narmax_runtime.predict`).
- * n2 ≤ WB_HORIZON, nu ≤ WB_DECISIONS; `s` is not changed; the arrays must not overlap. */
+ * with dŷ/dU (want ≥ 1) and d²ŷ/dU² (want = 2) (`narmax_runtime.predict`). n2 ≤ WB_HORIZON,
+ * nu ≤ WB_DECISIONS; `s` is not changed; the arrays must not overlap (restrict). */
 void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restrict U, int nu,
-                       int n2, int want, wb_real *restrict yhat, wb_real (*restrict dY)[WB_DL],
+                       int n2, int want, wb_real *restrict yhat,
+                       wb_real (*restrict dY)[WB_DECISIONS],
+                       wb_real (*restrict d2Y)[WB_DECISIONS][WB_DECISIONS],
                        wb_narmax_work *restrict w);
-
-/* Σ_j e[j]·∂²ŷ(k+j)/∂U² (nu × nu, in C's first nu columns) at the latest prediction made with
- * want = 1 into `w`, for weights e[0 … n2−1]: the curvature term of eq. 13's Hessian. */
-void wb_narmax_curvature(const wb_narmax_work *restrict w, const wb_real *restrict e, int nu,
-                         wb_real (*restrict C)[WB_DL]);
 
 /* Start a free run from the first WB_NA measured samples (oldest first), as
  * `NarmaxModel.simulate` does with y_init: creep states inverted from them, the commands

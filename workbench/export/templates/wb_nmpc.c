@@ -33,32 +33,26 @@ static wb_real cost(const wb_real *R, const wb_real *yhat, const wb_real *U)
     return J;
 }
 
-/* workbench.control.nmpc_kernels.solve: the gradient and true Hessian of J at U (eq. 13), from
- * the prediction at U (made with want = 1): H = 2ρ/σ_u² I + 2 Σ_j (dŷ_j dŷ_jᵀ − e_j ∂²ŷ_j) */
-static void gradient(wb_nmpc *c)
+/* workbench.control.nmpc_kernels.solve: the gradient and true Hessian of J at U (eq. 13) */
+static void gradient(wb_nmpc *c, wb_real (*dY)[WB_DECISIONS],
+                     wb_real (*d2Y)[WB_DECISIONS][WB_DECISIONS])
 {
     const wb_real scale = wb_narmax_scale.u_std * wb_narmax_scale.u_std;
     int j, l, m;
     wb_real e;
-    for (j = 0; j < WB_NMPC_N2; ++j)
-        c->e[j] = j < WB_NMPC_N1 - 1 ? WB_K(0.0) : c->R[j] - c->yhat[j];
-    wb_narmax_curvature(&c->w, c->e, WB_NMPC_NU, c->Cv);
     for (l = 0; l < WB_NMPC_NU; ++l) {
         c->G[l] = WB_K(2.0) * RHO * c->U[l] / scale;
         for (m = 0; m < WB_NMPC_NU; ++m)
             c->Hm[l][m] = l == m ? WB_K(2.0) * RHO / scale : WB_K(0.0);
     }
     for (j = WB_NMPC_N1 - 1; j < WB_NMPC_N2; ++j) {
-        e = c->e[j];
+        e = c->R[j] - c->yhat[j];
         for (l = 0; l < WB_NMPC_NU; ++l) {
-            c->G[l] -= WB_K(2.0) * e * c->dY[j][l];
+            c->G[l] -= WB_K(2.0) * e * dY[j][l];
             for (m = 0; m < WB_NMPC_NU; ++m)
-                c->Hm[l][m] += WB_K(2.0) * (c->dY[j][l] * c->dY[j][m]);
+                c->Hm[l][m] += WB_K(2.0) * (dY[j][l] * dY[j][m] - e * d2Y[j][l][m]);
         }
     }
-    for (l = 0; l < WB_NMPC_NU; ++l)
-        for (m = 0; m < WB_NMPC_NU; ++m)
-            c->Hm[l][m] -= WB_K(2.0) * c->Cv[l][m];
 }
 
 /* workbench.control.nmpc_kernels.solve, step 2: factorise H + λI, λ ← 4λ until it succeeds
@@ -83,17 +77,20 @@ static void factorise(wb_nmpc *c, wb_real *lam, int *fails)
  * true Hessian; U is the warm start and becomes the solution, yhat the prediction at it */
 static void solve(wb_nmpc *c)
 {
+    wb_real (*dY)[WB_DECISIONS] = c->dYa, (*dYt)[WB_DECISIONS] = c->dYb, (*sw)[WB_DECISIONS];
+    wb_real (*d2Y)[WB_DECISIONS][WB_DECISIONS] = c->d2Ya;
+    wb_real (*d2Yt)[WB_DECISIONS][WB_DECISIONS] = c->d2Yb, (*sw2)[WB_DECISIONS][WB_DECISIONS];
     wb_real lam = c->lam, J, Jt, mm, mg, den, ratio, change;
     int fails = 0, accepted = 0, it = 0, need = 1, more, l, j;
     for (l = 0; l < WB_NMPC_NU; ++l)
         for (j = 0; j < WB_NMPC_NU; ++j)
             c->L[l][j] = WB_K(0.0);
-    wb_narmax_predict(&c->s, c->U, WB_NMPC_NU, WB_NMPC_N2, WB_NMPC_MAX_ITER > 0, c->yhat, c->dY,
-                      &c->w);
+    wb_narmax_predict(&c->s, c->U, WB_NMPC_NU, WB_NMPC_N2, WB_NMPC_MAX_ITER > 0 ? 2 : 0,
+                      c->yhat, dY, d2Y, &c->w);
     J = cost(c->R, c->yhat, c->U);
     while (it < WB_NMPC_MAX_ITER) {
         if (need) {
-            gradient(c);
+            gradient(c, dY, d2Y);
             need = 0;
         }
         factorise(c, &lam, &fails);
@@ -107,8 +104,8 @@ static void solve(wb_nmpc *c)
         /* the trial point's prediction; its derivatives only once it is accepted and another
          * iteration follows (numba computes them with the prediction whenever another
          * iteration may follow: the same values, which a rejected or final trial wastes) */
-        more = it + 1 < WB_NMPC_MAX_ITER;
-        wb_narmax_predict(&c->s, c->Ut, WB_NMPC_NU, WB_NMPC_N2, 0, c->yt, c->dY, &c->w);
+        more = it + 1 < WB_NMPC_MAX_ITER ? 2 : 0;
+        wb_narmax_predict(&c->s, c->Ut, WB_NMPC_NU, WB_NMPC_N2, 0, c->yt, dYt, d2Yt, &c->w);
         Jt = cost(c->R, c->yt, c->Ut);  /* step 4: gain ratio */
         mm = WB_K(0.0);
         mg = WB_K(0.0);
@@ -132,7 +129,11 @@ static void solve(wb_nmpc *c)
             for (j = 0; j < WB_NMPC_N2; ++j)
                 c->yhat[j] = c->yt[j];
             if (more && !(change < EPS * J)) {
-                wb_narmax_predict(&c->s, c->U, WB_NMPC_NU, WB_NMPC_N2, 1, c->yt, c->dY, &c->w);
+                c->w.reuse = 1;  /* at Ut, the latest prediction: its tanh values, the same bits */
+                wb_narmax_predict(&c->s, c->U, WB_NMPC_NU, WB_NMPC_N2, more, c->yt, dYt, d2Yt,
+                                  &c->w);
+                sw = dY; dY = dYt; dYt = sw;
+                sw2 = d2Y; d2Y = d2Yt; d2Yt = sw2;
                 need = 1;
             }
         }
@@ -171,6 +172,7 @@ void wb_nmpc_reset(wb_nmpc *c, wb_real measurement_um, wb_real command_v)
 {
     int l;
     wb_narmax_reset(&c->s, measurement_um, command_v);
+    c->w.reuse = 0;
     for (l = 0; l < WB_NMPC_NU; ++l)
         c->U[l] = WB_K(0.0);
     c->lam = LAM0;
@@ -190,7 +192,7 @@ static void prior(wb_nmpc *c, wb_real u, wb_real du, wb_real u_prev)
         return;
     }
     U1[0] = u - u_prev;
-    wb_narmax_predict(&c->s, U1, 1, 1, 0, y1, c->dY, &c->w);
+    wb_narmax_predict(&c->s, U1, 1, 1, 0, y1, c->dYb, c->d2Yb, &c->w);
     c->f.prior = y1[0];
 }
 

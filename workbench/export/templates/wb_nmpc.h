@@ -44,7 +44,9 @@ typedef struct {
     wb_real lam;               /* λ, carried over between periods */
     wb_real u;                 /* the last command [V] */
     /* solver scratch */
-    wb_real dY[WB_NMPC_N2][WB_DL], Cv[WB_NMPC_NU][WB_DL], e[WB_NMPC_N2];
+    wb_real dYa[WB_NMPC_N2][WB_DECISIONS], dYb[WB_NMPC_N2][WB_DECISIONS];
+    wb_real d2Ya[WB_NMPC_N2][WB_DECISIONS][WB_DECISIONS];
+    wb_real d2Yb[WB_NMPC_N2][WB_DECISIONS][WB_DECISIONS];
     wb_real Hm[WB_NMPC_NU][WB_NMPC_NU], M[WB_NMPC_NU][WB_NMPC_NU], L[WB_NMPC_NU][WB_NMPC_NU];
     wb_real G[WB_NMPC_NU], mu[WB_NMPC_NU], Ut[WB_NMPC_NU], yt[WB_NMPC_N2];
     /* after each step: the criterion, iterations, λ, failed factorisations, accepted steps */
