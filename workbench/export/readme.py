@@ -166,12 +166,16 @@ ${settings}
 
 ## Building
 
-    cc -std=c99 -O2 -ffp-contract=off -c ${sources}
+    cc -std=c99 -O3 -ffp-contract=off -c ${sources}    # plus the target's -march / -mcpu
 
 Arithmetic: `${precision}` (`wb_real.h`; export with `--float` or without it for the other).
-Keep IEEE semantics — no `-ffast-math`, no floating-point contraction (`-ffp-contract=off`,
-GCC's default under `-std=c99`) — for results equal to the verified ones; other flags
-change the last bits, not the algorithm.
+The verification compiled these files with `-O3 -march=native -ffp-contract=off
+-fno-math-errno` on the exporting PC. Any `-O` level and any `-march`/`-mcpu` keep the
+verified results as long as IEEE semantics stay: no `-ffast-math` and no floating-point
+contraction into fused multiply-adds (`-ffp-contract=off`: GCC's default under `-std=c99`,
+not without it, nor of every embedded compiler). Those change the last bits, not the
+algorithm — but the controller's commands feed its own predictions, and last-bit
+differences then grow over thousands of periods (`docs/export.md`, Measured).
 
 ## Verification
 
