@@ -161,6 +161,14 @@ def test_stage_aim_and_the_metrics_agree_on_the_instants():
         aim.reset(r[0])
         stepped = np.array([aim.shift(r[k:k + 3])[0] for k in range(r.size)])
         np.testing.assert_allclose(stepped, reference_at_readings(r, L), atol=1e-12)
+        if 0 < L < 1:  # the whole preview, bit for bit the general formula (its fast path)
+            aim.reset(r[0])
+            past = r[0]
+            for k in range(20):
+                ext = np.concatenate([[past], r[k:k + 7]])
+                expected = (1.0 - L) * ext[1:] + L * ext[:-1]
+                assert np.array_equal(aim.shift(r[k:k + 7]), expected)
+                past = r[k]
         blocks = ReadingInstants(L)
         streamed = np.concatenate([blocks(r[i:i + 37]) for i in range(0, r.size, 37)])
         np.testing.assert_allclose(streamed, reference_at_readings(r, L), atol=1e-12)

@@ -61,6 +61,15 @@ class StageAim:
         if not self.active:
             return reference
         n = reference.size
+        if self.m == 0 and n <= 64:
+            # a latency under one period (p753: 0.16) and a short preview, every period: in
+            # plain floats, 3x cheaper than six numpy calls on 7 values, and the same two
+            # products and sum per value as below, so the same bits
+            f, g = self.f, 1.0 - self.f
+            values = reference.tolist()
+            out = [g * v + f * w for v, w in zip(values, [float(self.past[0])] + values[:-1])]
+            self.past[0] = values[0]
+            return np.array(out)
         ext = np.concatenate([self.past, reference])
         out = (1.0 - self.f) * ext[1:n + 1] + self.f * ext[:n]
         self.past[:] = ext[1:self.m + 2]

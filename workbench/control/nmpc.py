@@ -193,17 +193,17 @@ class NmpcController(ControllerBase):
         u = control_step(st.theta, st.Wh, st.ca, st.creep, self._ints, self._floats, self._sf,
                          st.hist, st.z, st.upast, reference, self.R, self.U, self.yhat, o,
                          float(measurement), self.u, self._dist)
-        self.lam = min(max(float(o[2]), 1e-9), 1e6)
+        cost, iterations, damping, failures = o[:4].tolist()  # floats: cheaper than numpy's
+        self.lam = min(max(damping, 1e-9), 1e6)
         self.u = u
-        s = st.s
-        self.internals.update(cost=o[0], iterations=o[1], damping=o[2],
-                              cholesky_failures=o[3],
-                              predicted=self.yhat[0] * s.y_std + s.y_mean,
-                              predicted_end=self.yhat[-1] * s.y_std + s.y_mean,
-                              disturbance=self._dist[DISTURBANCE] * s.y_std,
-                              filter_gain=self._dist[ALPHA])
-        for key, value in zip(self._horizon_keys, self.yhat):
-            self.internals[key] = value * s.y_std + s.y_mean
+        s, it = st.s, self.internals
+        horizon = (self.yhat * s.y_std + s.y_mean).tolist()
+        it["cost"], it["iterations"], it["damping"] = cost, iterations, damping
+        it["cholesky_failures"] = failures
+        it["predicted"], it["predicted_end"] = horizon[0], horizon[-1]
+        it["disturbance"] = float(self._dist[DISTURBANCE]) * s.y_std
+        it["filter_gain"] = float(self._dist[ALPHA])
+        it.update(zip(self._horizon_keys, horizon))
         return u
 
     @property
