@@ -105,3 +105,22 @@ def test_every_option_says_what_it_is_and_its_default():
         if "`" in text:
             backticks.append(flag)
     assert missing == [] and no_default == [] and backticks == []
+
+
+def test_torch_is_the_train_extra_and_a_narmax_trains_without_it(tmp_path, monkeypatch, capsys):
+    """torch is needed only by the families that train with it: without it installed
+    (``sys.modules['torch'] = None`` makes ``import torch`` fail as on such a machine) a
+    NARMAX still trains, and `train gru` is refused with the extra to install."""
+    deps = " ".join(PROJECT["dependencies"])
+    assert "torch" not in deps and PROJECT["optional-dependencies"]["train"] == ["torch==2.13.0"]
+    ws = str(tmp_path)
+    assert main(["acquire", "--plant", "p753", "--excitation", "multisine", "--duration", "0.5",
+                 "--seed", "1", "--out", "runs/a.mcap", "--workspace", ws]) == 0
+    assert main(["datasets", "create", "d", "--from", "runs/a.mcap", "--workspace", ws]) == 0
+    monkeypatch.setitem(sys.modules, "torch", None)
+    assert main(["train", "narmax", "--dataset", "d", "--out", "models/n", "--max-iter", "1",
+                 "--hidden", "2", "--workspace", ws]) == 0
+    capsys.readouterr()
+    assert main(["train", "gru", "--dataset", "d", "--out", "models/g", "--workspace", ws]) == 1
+    err = capsys.readouterr().err
+    assert "piezo-workbench[train]" in err and "narmax" in err and "Traceback" not in err

@@ -192,7 +192,7 @@ def train(family: str, dataset: str, out: PathLike, *, seed: int = 0, force: boo
     dict
         ``out``, ``family``, ``dataset`` and the training ``report`` (the CLI's ``--json``).
     """
-    from workbench.training.run import TrainConfig  # imports torch: training needs it
+    from workbench.training.run import TrainConfig  # torch only for the families it trains
     from workbench.training.run import train as stage
 
     config = TrainConfig(family, dataset, Path(out), dict(options), seed, force)

@@ -12,8 +12,10 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import torch
+if TYPE_CHECKING:
+    import torch
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,8 @@ class AdamConfig:
 
 def l2_penalty(net: torch.nn.Module) -> torch.Tensor:
     """tr(WWᵀ) summed over weight matrices: the squared Frobenius norms."""
+    import torch  # here, not at the top: a NARMAX fitted by LM takes AdamConfig, not torch
+
     terms = [(p**2).sum() for name, p in net.named_parameters() if p.ndim >= 2]
     return torch.stack(terms).sum() if terms else torch.zeros(())
 
@@ -38,6 +42,8 @@ def train_adam(net: torch.nn.Module, batch_loss: Callable[[torch.Generator], tor
                progress: Callable[[int, float, float], None] | None = None) -> dict:
     """Minimise ``batch_loss(generator) + l2 · penalty``; evaluate ``validate()`` (lower is
     better) every ``eval_every`` iterations; keep the best parameters in ``net``."""
+    import torch
+
     gen = torch.Generator().manual_seed(config.seed)
     opt = torch.optim.Adam(net.parameters(), lr=config.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.max_iter, config.lr / 20)

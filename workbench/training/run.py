@@ -14,10 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from workbench.datasets import DatasetVersion
-from workbench.errors import ConfigError
+from workbench.errors import ConfigError, WorkbenchError
 from workbench.models import artifacts
 from workbench.models.arx import ArxConfig, ArxModel
 from workbench.models.delay import input_delay
@@ -25,17 +23,28 @@ from workbench.models.features import MAX_LAG
 from workbench.models.gru import GruConfig
 from workbench.models.narmax import NarmaxConfig
 from workbench.models.ss import SsConfig
-from workbench.training.adam import AdamConfig
 from workbench.models.lagged import feedforward_config, multistep_config
-from workbench.training.composite_fit import InverseFitConfig, fit_cascade, fit_inverse_motion
-from workbench.training.gru_fit import GruFitConfig, fit_gru
-from workbench.training.lagged_fit import LaggedFitConfig, fit_lagged
-from workbench.training.narmax_adam import fit_narmax_adam
+from workbench.training.adam import AdamConfig
 from workbench.training.narmax_fit import NarmaxFitConfig, fit_narmax
 from workbench.training.records import Records
 from workbench.training.search import SearchConfig, candidates, run_search
-from workbench.training.ss_fit import SsFitConfig, fit_ss
 from workbench.workspace import Workspace
+
+# The families trained with torch import their fitting modules when they are chosen: a NARMAX
+# (Levenberg–Marquardt, numpy) or an ARX trains without torch's 1.5 s and 400 MB, and without
+# torch installed at all (it is the `train` extra).
+TORCH_FREE = ("narmax", "arx")
+
+
+def require_torch(what: str) -> None:
+    """Refuse, saying how to install it, a training that needs torch where there is none."""
+    try:
+        import torch  # noqa: F401
+    except ModuleNotFoundError:
+        raise WorkbenchError(
+            f"{what} trains with PyTorch, which this installation does not have: "
+            "pip install 'piezo-workbench[train]' (torch 2.13); narmax (--algorithm lm) and "
+            "arx train without it") from None
 
 Progress = Callable[[str, int, float, float], None]
 
@@ -122,6 +131,8 @@ def _parse_narmax(options, seed):
     loss = _loss(options, "narmax", LOSSES, "")
     if algorithm not in ("lm", "adam"):
         raise ConfigError(f"train narmax: --algorithm is lm or adam, got {algorithm!r}")
+    if algorithm == "adam":
+        require_torch("train narmax --algorithm adam")
     fit = _take(NarmaxFitConfig, options, "narmax")
     fit = dataclasses.replace(fit, seed=seed, windows=fit.windows if loss == "simulation" else ())
     window = options.pop("window", 200) if loss == "simulation" else config.na + 1
@@ -136,6 +147,8 @@ def _fit_narmax(ds, train, val, parsed, progress):
         return fit_narmax(config, fit, train, val, stats=ds.statistics, progress=progress)
     model, _ = fit_narmax(config, dataclasses.replace(fit, windows=(), max_iter=0), train, val,
                           stats=ds.statistics)
+    from workbench.training.narmax_adam import fit_narmax_adam
+
     report = fit_narmax_adam(model, train, val, window=window, batch=batch, adam=adam,
                              progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
     return model, report
@@ -156,6 +169,9 @@ def _fit_arx(ds, train, val, config, progress):
 def _parse_gru(options, seed):
     _loss(options, "gru", ("simulation",), "a GRU feeds back no output, so its one-step "
           "prediction is its simulation; it trains on simulation error over burn-in windows")
+    require_torch("train gru")
+    from workbench.training.gru_fit import GruFitConfig
+
     config = _take(GruConfig, options, "gru")
     max_iter = options.pop("max_iter", None)
     adam = _take(AdamConfig, options, "gru")
@@ -165,6 +181,8 @@ def _parse_gru(options, seed):
 
 
 def _fit_gru(ds, train, val, parsed, progress):
+    from workbench.training.gru_fit import fit_gru
+
     config, fit = parsed
     return fit_gru(config, fit, train, val,
                    progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
@@ -172,6 +190,9 @@ def _fit_gru(ds, train, val, parsed, progress):
 
 def _parse_lagged(kind):
     def parse(options, seed):
+        require_torch(f"train {kind}")
+        from workbench.training.lagged_fit import LaggedFitConfig
+
         _loss(options, kind, (), "multistep trains on its np-step prediction error from measured "
               "history (000_ eq. 6)" if kind == "multistep" else "feedforward trains on the "
               "command error from measured histories (000_ Fig. 3)")
@@ -198,12 +219,15 @@ def _parse_lagged(kind):
 
 
 def _fit_lagged(ds, train, val, parsed, progress):
+    from workbench.training.lagged_fit import fit_lagged
+
     config, fit = parsed
     return fit_lagged(config, fit, train, val,
                       progress=lambda it, lo, v: progress and progress("adam", it, lo, v))
 
 
 def _parse_cascade(options, seed):
+    require_torch("train cascade")  # its fitting module holds the inverse's torch twin too
     hys_ds = options.pop("hysteresis_dataset", None)
     if not hys_ds:
         raise ConfigError("train cascade needs --hysteresis-dataset NAME@vN (a fixed-frequency "
@@ -219,6 +243,8 @@ def _parse_cascade(options, seed):
 
 
 def _fit_cascade(ds, train, val, parsed, progress, workspace=None):
+    from workbench.training.composite_fit import fit_cascade
+
     hys_config, dyn_config, fit, hys_ds = parsed
     hys = DatasetVersion.open(hys_ds, workspace)
     pair = (Records.from_split(hys, "train"), Records.from_split(hys, "val"))
@@ -232,6 +258,9 @@ def _parse_inverse(options, seed):
     config = NarmaxConfig(na=options.pop("na", 2), nb=options.pop("nb", 2),
                           hidden=options.pop("hidden", 10), creep_taus_s=(),
                           input="displacement", output="end_effector")
+    require_torch("train inverse")
+    from workbench.training.composite_fit import InverseFitConfig
+
     max_iter = options.pop("max_iter", None)  # caps F's LM stages and F⁻¹'s Adam alike
     loss = _loss(options, "inverse", LOSSES, "")  # F's criterion, as for narmax
     fit = dataclasses.replace(_take(NarmaxFitConfig, options, "inverse"), seed=seed)
@@ -244,6 +273,8 @@ def _parse_inverse(options, seed):
 
 
 def _fit_inverse(ds, train, val, parsed, progress):
+    from workbench.training.composite_fit import fit_inverse_motion
+
     config, fit, inv = parsed
     return fit_inverse_motion(config, fit, inv, train, val, progress=progress)
 
@@ -251,11 +282,16 @@ def _fit_inverse(ds, train, val, parsed, progress):
 def _parse_ss(options, seed):
     _loss(options, "ss", ("simulation",), "the subspace-encoder method trains on the truncated "
           "simulation loss; --sections sets its horizon (1 is one step ahead)")
+    require_torch("train ss")
+    from workbench.training.ss_fit import SsFitConfig
+
     config = _take(SsConfig, options, "ss")
     return config, dataclasses.replace(_take(SsFitConfig, options, "ss"), seed=seed)
 
 
 def _fit_ss(ds, train, val, parsed, progress):
+    from workbench.training.ss_fit import fit_ss
+
     config, fit = parsed
     return fit_ss(config, fit, train, val,
                   progress=lambda it, lo, v: progress and progress(fit.algorithm, it, lo, v))
@@ -285,7 +321,10 @@ def _fit_once(config: TrainConfig, ds, options: dict, records, record, workspace
     if options:
         raise ConfigError(f"train {config.family}: options not used by this family: "
                           f"{', '.join('--' + k.replace('_', '-') for k in sorted(options))}")
-    torch.manual_seed(config.seed)
+    if config.family not in TORCH_FREE or (config.family == "narmax" and parsed[1] == "adam"):
+        import torch
+
+        torch.manual_seed(config.seed)
     extra = {"workspace": workspace} if config.family == "cascade" else {}
     return fit(ds, *records, parsed, record, **extra)
 
