@@ -100,6 +100,8 @@ def test_identify_a_stage_finds_a_model_that_runs_free(executed):
     assert len(s["cv_narmax_fit_percent"]) == len(s["cv_arx_fit_percent"]) == 3
     assert min(s["cv_narmax_fit_percent"]) > 90
     assert sum(s["cv_narmax_fit_percent"]) > sum(s["cv_arx_fit_percent"]) + 6  # 96.4 vs 91.7
+    # train narmax (LM), load_model, evaluate and the estimators: no torch (the train extra)
+    assert s["torch_imported"] is False
 
 
 def test_compare_controllers_nmpc_beats_the_pid(executed):
