@@ -6,7 +6,7 @@ identify-a-stage.ipynb leaves in it (run alone, it identifies its own). Each not
 code cell, tagged ``summary``, prints its figures as JSON; the bounds below sit well away from
 the values measured when they were written (in the comments), so that a seed-level wobble does
 not fail them but a broken stage, a model that no longer fits or a controller that no longer
-tracks does. Warm numba cache, 2 shared cores: about 25 s of CPU for the first, 10 s for the
+tracks does. Warm numba cache, 2 shared cores: about 22 s of CPU for the first, 10 s for the
 second (a cold cache adds the kernels' compilation, ≈ 35 s, once).
 """
 
