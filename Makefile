@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 DEMO   ?= demo
 WB     := $(BIN)/workbench
 
-.PHONY: demo test bench docs mutation clean
+.PHONY: demo test test-core bench docs mutation clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
@@ -29,6 +29,21 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=20
 
+# The torch-free part of the suite in a venv without the `train` extra: how another Python is
+# checked (`make test-core PYTHON=python3.12`) where torch's CPU build exists only for 3.11
+# (CI runs `make test` on 3.11). 150 tests: logs, datasets, plants, metrics, models, rigs.
+CORE_VENV  ?= .venv-core-$(notdir $(PYTHON))
+CORE_TESTS := tests/test_logs.py tests/test_logs_fuzz.py tests/test_logs_interop.py \
+	tests/test_expm.py tests/test_excitation.py tests/test_metrics.py tests/test_kernel_reference.py \
+	tests/test_presets_physics.py tests/test_datasets.py tests/test_import.py \
+	tests/test_estimators.py tests/test_rig.py tests/test_analysis.py
+test-core:
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
+	test -x $(CORE_VENV)/bin/python || $(PYTHON) -m venv $(CORE_VENV)
+	$(CORE_VENV)/bin/python -m pip install --quiet -e . pytest pytest-xdist pytest-timeout \
+		hypothesis mcap-protobuf-support mpmath
+	$(CORE_VENV)/bin/python -m pytest -q -n 2 --dist loadfile $(CORE_TESTS)
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 
@@ -43,4 +58,4 @@ mutation: $(STAMP)
 	$(BIN)/python tools/mutation_smoke.py
 
 clean:
-	rm -rf $(VENV) $(DEMO) .pytest_cache
+	rm -rf $(VENV) $(DEMO) .pytest_cache .venv-core-*
