@@ -5,10 +5,13 @@ C step through the cffi binding, as `trial --backend c` calls it; `workbench exp
 NMPC (generate, compile, verify 10,000 steps) ≤ 10 s. Times are wall clock on a shared
 machine: each replay is deterministic, so it is repeated and every step's time is the
 minimum over the repetitions (what the step costs when nothing preempts it); the CPU time of
-one C replay is printed beside them."""
+one C replay is printed beside them. The replay's conditioning, beside: how far the numba
+NMPC's own commands move when one recorded measurement changes by 1e-13 µm — what any C that
+is not numba's bit for bit would have to stay under the verification's 1e-9 with."""
 
 from __future__ import annotations
 
+import functools
 import tempfile
 import time
 from pathlib import Path
@@ -25,6 +28,7 @@ from workbench.export.backend import c_controller
 STEPS = 5000
 
 
+@functools.cache
 def _setup():
     from workbench.composition import make_plant
 
@@ -112,4 +116,23 @@ def export_time() -> list[dict]:
                          f"{manifest['verified']['max_rel_diff']:.2g}"}]
 
 
-BENCHMARKS = [c_nmpc_step, export_time]
+def replay_conditioning() -> list[dict]:
+    """The numba NMPC replayed on the bench trial twice, the second time with y(100) + 1e-13
+    µm: the largest relative difference of its commands over 10,000 steps (docs/export.md)."""
+    model, plant, ctl, _ = _setup()
+    t = np.arange(1, 10_000 + 64) / 1e4
+    rest = plant.reset(3)
+    reference = 4 * np.sin(2 * np.pi * 10 * t - np.pi / 2) + 4 + rest.displacement_um
+    rec = V.trial_record(ctl, plant, reference, seed=3, steps=10_000, source={})
+    base = V.python_commands(ctl, rec)
+    y = rec.measurement.copy()
+    y[100] += 1e-13
+    moved = V.python_commands(ctl, V.Record(rec.reference, y, rec.command, rec.rest, {}))
+    rel = float(np.max(np.abs(moved - base)) / np.max(np.abs(base)))
+    return [{"name": "numba replay moved by 1e-13 um (rel)", "value": rel * 1e9, "unit": "e-9",
+             "budget": "—", "ok": True, "ratio": rel / 1e-9,
+             "baseline": "numba's commands against its own over 10,000 steps after y(100) + "
+                         "1e-13 um; ratio to the verification's 1e-9 bound"}]
+
+
+BENCHMARKS = [c_nmpc_step, export_time, replay_conditioning]
