@@ -77,6 +77,8 @@ static void exogenous(int j, int nl, int nu, int want, const wb_real *restrict u
                       wb_real *restrict x, wb_real (*restrict dx)[WB_DECISIONS])
 {
     const int P = WB_P;
+    const wb_real inv_u = WB_K(1.0) / wb_narmax_scale.u_std;  /* du_at(…)/u_std, no division */
+    const wb_real inv_du = WB_K(1.0) / wb_narmax_scale.du_std;
     int i, l, m;
     wb_real d, sg, g;
     if (want)
@@ -89,7 +91,7 @@ static void exogenous(int j, int nl, int nu, int want, const wb_real *restrict u
             x[m] = (uf[P + i] - wb_narmax_scale.u_mean) / wb_narmax_scale.u_std;
             if (want)
                 for (l = 0; l < nl; ++l)
-                    dx[m][l] = du_at(i, l, nu) / wb_narmax_scale.u_std;
+                    dx[m][l] = du_at(i, l, nu) != WB_K(0.0) ? inv_u : WB_K(0.0);
         }
         return;
     }
@@ -97,7 +99,7 @@ static void exogenous(int j, int nl, int nu, int want, const wb_real *restrict u
     x[0] = (uf[P + i] - wb_narmax_scale.u_mean) / wb_narmax_scale.u_std;
     if (want)
         for (l = 0; l < nl; ++l)
-            dx[0][l] = du_at(i, l, nu) / wb_narmax_scale.u_std;
+            dx[0][l] = du_at(i, l, nu) != WB_K(0.0) ? inv_u : WB_K(0.0);
     for (m = 0; m < WB_NB; ++m) {
         i = j - WB_NK - m;
         d = (uf[P + i] - uf[P + i - 1]) / wb_narmax_scale.du_std;
@@ -107,7 +109,8 @@ static void exogenous(int j, int nl, int nu, int want, const wb_real *restrict u
         if (want) {
             sg = d >= WB_K(0.0) ? WB_K(1.0) : WB_K(-1.0);
             for (l = 0; l < nl; ++l) {
-                g = (du_at(i, l, nu) - du_at(i - 1, l, nu)) / wb_narmax_scale.du_std;
+                /* (du_at(i) − du_at(i − 1))/du_std: 1/du_std where they differ (l = i) */
+                g = du_at(i, l, nu) != du_at(i - 1, l, nu) ? inv_du : WB_K(0.0);
                 dx[1 + m][l] = g;
                 if (WB_FORM == WB_HYSTERETIC)
                     dx[1 + WB_NB + m][l] = sg * g;
@@ -159,7 +162,7 @@ static wb_real activation(int hj, int rest, int nl, int want, const wb_real *res
 
 /* workbench.models.narmax_runtime.predict: the net at ŷ(k+j) minus the same at the rest
  * point, with its gradient dn and curvature d2n in U */
-static wb_real net_at(int nl, int nu, int want, const wb_real *restrict hist,
+static wb_real net_at(int j, int nl, int nu, int want, const wb_real *restrict hist,
                       const wb_real *restrict x, wb_real *restrict vq,
                       wb_narmax_work *restrict w)
 {
@@ -179,7 +182,11 @@ static wb_real net_at(int nl, int nu, int want, const wb_real *restrict hist,
         acc = THETA[W2 + H];
         for (hj = 0; hj < H; ++hj) {
             a = activation(hj, rest, nl, want, hist, x, w);
-            t = WB_K(1.0) - WB_K(2.0) / (WB_EXP(WB_K(2.0) * a) + WB_K(1.0));  /* tanh */
+            if (w->reuse)  /* the same activation as the latest prediction's: the same tanh */
+                t = w->tanh[j][rest][hj];
+            else
+                t = WB_K(1.0) - WB_K(2.0) / (WB_EXP(WB_K(2.0) * a) + WB_K(1.0));  /* tanh */
+            w->tanh[j][rest][hj] = t;
             wt = THETA[W2 + hj];
             acc += wt * t;
             if (!want)
@@ -329,7 +336,7 @@ void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restric
     for (j = 0; j < n2; ++j) {
         nl = j + 1 < nu ? j + 1 : nu;  /* the decisions that can reach ŷ(k+j) */
         exogenous(j, nl, nu, want, w->uf, x, w->dx);
-        out = net_at(nl, nu, want, w->hist, x, vq, w);
+        out = net_at(j, nl, nu, want, w->hist, x, vq, w);
         ync = OSCALE * out + (WB_NA > 0 ? SKIP * w->hist[0] : WB_K(0.0));
         y = ync;
         for (q = 0; q < WB_NC; ++q) {
@@ -341,6 +348,7 @@ void wb_narmax_predict(const wb_narmax_state *restrict s, const wb_real *restric
             derivatives(j, nl, want, dY, d2Y, w);
         shift(ync, nl, want, w);
     }
+    w->reuse = 0;
 }
 
 /* workbench.models.narmax_kernels._net: net(x) with libm's tanh, as the free run has it */

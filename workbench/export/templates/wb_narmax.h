@@ -59,6 +59,11 @@ typedef struct {
     wb_real dx[WB_NX][WB_DECISIONS];
     wb_real da[WB_DECISIONS], dn[WB_DECISIONS], d2n[WB_DECISIONS][WB_DECISIONS];
     wb_real uf[WB_P + WB_HORIZON];
+    /* each prediction's tanh values (sample, net at x / at the rest point, unit); reuse = 1
+     * tells the next prediction that it repeats the latest one (the same state, U and n2)
+     * and may take them instead of calling exp again (it resets reuse) */
+    wb_real tanh[WB_HORIZON][2][WB_H];
+    int reuse;
 } wb_narmax_work;
 
 /* The normalisation (`workbench.models.features.Scales`). */
