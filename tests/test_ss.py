@@ -100,7 +100,7 @@ def test_short_fit_identifies_a_nonlinear_system():
 
 def _scripted_fit(monkeypatch, scores, **fit):
     """Train briefly with the validation free run replaced by ``scores``, one per check."""
-    import workbench.training.ss_fit as ss_fit
+    from workbench.training import ss_fit
 
     it = iter(scores)
     monkeypatch.setattr(ss_fit, "validation_rmse", lambda model, records: next(it))
