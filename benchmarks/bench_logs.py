@@ -1,5 +1,5 @@
-"""Session log throughput, format 2 (protobuf blocks, bounded chunks compressed by a worker
-thread, window-mean preview) vs one JSON message per sample (time + 3 channels).
+"""Session log throughput, format 2 (protobuf blocks, bounded chunks, window-mean preview) vs
+one JSON message per sample (time + 3 channels).
 
 Budgets: write >= 3 M samples/s, read into polars >= 5 M samples/s (wall clock, as `make bench`
 has always measured). The CPU time of this process is printed beside it: on a shared machine
@@ -35,12 +35,10 @@ class _Clock:
 
     def __enter__(self):
         self.wall, self.cpu = time.perf_counter(), time.process_time()
-        self.main = time.thread_time()
         return self
 
     def __exit__(self, *exc):
         self.wall, self.cpu = time.perf_counter() - self.wall, time.process_time() - self.cpu
-        self.main = time.thread_time() - self.main
 
 
 def _ours(path: Path, data, block=1000) -> tuple[_Clock, _Clock]:
@@ -88,9 +86,7 @@ def logs() -> list[dict]:
         {"name": "log write (t + 3 channels)", "value": w / 1e6, "unit": "M samples/s",
          "budget": ">= 3", "ok": w >= 3e6,
          "baseline": f"JSON per sample {base[0] / 1e3:.0f} k/s; CPU time "
-                     f"{n / write.cpu / 1e6:.2f} M/s (the writing thread's "
-                     f"{n / write.main / 1e6:.2f}; the chunk worker's the rest)",
-         "ratio": w / base[0]},
+                     f"{n / write.cpu / 1e6:.2f} M/s", "ratio": w / base[0]},
         {"name": "log read into polars", "value": r / 1e6, "unit": "M samples/s",
          "budget": ">= 5", "ok": r >= 5e6,
          "baseline": f"JSON per sample {base[1] / 1e3:.0f} k/s; CPU time "

@@ -11,20 +11,13 @@ the last samples), and spends ~10 µs of Python per message. This one writes the
   samples, bytes and wall-clock time), each followed by its message indexes;
 - `ContainerWriter.add_records` taking many pre-built Message records at once (the preview);
 - a complete summary section (schemas, channels, statistics, chunk, attachment and metadata
-  indexes, summary offsets) and footer, so indexed readers (Foxglove, Rerun) seek;
-- with ``background=True``, a closed chunk is compressed, checksummed and written by one
-  worker thread while the caller fills the next (zstd, zlib's CRC and the write release the
-  GIL: on two cores the caller no longer waits for them — half a simulator's logging cost).
-  At most one chunk is in flight: closing the next one waits for it first, so the file is
-  still written in order and append-only, and `wait` (which every other record written
-  calls first) leaves nothing in flight.
+  indexes, summary offsets) and footer, so indexed readers (Foxglove, Rerun) seek.
 """
 
 from __future__ import annotations
 
 import struct
 import zlib
-from concurrent.futures import Future, ThreadPoolExecutor
 from typing import BinaryIO
 
 import numpy as np
@@ -50,18 +43,14 @@ class ContainerWriter:
     """Write an MCAP file to ``stream`` (binary, append-only: nothing is ever rewritten).
 
     ``profile`` and ``library`` go into the MCAP header; ``compression`` is ``"zstd"``,
-    ``"lz4"`` or ``""``. Messages accumulate in the open chunk until `close_chunk`, which
-    writes it (in a worker thread if ``background``) and flushes the stream to the OS;
-    `finish` closes the last, writes the summary and footer; `shutdown` ends the worker.
+    ``"lz4"`` or ``""``. Messages accumulate in the open
+    chunk until `close_chunk`; `finish` closes it and writes the summary and footer.
     """
 
     def __init__(self, stream: BinaryIO, *, profile: str, library: str,
-                 compression: str = "zstd", background: bool = False):
+                 compression: str = "zstd"):
         if compression not in ("zstd", "lz4", ""):
             raise ValueError(f"unsupported chunk compression {compression!r}")
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="mcap-chunks") \
-            if background else None
-        self._in_flight: Future | None = None
         self._out = stream
         self._pos = 0
         self._compression = compression
@@ -82,7 +71,6 @@ class ContainerWriter:
         """Write a Schema record; returns its id."""
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
         self._schemas.append(schema)
-        self.wait()
         self._write(_bytes(schema))
         return schema.id
 
@@ -93,14 +81,12 @@ class ContainerWriter:
                           schema_id=schema_id, metadata=dict(metadata or {}))
         self._channels.append(channel)
         self._counts[channel.id] = 0
-        self.wait()
         self._write(_bytes(channel))
         return channel.id
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
         """Write a Metadata record now (after the chunks already closed) and index it."""
         data = _bytes(Metadata(name=name, metadata=values))
-        self.wait()
         self._metadata_indexes.append(MetadataIndex(offset=self._pos, length=len(data),
                                                     name=name))
         self._write(data)
@@ -110,7 +96,6 @@ class ContainerWriter:
         """Write an Attachment record and index it (``log_time``, ``create_time`` in ns)."""
         record = _bytes(Attachment(create_time=create_time, log_time=log_time, name=name,
                                    media_type=media_type, data=data))
-        self.wait()
         self._attachment_indexes.append(AttachmentIndex(
             offset=self._pos, length=len(record), create_time=create_time, log_time=log_time,
             data_size=len(data), name=name, media_type=media_type))
@@ -147,39 +132,12 @@ class ContainerWriter:
         return self._chunk_bytes
 
     def close_chunk(self) -> None:
-        """Close the open chunk: compress it and write it, then its message indexes, and
-        flush the stream (no-op if empty). In the background: after the chunk before it."""
+        """Compress the open chunk and write it, then its message indexes (no-op if empty)."""
         if not (self._chunk_singles or self._chunk_bulk):
             return
-        chunk = (self._chunk_parts, self._chunk_singles, self._chunk_bulk, self._chunk_times)
-        self._reset_chunk()
-        if self._pool is None:
-            self._write_chunk(*chunk)
-        else:
-            self.wait()
-            self._in_flight = self._pool.submit(self._write_chunk, *chunk)
-
-    def wait(self) -> None:
-        """Return once no chunk is in flight (re-raises the worker's error, if any)."""
-        if self._in_flight is not None:
-            in_flight, self._in_flight = self._in_flight, None
-            in_flight.result()
-
-    def shutdown(self) -> None:
-        """Wait for the chunk in flight, if any, and end the worker; errors were raised by
-        `finish` or `close_chunk` already (this runs on the way out, whatever happened)."""
-        if self._pool is not None:
-            try:
-                self.wait()
-            except Exception:  # noqa: BLE001 - a failed write is reported where it happened
-                pass
-            self._pool.shutdown()
-            self._pool = None
-
-    def _write_chunk(self, parts, singles, bulk, times) -> None:
-        data = b"".join(parts)
+        data = b"".join(self._chunk_parts)
         packed = self._compress(data)
-        start, end = times
+        start, end = self._chunk_times
         name = self._compression.encode()
         head = struct.pack(f"<BQQQQII{len(name)}sQ", Opcode.CHUNK,
                            8 * 3 + 4 + 4 + len(name) + 8 + len(packed), start, end, len(data),
@@ -189,10 +147,10 @@ class ContainerWriter:
         self._write(packed)
         chunk_length = self._pos - chunk_offset
         index_offsets, index_start = {}, self._pos
-        for channel_id in sorted({*singles, *bulk}):
-            pieces = list(bulk.get(channel_id, []))
-            if channel_id in singles:
-                pairs = np.array(singles[channel_id], dtype=np.uint64).reshape(-1, 2)
+        for channel_id in sorted({*self._chunk_singles, *self._chunk_bulk}):
+            pieces = list(self._chunk_bulk.get(channel_id, []))
+            if channel_id in self._chunk_singles:
+                pairs = np.array(self._chunk_singles[channel_id], dtype=np.uint64).reshape(-1, 2)
                 pieces.append((pairs[:, 0], pairs[:, 1]))
             index_offsets[channel_id] = self._pos
             self._write(_message_index(channel_id, pieces))
@@ -201,13 +159,12 @@ class ContainerWriter:
             chunk_length=chunk_length, message_index_offsets=index_offsets,
             message_index_length=self._pos - index_start, compression=self._compression,
             compressed_size=len(packed), uncompressed_size=len(data)))
-        self._out.flush()  # to the OS: what kill -9 leaves
+        self._reset_chunk()
 
     def finish(self) -> None:
         """Close the open chunk, write the summary section and footer. Does not close the
         stream."""
         self.close_chunk()
-        self.wait()
         self._write(_bytes(DataEnd(data_section_crc=0)))
         summary_start = self._pos
         groups: list[tuple[int, list[McapRecord]]] = [

@@ -11,11 +11,9 @@ lose, and in place only when the session succeeded.
   `PartialLogWarning` says where; an existing ``NAME.mcap`` is left as it was.
 - A chunk holds at most `CHUNK_SAMPLES` samples and `CHUNK_BYTES` bytes (a block is split
   across messages if need be), and is closed at least every ``flush_every_s`` of wall-clock
-  time; each closed chunk is compressed and handed to the OS by a worker thread while the
-  next one fills (`ContainerWriter`'s ``background``), one chunk in flight at most.
-  ``kill -9`` therefore loses at most two chunks — the one in flight and the one filling —
-  whatever the pace (a simulator logs far faster than real time), and nothing older than
-  ``flush_every_s``; `workbench.logs.read_log` reads every complete chunk of what it leaves.
+  time; each closed chunk is handed to the OS at once. ``kill -9`` therefore loses at most one
+  chunk, whatever the pace — a simulator logs far faster than real time — and
+  `workbench.logs.read_log` reads every complete chunk of what it leaves.
 """
 
 from __future__ import annotations
@@ -40,7 +38,7 @@ from workbench.logs.format import (BLOCK_ENCODING, BLOCK_SCHEMA, END_RECORD, PRO
 from workbench.logs.output import open_new, partial_path, prepare_output, publish
 from workbench.signals import PREVIEW_TOPIC, SAMPLE_TOPIC, T_NS, Channel
 
-CHUNK_SAMPLES = 2048  # a kill -9 loses at most twice this many samples (0.4 s at 10 kHz)
+CHUNK_SAMPLES = 2048  # a kill -9 loses at most this many samples (0.2 s at 10 kHz)
 CHUNK_BYTES = 512 * 1024  # ... and at most this much data, however wide the rows
 PREVIEW_BATCH = 16_384  # samples averaged into preview messages at once (numpy's per-call cost)
 SUCCESS = ("completed", "diverged")  # the statuses whose log is moved onto its target
@@ -86,13 +84,10 @@ class SessionWriter:
         self._force = force
         self._layouts = {topic: BlockLayout.of(_columns(topic, c)) for topic, c in streams.items()}
         self._file = open_new(self.written, force=force)
-        self._mcap = None
         try:
             self._open(session, compression)
             self._open_preview(streams, preview_hz)
         except BaseException:  # nothing worth keeping was written
-            if self._mcap is not None:
-                self._mcap.shutdown()
             self._file.close()
             self.written.unlink(missing_ok=True)
             raise
@@ -105,7 +100,7 @@ class SessionWriter:
     def _open(self, session: Mapping[str, Any], compression: str) -> None:
         version = session.get("software", {}).get("workbench", "")
         self._mcap = ContainerWriter(self._file, profile=PROFILE, compression=compression,
-                                     library=f"workbench {version}".strip(), background=True)
+                                     library=f"workbench {version}".strip())
         self._mcap.add_metadata(SESSION_RECORD, {"format": SESSION_FORMAT,
                                                  "session": json.dumps(session, default=_json)})
         self._channel_ids = {}
@@ -199,7 +194,8 @@ class SessionWriter:
             self._mcap.add_records(self._preview_id, t[part], data, offsets)
 
     def _close_chunk(self) -> None:
-        self._mcap.close_chunk()  # written and handed to the OS by the container's worker
+        self._mcap.close_chunk()
+        self._file.flush()  # to the OS: what kill -9 leaves
         self._chunk_samples = 0
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
@@ -213,7 +209,6 @@ class SessionWriter:
         if self._preview is not None:
             self._write_preview()
         self._close_chunk()
-        self._mcap.wait()
         self._last_flush = time.monotonic()
 
     def close(self, status: str = "completed", **summary: Any) -> None:
@@ -242,7 +237,6 @@ class SessionWriter:
             self._file.flush()
             os.fsync(self._file.fileno())
         finally:
-            self._mcap.shutdown()
             self._file.close()
         if status in SUCCESS:
             publish(self.written, self.path, force=self._force)
