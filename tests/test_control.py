@@ -92,6 +92,62 @@ def test_algorithm2_lowers_the_criterion_within_its_iteration_cap(state):
         np.testing.assert_allclose(yhat, _predict(st, U, 0)[0], atol=1e-12)
 
 
+def _criterion(st, R, U, n1, rho):
+    """`001_…` eq. 11 in the normalised coordinates, in plain numpy from an independent
+    prediction: Σ_{j≥n1} (r − ŷ)² + ρ Σ (Δu/σu)²."""
+    yhat = _predict(st, U, 0)[0]
+    return float(np.sum((R[n1:] - yhat[n1:]) ** 2) + rho * np.sum((U / st.s.u_std) ** 2))
+
+
+def test_algorithm2_minimises_eq11_with_its_move_suppression_term(state):
+    """The J that Algorithm 2 reports, accepts steps on and stops at is eq. 11 with its ρ term:
+    the value equals a plain-numpy evaluation at the returned U, no small move lowers it, and a
+    larger ρ buys a smaller move for a larger tracking error."""
+    st = state
+    R = _predict(st, np.full(7, 0.5), 0)[0] + 0.3  # beyond what holding still gives
+    solved = {}
+    for r in (0.5, 2.0):
+        ints, floats = K.pack(st, 1, 30, r, 0.0, 1e12)
+        U, yhat, out = np.zeros(7), np.zeros(7), np.array([0, 0, 1e-3, 0, 0.0])
+        K.solve(st.theta, st.Wh, st.ca, ints, floats, st.hist, st.z, st.upast, R, U, yhat, out)
+        J = _criterion(st, R, U, 1, r)
+        # the ρ term is a sizeable part of J here (measured: 7–27 % over both forms and ρ),
+        # so leaving it out of the reported value misses by far more than the tolerance
+        assert r * np.sum((U / st.s.u_std) ** 2) > 0.05 * J
+        assert out[0] == pytest.approx(J, rel=1e-9)
+        for i in range(7):  # a local minimum of eq. 11 itself
+            for h in (1e-3, -1e-3):
+                V = U.copy()
+                V[i] += h * st.s.u_std
+                assert _criterion(st, R, V, 1, r) >= J - 1e-12
+        solved[r] = U, float(np.sum((R[1:] - yhat[1:]) ** 2))
+    (u1, e1), (u4, e4) = solved[0.5], solved[2.0]
+    assert np.sum(u4 ** 2) < 0.9 * np.sum(u1 ** 2) and e4 > e1
+
+
+def test_the_creep_bank_takes_in_a_step_as_its_closed_form():
+    """y = y_nc + Σ c_i z_i, z_i(k) = a_i z_i(k−1) + (1 − a_i) y_nc(k): a creep-free step of
+    height h from rest puts z_i(k) = h (1 − a_i^(k+1)). Fed the output that step makes, the
+    state's inversion (the NMPC's intake of each measurement) and the fitting kernel's
+    `creep_states` must give back the step and the closed-form creep states."""
+    config = NarmaxConfig(form="hysteretic", na=3, nb=2, creep_taus_s=(0.002, 0.02, 0.2))
+    theta = initial_theta(config, seed=3)
+    theta[-3:] = [0.05, 0.03, 0.08]
+    model = NarmaxModel(config, Scales(50.0, 15.0, 6.0, 2.0, 0.3, 0.02), 10_000.0, theta)
+    st = NarmaxState(model)
+    st.reset(st.denormalise(0.0), 10.0)
+    ca, c, h, n = st.ca, model.creep_gains, 1.5, 400
+    k = np.arange(n)
+    Z = h * (1.0 - ca[None, :] ** (k[:, None] + 1))  # (n, nc)
+    Yn = h + Z @ c  # the output the step makes, normalised
+    assert 0.02 < (Yn[-1] - Yn[0]) / h < 0.2  # the creep is visible: it rises 2–20 %
+    for j in range(n):
+        st.measured(st.denormalise(Yn[j]))
+        assert st.hist[0] == pytest.approx(h, abs=1e-9)
+        np.testing.assert_allclose(st.z, Z[j], atol=1e-9)
+    np.testing.assert_allclose(NK.creep_states(Yn, c, ca, np.zeros(ca.size)), Z, atol=1e-9)
+
+
 def _filtered(truth, predicts, sigma, seed=0):
     """Run the filtered state's estimator on ``truth`` seen through white noise ``sigma``; the
     model predicts the next sample as ``predicts(estimate)``. Returns estimates and gains."""
