@@ -37,13 +37,17 @@ def _train_eval(ws, family, *options, log="runs/test.mcap", dataset="dyn"):
 
 
 def test_multistep_predicts_its_horizon_in_one_pass(ws):
-    result, model = _train_eval(ws, "multistep", "--horizon", "3", "--max-iter", "800")
+    # one-step NRMSE on the held-out record, measured: 0.00028 after 25 iterations, 0.00017
+    # after 800 (62 s of CPU, 12 here); the bound is 35× the measured value
+    result, model = _train_eval(ws, "multistep", "--horizon", "3", "--max-iter", "25")
     assert model.family == "multistep" and model.W2.shape[0] == 3
     assert result["one_step"]["nrmse"] < 0.01
 
 
 def test_feedforward_maps_a_reference_to_commands(ws):
-    result, model = _train_eval(ws, "feedforward", "--max-iter", "800")
+    # one-step NRMSE measured: 0.0060 after 60 iterations (2.6 s of CPU), 0.0061 after 800
+    # (36 s); the bound is 5× that
+    result, model = _train_eval(ws, "feedforward", "--max-iter", "60")
     assert model.config.roles == ("displacement", "command") and result["unit"] == "V"
     assert result["one_step"]["nrmse"] < 0.03
 
