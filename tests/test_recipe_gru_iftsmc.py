@@ -1,0 +1,8 @@
+"""`pipelines/gru_iftsmc.toml` in its tiny form, twice (`tiny_recipes.py`: one file a recipe,
+so that the recipes spread over the workers)."""
+
+from tiny_recipes import runs_tiny_and_a_second_run_reuses_every_stage
+
+
+def test_gru_iftsmc_runs_tiny_and_a_second_run_reuses_every_stage(tmp_path):
+    runs_tiny_and_a_second_run_reuses_every_stage("gru_iftsmc", tmp_path)
