@@ -27,6 +27,9 @@ demo: $(STAMP)
 
 # two workers, one test file each (a file's fixtures are shared by its tests): 5 min, not 8
 test: $(STAMP)
+	@# what pip does at install: with PYTHONDONTWRITEBYTECODE set, every `workbench` process a
+	@# test spawns would compile the package's sources again (0.1 s of CPU each)
+	$(BIN)/python -m compileall -q workbench
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=20
 
 bench: $(STAMP)

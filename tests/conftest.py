@@ -50,3 +50,39 @@ def run_main(*args, check=True, timeout=None) -> subprocess.CompletedProcess:
 @pytest.fixture
 def cli():
     return run_cli
+
+
+# `--dist loadfile` hands each worker one file at a time, in the order of this list first (the
+# costliest first, so that the last file a worker takes is a short one), then the rest as
+# collected. xdist's own order (most tests first) put the recipes and the trained-model files
+# last: one worker ran the tail alone. CPU seconds per file (a worker's and its subprocesses'),
+# measured on the 2-core VM for issue 23; re-measure when a file grows (test_suite_order.py
+# checks only that every name here is a file).
+COSTLIEST_FIRST = (
+    "test_control.py",                 # 186 s (the trained NARMAX and its trials)
+    "test_identification.py",          # 118 s
+    "test_iftsmc.py",                  # 109 s (a GRU trained)
+    "test_recipe_cheng2016_nmpc.py",   # ~78 s (the recipes' share of 292 s by their walls)
+    "test_families.py",                # 68 s
+    "test_recipe_rig_emulated.py",     # ~58 s (its device stages run twice)
+    "test_recipe_quickstart.py",       # ~51 s
+    "test_cli_acquire.py",             # 49 s, its wall 6× that: real-time acquisitions
+    "test_recipe_gru_iftsmc.py",       # ~46 s
+    "test_recipe_delay_ekf.py",        # ~42 s
+    "test_viz.py", "test_passd.py", "test_export.py", "test_ss.py", "test_analysis.py",
+    "test_foreign_stages.py", "test_rig.py", "test_recipe_stick_slip.py", "test_web_viewer.py",
+)
+
+
+def pytest_configure(config):
+    if getattr(config.option, "loadscopereorder", False):
+        config.option.loadscopereorder = False  # keep the order set below
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(COSTLIEST_FIRST)}
+    first = len(rank)
+    order = {}
+    for i, item in enumerate(items):  # files stay together, tests within a file keep their order
+        order.setdefault(item.path.name, (rank.get(item.path.name, first), i))
+    items.sort(key=lambda item: order[item.path.name])
