@@ -30,8 +30,10 @@ def _evaluate(ws, model, log="runs/test.mcap"):
 
 
 def test_narmax_beats_arx_in_free_run(ws):
+    # free-run NRMSE measured: 0.00609 after 12 iterations a stage (21 s of CPU), the same
+    # 0.00609 after 40 (68 s); ARX 0.0558 (RMSE 0.678 um against 0.074)
     train(TrainConfig("narmax", "id", "models/n", {"hidden": 8, "windows": (200, 2000),
-                                                   "max_iter": 40}), ws)
+                                                   "max_iter": 12}), ws)
     train(TrainConfig("arx", "id", "models/a"), ws)
     narmax, arx = _evaluate(ws, "models/n"), _evaluate(ws, "models/a")
     assert {"rmse", "nrmse", "max"} <= set(narmax["free_run"]) and "rmse" in narmax["one_step"]
