@@ -94,8 +94,10 @@ def test_an_imported_record_in_other_units_is_identified(tmp_path):
                 "time_s", "--command", "drive_n", "--displacement", "pos_mm", "--workspace",
                 tmp_path)
     run_cli("datasets", "create", "ext", "--from", "runs/train.mcap", "--workspace", tmp_path)
+    # a hang guard, not a speed bar: 37 s on a loaded VM, 129 s (over the default 120) on one
+    # loaded twice as much
     run_cli("train", "narmax", "--dataset", "ext", "--out", "models/ext", "--creep", "none",
-            "--workspace", tmp_path)
+            "--workspace", tmp_path, timeout=600)
     result = json.loads(run_cli("evaluate", "models/ext", "--log", "runs/test.mcap", "--json",
                                 "--workspace", tmp_path).stdout)
     assert result["unit"] == "mm"
