@@ -11,8 +11,8 @@ longer applies: the script's list is out of date — fix it).
     .venv/bin/python tools/mutation_smoke.py [--only NAME[,NAME…]] [--list] [--keep]
 
 Last run (issue 23, 2026-12-16, on the shared 2-core VM beside the full suite): 14 of 14
-caught, 1071 s wall, 315 s of CPU. ``nmpc-cost-rho`` and ``creep-inversion`` had survived
-(11 of 14 before); they are caught by
+caught, 1071 s wall, 315 s of CPU. Before it, 11 of 14; two of the three survivors were
+``nmpc-cost-rho`` and ``creep-inversion``, caught now by
 ``test_algorithm2_minimises_eq11_with_its_move_suppression_term`` (J against a plain-numpy
 eq. 11) and ``test_the_creep_bank_takes_in_a_step_as_its_closed_form``. ``metrics-fit`` runs
 the whole of test_families.py (its trained models): 10 of the 18 minutes.
