@@ -126,6 +126,7 @@ void wb_dlmpc_reset(wb_dlmpc *c, wb_real measurement_um, wb_real command_v)
 {
     int i;
     wb_narmax_reset(&c->s, measurement_um, command_v);
+    c->w.reuse = 0;
     for (i = 0; i < WB_NA_N; ++i)
         c->dp[i] = WB_K(0.0);
     c->prev = WB_NA > 0 ? c->s.hist[0] : WB_K(0.0);

@@ -129,6 +129,7 @@ static void solve(wb_nmpc *c)
             for (j = 0; j < WB_NMPC_N2; ++j)
                 c->yhat[j] = c->yt[j];
             if (more && !(change < EPS * J)) {
+                c->w.reuse = 1;  /* at Ut, the latest prediction: its tanh values, the same bits */
                 wb_narmax_predict(&c->s, c->U, WB_NMPC_NU, WB_NMPC_N2, more, c->yt, dYt, d2Yt,
                                   &c->w);
                 sw = dY; dY = dYt; dYt = sw;
@@ -171,6 +172,7 @@ void wb_nmpc_reset(wb_nmpc *c, wb_real measurement_um, wb_real command_v)
 {
     int l;
     wb_narmax_reset(&c->s, measurement_um, command_v);
+    c->w.reuse = 0;
     for (l = 0; l < WB_NMPC_NU; ++l)
         c->U[l] = WB_K(0.0);
     c->lam = LAM0;
