@@ -69,6 +69,7 @@ COSTLIEST_FIRST = (
     "test_cli_acquire.py",             # 49 s, its wall 6× that: real-time acquisitions
     "test_recipe_gru_iftsmc.py",       # ~46 s
     "test_recipe_delay_ekf.py",        # ~42 s
+    "test_notebooks.py",               # ~32 s (its docstring's figure; new from main)
     "test_viz.py", "test_passd.py", "test_export.py", "test_ss.py", "test_analysis.py",
     "test_foreign_stages.py", "test_rig.py", "test_recipe_stick_slip.py", "test_web_viewer.py",
 )
