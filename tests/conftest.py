@@ -59,19 +59,20 @@ def cli():
 # measured on the 2-core VM for issue 23; re-measure when a file grows (test_suite_order.py
 # checks only that every name here is a file).
 COSTLIEST_FIRST = (
-    "test_control.py",                 # 186 s (the trained NARMAX and its trials)
-    "test_identification.py",          # 118 s
-    "test_iftsmc.py",                  # 109 s (a GRU trained)
-    "test_recipe_cheng2016_nmpc.py",   # ~78 s (the recipes' share of 292 s by their walls)
-    "test_families.py",                # 68 s
-    "test_recipe_rig_emulated.py",     # ~58 s (its device stages run twice)
-    "test_recipe_quickstart.py",       # ~51 s
-    "test_cli_acquire.py",             # 49 s, its wall 6× that: real-time acquisitions
-    "test_recipe_gru_iftsmc.py",       # ~46 s
-    "test_recipe_delay_ekf.py",        # ~42 s
+    "test_control.py",                 # 227 s (the trained NARMAX and its trials)
+    "test_identification.py",          # 110 s
+    "test_iftsmc.py",                  # 84 s (a GRU trained)
+    "test_families.py",                # 62 s
+    "test_recipe_cheng2016_nmpc.py",   # 58 s
+    "test_cli_acquire.py",             # 44 s, its wall more: real-time acquisitions
+    "test_recipe_rig_emulated.py",     # 40 s (its device stages run twice)
+    "test_recipe_quickstart.py",       # 36 s
     "test_notebooks.py",               # ~32 s (its docstring's figure; new from main)
-    "test_viz.py", "test_passd.py", "test_export.py", "test_ss.py", "test_analysis.py",
-    "test_foreign_stages.py", "test_rig.py", "test_recipe_stick_slip.py", "test_web_viewer.py",
+    "test_recipe_gru_iftsmc.py",       # 28 s
+    # 25 s down to 15 s
+    "test_viz.py", "test_recipe_delay_ekf.py", "test_ss.py", "test_rig.py",
+    "test_foreign_stages.py", "test_analysis.py", "test_recipe_stick_slip.py", "test_export.py",
+    "test_datasets.py", "test_bad_input.py", "test_passd.py", "test_web_viewer.py",
 )
 
 
