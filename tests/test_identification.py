@@ -30,8 +30,10 @@ def _evaluate(ws, model, log="runs/test.mcap"):
 
 
 def test_narmax_beats_arx_in_free_run(ws):
+    # free-run NRMSE measured: 0.00609 after 12 iterations a stage (21 s of CPU), the same
+    # 0.00609 after 40 (68 s); ARX 0.0558 (RMSE 0.678 um against 0.074)
     train(TrainConfig("narmax", "id", "models/n", {"hidden": 8, "windows": (200, 2000),
-                                                   "max_iter": 40}), ws)
+                                                   "max_iter": 12}), ws)
     train(TrainConfig("arx", "id", "models/a"), ws)
     narmax, arx = _evaluate(ws, "models/n"), _evaluate(ws, "models/a")
     assert {"rmse", "nrmse", "max"} <= set(narmax["free_run"]) and "rmse" in narmax["one_step"]
@@ -92,8 +94,10 @@ def test_an_imported_record_in_other_units_is_identified(tmp_path):
                 "time_s", "--command", "drive_n", "--displacement", "pos_mm", "--workspace",
                 tmp_path)
     run_cli("datasets", "create", "ext", "--from", "runs/train.mcap", "--workspace", tmp_path)
+    # a hang guard, not a speed bar: 37 s on a loaded VM, 129 s (over the default 120) on one
+    # loaded twice as much
     run_cli("train", "narmax", "--dataset", "ext", "--out", "models/ext", "--creep", "none",
-            "--workspace", tmp_path)
+            "--workspace", tmp_path, timeout=600)
     result = json.loads(run_cli("evaluate", "models/ext", "--log", "runs/test.mcap", "--json",
                                 "--workspace", tmp_path).stdout)
     assert result["unit"] == "mm"

@@ -10,6 +10,13 @@ longer applies: the script's list is out of date — fix it).
 
     .venv/bin/python tools/mutation_smoke.py [--only NAME[,NAME…]] [--list] [--keep]
 
+Last run (issue 23, 2026-12-16, on the shared 2-core VM beside the full suite): 14 of 14
+caught, 1071 s wall, 315 s of CPU. Before it, 11 of 14; two of the three survivors were
+``nmpc-cost-rho`` and ``creep-inversion``, caught now by
+``test_algorithm2_minimises_eq11_with_its_move_suppression_term`` (J against a plain-numpy
+eq. 11) and ``test_the_creep_bank_takes_in_a_step_as_its_closed_form``. ``metrics-fit`` runs
+the whole of test_families.py (its trained models): 10 of the 18 minutes.
+
 Not part of ``make test``: each mutant re-runs its tests (numba re-compiles the mutated
 module), a few minutes in all on 2 cores. Exit code 0 when every mutant is caught, 1 when
 one survives, 2 for an error.
@@ -73,7 +80,8 @@ MUTANTS = (
            "        J += rho_n * v * v\n",
            "        J += 0.0 * rho_n * v * v\n",
            ("tests/test_control.py::test_algorithm2_lowers_the_criterion_within_its_iteration_cap",
-            "tests/test_control.py::test_nmpc_predictor_is_the_model_and_its_derivatives_are_exact"),
+            "tests/test_control.py::test_nmpc_predictor_is_the_model_and_its_derivatives_are_exact",
+            "tests/test_control.py::test_algorithm2_minimises_eq11_with_its_move_suppression_term"),
            "the NMPC's move-suppression term ρ·Σ(Δu/σu)² dropped from its cost (the gradient keeps it)"),
     Mutant("pid-anti-windup", "workbench/control/pid.py",
            "self.i += (0.0 if pushing else self.ki * self.ts * e) + self.kt * (u - raw)",
@@ -83,7 +91,8 @@ MUTANTS = (
     Mutant("creep-inversion", "workbench/models/narmax_runtime.py",
            "        z[q] = ca[q] * z[q] + (1.0 - ca[q]) * ync\n    for i",
            "        z[q] = ca[q] * z[q]\n    for i",
-           ("tests/test_control.py::test_nmpc_predictor_is_the_model_and_its_derivatives_are_exact",),
+           ("tests/test_control.py::test_nmpc_predictor_is_the_model_and_its_derivatives_are_exact",
+            "tests/test_control.py::test_the_creep_bank_takes_in_a_step_as_its_closed_form"),
            "the creep states stop taking in the measured creep-free output"),
     Mutant("divergence", "workbench/loop.py",
            "if above >= divergence.samples:",
