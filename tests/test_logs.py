@@ -4,6 +4,7 @@ format-1 logs still read."""
 
 import json
 import os
+import sys
 import warnings
 
 import numpy as np
@@ -212,6 +213,26 @@ def test_a_log_cut_short_is_read_up_to_its_last_complete_chunk(tmp_path):
     assert log.status == "truncated" and log.frame().height == 30_000 * 200 // 30
 
 
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
+def test_a_chunk_whose_bytes_changed_is_refused_not_read(tmp_path, compression):
+    """zstd chunks are checked by the frame's own checksum (their CRC is left 0), the others
+    by the chunk's CRC-32: a flipped bit in a payload is never read as data."""
+    write(tmp_path / "a.mcap", n_blocks=4, compression=compression)
+    whole = bytearray((tmp_path / "a.mcap").read_bytes())
+    with open(tmp_path / "a.mcap", "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[0]
+    with open(tmp_path / "a.mcap", "rb") as f:
+        f.seek(chunk.chunk_start_offset + 9 + 24)
+        crc = int.from_bytes(f.read(4), "little")
+    assert (crc == 0) == (compression == "zstd")
+    whole[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0x10
+    (tmp_path / "b.mcap").write_bytes(bytes(whole))
+    with pytest.warns(RecoveredLogWarning, match=r"chunk at byte \d+ (fails its CRC|does not "
+                      r"decompress \(ZstdError: .*checksum)"):
+        log = read_log(tmp_path / "b.mcap")
+    assert log.frame().height == 0 and log.status == "truncated"  # nothing after it is trusted
+
+
 def test_every_exit_path_finishes_the_file_and_only_success_takes_the_name(tmp_path):
     for exc, status in ((RuntimeError("boom"), "failed"), (KeyboardInterrupt(), "interrupted")):
         path = tmp_path / f"{status}.mcap"
@@ -323,3 +344,19 @@ def test_session_metadata_is_json_in_the_file(tmp_path):
     assert meta["workbench.session"]["format"] == "workbench-session/2"
     assert json.loads(meta["workbench.session"]["session"]) == {"kind": "test", "rate_hz": 1e4}
     assert os.path.getsize(tmp_path / "a.mcap") > 0
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="sync_file_range is Linux's")
+def test_early_writeback_starts_the_disk_on_linux(tmp_path):
+    from workbench.logs.output import WRITEBACK_BYTES, EarlyWriteback, _sync_file_range
+
+    call = _sync_file_range()
+    with open(tmp_path / "f", "wb") as f:
+        f.write(b"\0" * WRITEBACK_BYTES)
+        f.flush()
+        assert call(f.fileno(), 0, WRITEBACK_BYTES, 2) == 0  # SYNC_FILE_RANGE_WRITE accepted
+        early = EarlyWriteback(f)
+        early.handed(WRITEBACK_BYTES - 1)
+        assert early._done == 0  # below the threshold nothing is started
+        early.handed(WRITEBACK_BYTES)
+        assert early._done == WRITEBACK_BYTES

@@ -127,6 +127,11 @@ class ContainerWriter:
         self._chunk_bytes += len(records)
 
     @property
+    def position(self) -> int:
+        """Bytes written to the stream so far."""
+        return self._pos
+
+    @property
     def chunk_bytes(self) -> int:
         """Uncompressed bytes in the open chunk."""
         return self._chunk_bytes
@@ -137,11 +142,15 @@ class ContainerWriter:
             return
         data = b"".join(self._chunk_parts)
         packed = self._compress(data)
+        # a zstd frame carries its own checksum of the content (XXH64, computed while
+        # compressing and checked by every zstd decoder), so the chunk's CRC-32 — a second
+        # pass over the data, 7 % of the write — is left 0, which MCAP defines as "not computed"
+        crc = 0 if self._compression == "zstd" else zlib.crc32(data)
         start, end = self._chunk_times
         name = self._compression.encode()
         head = struct.pack(f"<BQQQQII{len(name)}sQ", Opcode.CHUNK,
                            8 * 3 + 4 + 4 + len(name) + 8 + len(packed), start, end, len(data),
-                           zlib.crc32(data), len(name), name, len(packed))
+                           crc, len(name), name, len(packed))
         chunk_offset = self._pos
         self._write(head)
         self._write(packed)
@@ -235,7 +244,7 @@ def _compressor(name: str):
     if name == "zstd":
         import zstandard
 
-        return zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
+        return zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_checksum=True).compress
     if name == "lz4":
         import lz4.frame
 

@@ -121,3 +121,42 @@ def _sync_dir(directory: Path) -> None:
         pass  # some file systems cannot sync a directory; the rename itself is atomic
     finally:
         os.close(fd)
+
+
+WRITEBACK_BYTES = 4 << 20  # start the disk writing every 4 MB handed to the OS
+
+
+class EarlyWriteback:
+    """Start the disk writing each closed range of a file at once (Linux ``sync_file_range``,
+    which does not wait), so the ``fsync`` that finishes a session waits for the last few MB
+    rather than for everything the page cache held back — 30 % of it on this VM's disk. A no-op
+    where the call does not exist; durability still rests on that final ``fsync``."""
+
+    _call = None
+
+    def __init__(self, fileobj):
+        self._fd = fileobj.fileno()
+        self._done = 0
+        if EarlyWriteback._call is None:
+            EarlyWriteback._call = _sync_file_range() or False
+
+    def handed(self, position: int) -> None:
+        """Everything before byte ``position`` was handed to the OS."""
+        if self._call and position - self._done >= WRITEBACK_BYTES:
+            self._call(self._fd, self._done, position - self._done, _SYNC_FILE_RANGE_WRITE)
+            self._done = position
+
+
+_SYNC_FILE_RANGE_WRITE = 2
+
+
+def _sync_file_range():
+    import ctypes
+
+    try:  # the symbols already loaded into the process, libc's among them
+        call = ctypes.CDLL(None, use_errno=True).sync_file_range
+    except (OSError, AttributeError):
+        return None
+    call.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint]
+    call.restype = ctypes.c_int
+    return call

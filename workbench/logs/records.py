@@ -220,7 +220,7 @@ def _decompress(compression: str, packed: memoryview, size: int, where: int,
         raise
     except Exception as exc:  # noqa: BLE001 — the codecs raise their own types on bad input
         raise CorruptLog(f"the chunk at byte {where} does not decompress "
-                         f"({type(exc).__name__})") from None
+                         f"({type(exc).__name__}: {exc})") from None
     raise CorruptLog(f"the chunk at byte {where} uses compression {compression!r}, which the "
                      "workbench does not read (zstd, lz4 or none)")
 

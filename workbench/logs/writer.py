@@ -35,7 +35,8 @@ from workbench.logs.container import MESSAGE_HEAD, ContainerWriter
 from workbench.logs.format import (BLOCK_ENCODING, BLOCK_SCHEMA, END_RECORD, PROFILE,
                                    SESSION_FORMAT, SESSION_RECORD, columns_for,
                                    columns_metadata)
-from workbench.logs.output import open_new, partial_path, prepare_output, publish
+from workbench.logs.output import (EarlyWriteback, open_new, partial_path, prepare_output,
+                                   publish)
 from workbench.signals import PREVIEW_TOPIC, SAMPLE_TOPIC, T_NS, Channel
 
 CHUNK_SAMPLES = 2048  # a kill -9 loses at most this many samples (0.2 s at 10 kHz)
@@ -84,6 +85,7 @@ class SessionWriter:
         self._force = force
         self._layouts = {topic: BlockLayout.of(_columns(topic, c)) for topic, c in streams.items()}
         self._file = open_new(self.written, force=force)
+        self._writeback = EarlyWriteback(self._file)
         try:
             self._open(session, compression)
             self._open_preview(streams, preview_hz)
@@ -196,6 +198,7 @@ class SessionWriter:
     def _close_chunk(self) -> None:
         self._mcap.close_chunk()
         self._file.flush()  # to the OS: what kill -9 leaves
+        self._writeback.handed(self._mcap.position)
         self._chunk_samples = 0
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
