@@ -1,7 +1,12 @@
 import contextlib
+import fcntl
+import functools
+import hashlib
 import io
+import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +14,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+
+# One BLAS/OpenMP thread per process, set before numpy loads (here, in every xdist worker and in
+# every `workbench` process a test starts): the suite runs two workers on two cores, so a
+# second thread only competes for a core. OpenBLAS's idle threads spin: a NARMAX training on
+# p753 (6 s record, 12 LM iterations a stage) cost 61.4 s of CPU with two threads, 12.6 s with
+# one, the same model to the last digit of every trial run on it (2026-12-16, this VM). A
+# caller's own setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 
 def doc_blocks(name: str, lang: str = "python") -> list[str]:
@@ -52,6 +66,58 @@ def cli():
     return run_cli
 
 
+@functools.lru_cache(maxsize=1)
+def source_hash() -> str:
+    """SHA-256 of every file of the package (its Python and the C it exports): a change to
+    the training code, a preset or a kernel makes `shared_workspace` build afresh."""
+    digest = hashlib.sha256()
+    for path in sorted((ROOT / "workbench").rglob("*")):
+        if path.is_file() and "__pycache__" not in path.parts:
+            digest.update(str(path.relative_to(ROOT)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def _cache_root(tmp_path_factory) -> Path:
+    """A folder of this test session shared by its xdist workers (each worker's basetemp is
+    ``pytest-N/popen-gwK``); without xdist, the session's own basetemp."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "shared-workspaces"
+    root.mkdir(exist_ok=True)
+    return root
+
+
+def shared_workspace(tmp_path_factory, name: str, steps) -> Path:
+    """A workspace made by the `workbench` command lines ``steps`` (each without
+    ``--workspace``), built once per test session and copied for each caller.
+
+    Several files need the same acquired record and trained model only to have *a* trained
+    model (a controller's, a replay's); training it once per session instead of once per file
+    is the suite's largest saving. The build is keyed by ``steps`` and `source_hash` and runs
+    under an exclusive `fcntl.flock`, so the xdist worker that comes second waits for the
+    first one's build instead of repeating it; a build that fails leaves nothing behind (the
+    next caller builds again, and fails the same way, in its own test). Each caller gets a
+    fresh copy under ``tmp_path_factory.mktemp(name)``: its writes never reach another file.
+    """
+    steps = [[str(a) for a in argv] for argv in steps]
+    key = hashlib.sha256(json.dumps([source_hash(), steps]).encode()).hexdigest()[:20]
+    root = _cache_root(tmp_path_factory)
+    built = root / key
+    with open(root / f"{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if not (built / ".complete").exists():
+            partial = root / f"{key}.partial"
+            shutil.rmtree(partial, ignore_errors=True)
+            partial.mkdir()
+            for argv in steps:
+                run_main(*argv, "--workspace", partial)
+            (partial / ".complete").write_text(json.dumps(steps, indent=1))
+            partial.rename(built)
+    dest = tmp_path_factory.mktemp(name)
+    shutil.copytree(built, dest, dirs_exist_ok=True,
+                    ignore=shutil.ignore_patterns(".complete"))
+    return dest
+
+
 # `--dist loadfile` hands each worker one file at a time, in the order of this list first (the
 # costliest first, so that the last file a worker takes is a short one), then the rest as
 # collected. xdist's own order (most tests first) put the recipes and the trained-model files
@@ -88,3 +154,15 @@ def pytest_collection_modifyitems(session, config, items):
     for i, item in enumerate(items):  # files stay together, tests within a file keep their order
         order.setdefault(item.path.name, (rank.get(item.path.name, first), i))
     items.sort(key=lambda item: order[item.path.name])
+
+
+# p753 at 10 kHz identified from a 6 s 1–200 Hz multisine (seed 11) with the default NARMAX
+# training: `test_control.py` closes its loops on it (NMPC, replay, the model twin) and
+# `test_identification.py` judges it against ARX. Built once a session (`shared_workspace`):
+# 36 s of CPU with one BLAS thread, 121 s with two.
+P753_NARMAX = (
+    ("acquire", "--plant", "p753", "--excitation", "multisine", "--band", "1:200",
+     "--duration", "6", "--rate", "10000", "--seed", "11", "--out", "runs/id.mcap"),
+    ("datasets", "create", "id", "--from", "runs/id.mcap"),
+    ("train", "narmax", "--dataset", "id", "--out", "models/m"),
+)

@@ -5,7 +5,8 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import P753_NARMAX, shared_workspace
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
 from workbench.composition import make_plant
 from workbench.control import nmpc_kernels as K
@@ -240,14 +241,8 @@ def test_the_tuner_backs_off_an_unstable_start():
 
 @pytest.fixture(scope="module")
 def ws(tmp_path_factory):
-    root = tmp_path_factory.mktemp("control")
-    run_cli("acquire", "--plant", "p753", "--excitation", "multisine", "--band", "1:200",
-            "--duration", "6", "--rate", "10000", "--seed", "11", "--out", "runs/id.mcap",
-            "--workspace", root)
-    run_cli("datasets", "create", "id", "--from", "runs/id.mcap", "--workspace", root)
-    run_cli("train", "narmax", "--dataset", "id", "--out", "models/m", "--workspace", root,
-            timeout=600)
-    return root
+    """runs/id.mcap, dataset id and the NARMAX models/m: built once a session (conftest)."""
+    return shared_workspace(tmp_path_factory, "control", P753_NARMAX)
 
 
 def _trial(ws, controller, *extra, frequency=50, check=True):
@@ -371,7 +366,9 @@ def test_replay_reproduces_a_trial_and_runs_against_the_model_twin(ws):
 def test_compare_lays_out_a_table_iv(ws):
     out = run_cli("compare", "--controllers", "pid,nmpc", "--plant", "p753", "--model",
                   "models/m", "--references", "sine:20", "--duration", "0.1", "--seed", "1",
-                  "--markdown", "runs/table.md", "--workspace", ws, timeout=300)
+                  "--markdown", "runs/table.md", "--jobs", "1", "--workspace", ws, timeout=300)
+    # --jobs 1: the cells in this process (test_sweeps.py runs them in a pool), not two
+    # spawned workers' imports
     table = (ws / "runs" / "table.md").read_text()
     assert "| sine 20 Hz |" in table and "pid/nmpc" in table and table in out.stdout
     assert (ws / "runs" / "compare" / "nmpc_sine20.mcap").exists()
