@@ -3,9 +3,9 @@
 import json
 
 import pytest
-from conftest import run_cli
+from conftest import P753_NARMAX, shared_workspace
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
-from workbench.datasets import BuildConfig, create
 from workbench.errors import ConfigError
 from workbench.training.run import TrainConfig, train
 from workbench.workspace import Workspace
@@ -13,15 +13,14 @@ from workbench.workspace import Workspace
 
 @pytest.fixture(scope="module")
 def ws(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ident")
-    for name, seed, duration, rate in (("train", 11, 5, 10000), ("test", 12, 1, 10000),
-                                       ("slow", 12, 1, 5000)):
+    """Dataset id (runs/id.mcap) and the default NARMAX models/m, built once a session and
+    shared with test_control.py (conftest), plus fresh records to judge on."""
+    root = shared_workspace(tmp_path_factory, "ident", P753_NARMAX)
+    for name, seed, duration, rate in (("test", 12, 1, 10000), ("slow", 12, 1, 5000)):
         run_cli("acquire", "--plant", "p753", "--excitation", "multisine", "--band", "1:200",
                 "--duration", duration, "--rate", rate, "--seed", seed, "--out",
                 f"runs/{name}.mcap", "--workspace", root)
-    ws = Workspace.resolve(root)
-    create(BuildConfig(name="id", sources=("runs/train.mcap",)), ws)
-    return ws
+    return Workspace.resolve(root)
 
 
 def _evaluate(ws, model, log="runs/test.mcap"):
@@ -30,17 +29,16 @@ def _evaluate(ws, model, log="runs/test.mcap"):
 
 
 def test_narmax_beats_arx_in_free_run(ws):
-    # free-run NRMSE measured: 0.00609 after 12 iterations a stage (21 s of CPU), the same
-    # 0.00609 after 40 (68 s); ARX 0.0558 (RMSE 0.678 um against 0.074)
-    train(TrainConfig("narmax", "id", "models/n", {"hidden": 8, "windows": (200, 2000),
-                                                   "max_iter": 12}), ws)
+    # the NARMAX is conftest's P753_NARMAX (the default training). Free-run on the fresh 1 s
+    # record, measured: NARMAX NRMSE 0.00042 (RMSE 0.0051 um), ARX 0.0561 (0.682 um); with
+    # the 5 s record and 12 LM iterations this file trained before, NARMAX 0.00609 (0.074 um)
     train(TrainConfig("arx", "id", "models/a"), ws)
-    narmax, arx = _evaluate(ws, "models/n"), _evaluate(ws, "models/a")
+    narmax, arx = _evaluate(ws, "models/m"), _evaluate(ws, "models/a")
     assert {"rmse", "nrmse", "max"} <= set(narmax["free_run"]) and "rmse" in narmax["one_step"]
     assert narmax["free_run"]["nrmse"] < 0.01
     assert arx["free_run"]["rmse"] > 3 * narmax["free_run"]["rmse"]
     assert narmax["unit"] == "um" and narmax["trained_on"] == "id@v1"
-    table = run_cli("evaluate", "models/n", "--log", "runs/test.mcap", "--workspace", ws.root)
+    table = run_cli("evaluate", "models/m", "--log", "runs/test.mcap", "--workspace", ws.root)
     assert "free-run" in table.stdout and "multisine 1–200 Hz" in table.stdout
 
 
