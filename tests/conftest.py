@@ -6,6 +6,7 @@ import io
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -35,9 +36,23 @@ def workbench_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "workbench", *map(str, args)]
 
 
+# A file to append one line per `run_cli` process to (the calling test, the verb, the child's
+# CPU seconds): how the suite's remaining process starts are counted (issue 23).
+CLI_LOG_ENV = "WORKBENCH_TEST_CLI_LOG"
+
+
 def run_cli(*args, cwd=None, check=True, timeout=120) -> subprocess.CompletedProcess:
+    """``python -m workbench ARGS`` in a process of its own (signals, crashes, import
+    isolation, a current directory); `run_main` where a test needs none of these."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run(workbench_cmd(*args), cwd=cwd, capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    if os.environ.get(CLI_LOG_ENV):
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu_s = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+        test = os.environ.get("PYTEST_CURRENT_TEST", "?").split(" ")[0]
+        with open(os.environ[CLI_LOG_ENV], "a") as log:
+            log.write(f"{test}\t{' '.join(map(str, args[:2]))}\t{cpu_s:.2f}\n")
     if check and proc.returncode != 0:
         raise AssertionError(f"workbench {' '.join(map(str, args))} failed "
                              f"({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
@@ -111,6 +126,7 @@ def shared_workspace(tmp_path_factory, name: str, steps) -> Path:
             for argv in steps:
                 run_main(*argv, "--workspace", partial)
             (partial / ".complete").write_text(json.dumps(steps, indent=1))
+            shutil.rmtree(built, ignore_errors=True)  # a copy interrupted mid-way, if any
             partial.rename(built)
     dest = tmp_path_factory.mktemp(name)
     shutil.copytree(built, dest, dirs_exist_ok=True,
@@ -166,3 +182,35 @@ P753_NARMAX = (
     ("datasets", "create", "id", "--from", "runs/id.mcap"),
     ("train", "narmax", "--dataset", "id", "--out", "models/m"),
 )
+
+
+# A file to append each test file's CPU seconds to, as its worker measured them (its own and its
+# reaped children's, setup and teardown included): how COSTLIEST_FIRST is measured. Off unless
+# set: `WORKBENCH_TEST_CPU_LOG=/tmp/cpu.tsv pytest -n 2 --dist loadfile`.
+CPU_LOG_ENV = "WORKBENCH_TEST_CPU_LOG"
+_file_cpu = {"name": None, "start_s": 0.0}
+
+
+def _cpu_s() -> float:
+    me, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                     resource.RUSAGE_CHILDREN))
+    return me.ru_utime + me.ru_stime + children.ru_utime + children.ru_stime
+
+
+def _log_file_cpu(next_name) -> None:
+    if _file_cpu["name"] is not None:
+        with open(os.environ[CPU_LOG_ENV], "a") as log:
+            log.write(f"{_file_cpu['name']}\t{_cpu_s() - _file_cpu['start_s']:.1f}\t"
+                      f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}\n")
+    _file_cpu.update(name=next_name, start_s=_cpu_s())
+
+
+def pytest_runtest_logstart(nodeid, location):
+    name = nodeid.split("::")[0].rpartition("/")[2]
+    if os.environ.get(CPU_LOG_ENV) and name != _file_cpu["name"]:
+        _log_file_cpu(name)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if os.environ.get(CPU_LOG_ENV):
+        _log_file_cpu(None)

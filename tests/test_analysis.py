@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 import scipy.signal
-from conftest import run_cli
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
 from workbench.analysis.bla import periods_of, robust_bla
 from workbench.analysis.covariance import jacobian_covariance

@@ -7,7 +7,9 @@ import time
 
 import numpy as np
 import pytest
-from conftest import ROOT, doc_blocks, run_cli, workbench_cmd
+from conftest import ROOT, doc_blocks, workbench_cmd
+from conftest import run_cli as run_process  # a process of its own: a plugin found from its cwd
+from conftest import run_main as run_cli  # in this process (the signals below get their own)
 
 from workbench.logs import partial_path, read_log
 from workbench.plants import PRESETS
@@ -51,9 +53,9 @@ def test_human_summary_and_help():
 def test_plugin_from_the_docs_runs_through_the_cli(tmp_path):
     source = next(b for b in doc_blocks("plants.md") if "class BacklashLag" in b)
     (tmp_path / "my_plant.py").write_text(source)
-    run_cli("acquire", "--plant", "py:my_plant:BacklashLag", "--plant-arg", "tau_s=0.005",
-            "--excitation", "triangle", "--frequency", "2", "--duration", "1",
-            "--out", "mine.mcap", cwd=tmp_path)
+    run_process("acquire", "--plant", "py:my_plant:BacklashLag", "--plant-arg", "tau_s=0.005",
+                "--excitation", "triangle", "--frequency", "2", "--duration", "1",
+                "--out", "mine.mcap", cwd=tmp_path)
     log = read_log(tmp_path / "mine.mcap")
     assert log.frame().height == 1 + 5000 + 5000  # rest, settling, excitation at 5 kHz
     assert log.session["plant"]["args"] == {"tau_s": 0.005}

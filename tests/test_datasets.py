@@ -7,7 +7,7 @@ import os
 import numpy as np
 import polars as pl
 import pytest
-from conftest import run_cli
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
 from workbench.datasets import BuildConfig, DatasetVersion, Store, create, load_toml
 from workbench.errors import ConfigError, LogFormatError

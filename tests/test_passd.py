@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
 from workbench.logs import read_log
 

@@ -9,7 +9,8 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, run_cli
+from conftest import ROOT
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
 from workbench.errors import ConfigError
 from workbench.models import artifacts

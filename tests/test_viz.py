@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import rerun.chunk as rc
-from conftest import run_cli
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
 from workbench.logs import read_log
 
