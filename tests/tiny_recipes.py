@@ -3,10 +3,15 @@
 over the workers (in one file they ran one after another on one worker, 4 of the suite's
 10 minutes). `test_pipeline.py` checks that every recipe in `pipelines/` has its file."""
 
+import contextlib
 import json
+import os
 from pathlib import Path
 
-from conftest import ROOT, run_cli
+from conftest import ROOT
+from conftest import run_main as run_cli  # in this process: the runner starts what needs its own
+
+from workbench.executor import WORKER_ENV
 
 # The tiny form of every committed recipe: --set overrides that keep it to seconds.
 TINY = {
@@ -43,6 +48,29 @@ def runs_tiny_and_a_second_run_reuses_every_stage(stem: str, tmp_path: Path) -> 
     what `RERUN` names), and report.md has a section per stage."""
     recipe = ROOT / "pipelines" / f"{stem}.toml"
     sets = [a for s in TINY[stem] for a in ("--set", s)]
+    with serial():
+        _runs_twice(stem, recipe, sets, tmp_path)
+
+
+@contextlib.contextmanager
+def serial():
+    """Every sweep one task at a time, in this process: the recipe's stages and a compare
+    stage's cells, as in a worker of a sweep (`workbench.executor.WORKER_ENV`). The default,
+    a pool of this machine's cores whose workers each import the package afresh (≈ 3.5 s of
+    CPU apiece, a cheng2016_nmpc run 30 s of CPU against 21 s), is test_sweeps.py's subject
+    and would add only those imports here."""
+    saved = os.environ.get(WORKER_ENV)
+    os.environ[WORKER_ENV] = "1"
+    try:
+        yield
+    finally:
+        if saved is None:
+            del os.environ[WORKER_ENV]
+        else:
+            os.environ[WORKER_ENV] = saved
+
+
+def _runs_twice(stem: str, recipe: Path, sets: list[str], tmp_path: Path) -> None:
     run_cli("run", recipe, *sets, "--workspace", tmp_path, timeout=600)
     first = last_run(tmp_path, stem)
     assert first["status"] == "succeeded"
