@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_cli
+from conftest import ROOT
+from conftest import run_main as run_cli  # in this process (the emulators get their own)
 
 from workbench.composition import make_plant
 from workbench.logs import read_log

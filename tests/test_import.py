@@ -3,7 +3,7 @@
 import numpy as np
 import polars as pl
 import pytest
-from conftest import run_cli
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 from scipy.io import savemat
 
 from workbench.errors import ConfigError, LogFormatError

@@ -10,7 +10,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_main as run_cli  # in this process: no command here needs its own
 
 from workbench.composition import make_plant
 from workbench.control.base import Limits

@@ -11,7 +11,8 @@ import time
 import tty
 
 import pytest
-from conftest import ROOT, run_cli
+from conftest import ROOT
+from conftest import run_main as run_cli  # in this process (the emulators get their own)
 
 from workbench.errors import DeviceLost, GarbledAnswer, GcsError, LinkTimeout
 from workbench.logs import read_log
