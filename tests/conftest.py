@@ -10,6 +10,7 @@ import resource
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -59,15 +60,17 @@ def run_cli(*args, cwd=None, check=True, timeout=120) -> subprocess.CompletedPro
     return proc
 
 
-def run_main(*args, check=True, timeout=None) -> subprocess.CompletedProcess:
+def run_main(*args, cwd=None, check=True, timeout=None) -> subprocess.CompletedProcess:
     """`run_cli` in this process (``workbench.cli.main``): the same exit code, stdout and
     stderr without a new interpreter's imports and numba's cache loads — for tests that need
-    no process of their own (no signals, no crash, no import isolation). ``timeout`` is
-    accepted for a drop-in swap and ignored."""
+    no process of their own (no signals, no crash, no import isolation, no plugin module found
+    on the current directory). ``cwd`` is the current directory during the call; ``timeout``
+    is accepted for a drop-in swap and ignored (pytest-timeout still stops a hang)."""
     from workbench.cli import main
 
     out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+    with contextlib.chdir(cwd or os.getcwd()), contextlib.redirect_stdout(out), \
+            contextlib.redirect_stderr(err):
         code = main([str(a) for a in args])
     proc = subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
     if check and code != 0:
@@ -78,7 +81,7 @@ def run_main(*args, check=True, timeout=None) -> subprocess.CompletedProcess:
 
 @pytest.fixture
 def cli():
-    return run_cli
+    return run_main
 
 
 @functools.lru_cache(maxsize=1)
@@ -105,13 +108,13 @@ def shared_workspace(tmp_path_factory, name: str, steps) -> Path:
     """A workspace made by the `workbench` command lines ``steps`` (each without
     ``--workspace``), built once per test session and copied for each caller.
 
-    Several files need the same acquired record and trained model only to have *a* trained
-    model (a controller's, a replay's); training it once per session instead of once per file
-    is the suite's largest saving. The build is keyed by ``steps`` and `source_hash` and runs
-    under an exclusive `fcntl.flock`, so the xdist worker that comes second waits for the
-    first one's build instead of repeating it; a build that fails leaves nothing behind (the
-    next caller builds again, and fails the same way, in its own test). Each caller gets a
-    fresh copy under ``tmp_path_factory.mktemp(name)``: its writes never reach another file.
+    For files that need the same record and trained model only to have *a* trained model (a
+    controller's, a replay's, one to judge): each file after the first saves the training.
+    The build is keyed by ``steps`` and `source_hash` and runs under an exclusive
+    `fcntl.flock`, so the xdist worker that comes second waits for the first one's build
+    instead of repeating it; a build that fails is never used (the next caller builds again,
+    and fails the same way, in its own test). Each caller gets a fresh copy under
+    ``tmp_path_factory.mktemp(name)``: its writes never reach another file.
     """
     steps = [[str(a) for a in argv] for argv in steps]
     key = hashlib.sha256(json.dumps([source_hash(), steps]).encode()).hexdigest()[:20]
@@ -137,28 +140,37 @@ def shared_workspace(tmp_path_factory, name: str, steps) -> Path:
 # `--dist loadfile` hands each worker one file at a time, in the order of this list first (the
 # costliest first, so that the last file a worker takes is a short one), then the rest as
 # collected. xdist's own order (most tests first) put the recipes and the trained-model files
-# last: one worker ran the tail alone. CPU seconds per file (a worker's and its subprocesses'),
-# measured on the 2-core VM for issue 23; re-measure when a file grows (test_suite_order.py
-# checks only that every name here is a file).
+# last: one worker ran the tail alone. CPU seconds per file inside a whole-suite run (its worker's
+# and its subprocesses', `WORKBENCH_TEST_CPU_LOG`), 2-core VM, 2026-12-16; wall-bound files
+# (real-time links, a browser) are placed by their wall time. Re-measure when a file grows
+# (test_suite_order.py checks only that every name here is a file).
 COSTLIEST_FIRST = (
-    "test_control.py",                 # 227 s (the trained NARMAX and its trials)
-    "test_identification.py",          # 110 s
-    "test_iftsmc.py",                  # 84 s (a GRU trained)
-    "test_families.py",                # 62 s
-    "test_recipe_cheng2016_nmpc.py",   # 58 s
-    "test_cli_acquire.py",             # 44 s, its wall more: real-time acquisitions
-    "test_recipe_rig_emulated.py",     # 40 s (its device stages run twice)
-    "test_recipe_quickstart.py",       # 36 s
-    "test_notebooks.py",               # ~32 s (its docstring's figure; new from main)
-    "test_recipe_gru_iftsmc.py",       # 28 s
-    # 25 s down to 15 s
-    "test_viz.py", "test_recipe_delay_ekf.py", "test_ss.py", "test_rig.py",
-    "test_foreign_stages.py", "test_analysis.py", "test_recipe_stick_slip.py", "test_export.py",
-    "test_datasets.py", "test_bad_input.py", "test_passd.py", "test_web_viewer.py",
+    "test_control.py",                 # 52 s (builds the shared p753 NARMAX: 34 s of wall)
+    "test_iftsmc.py",                  # 45 s (a GRU trained)
+    "test_recipe_rig_emulated.py",     # 15 s, 41 s of wall: its device stages in real time
+    "test_export.py",                  # 35 s (C compiled and run)
+    "test_families.py",                # 34 s
+    "test_notebooks.py",               # 23 s
+    "test_web_viewer.py",              # 11 s, 27 s of wall: a browser renders
+    "test_recipe_cheng2016_nmpc.py",   # 18 s
+    "test_foreign_stages.py",          # 17 s
+    "test_executor.py",                # 12 s, 20 s of wall: a local Ray
+    "test_cli_acquire.py",             # 15 s, more wall: real-time acquisitions
+    "test_bad_input.py",               # 15 s
+    "test_rig.py",                     # 14 s
+    "test_recipe_gru_iftsmc.py",       # 14 s
+    "test_boucwen.py",                 # 12 s
+    "test_recipe_quickstart.py",       # 11 s
+    "test_logs_crash.py",              # 11 s
+    "test_identification.py",          # 11 s (after test_control built the shared model)
+    # 10 s down to 5 s
+    "test_bad_input_parsers.py", "test_architecture.py", "test_headlines.py",
+    "test_pipeline.py", "test_ss.py", "test_datasets.py", "test_recipe_delay_ekf.py",
+    "test_analysis.py",
 )
 
-
 def pytest_configure(config):
+    _file_cpu["on"] = _measuring(config)
     if getattr(config.option, "loadscopereorder", False):
         config.option.loadscopereorder = False  # keep the order set below
 
@@ -175,7 +187,7 @@ def pytest_collection_modifyitems(session, config, items):
 # p753 at 10 kHz identified from a 6 s 1–200 Hz multisine (seed 11) with the default NARMAX
 # training: `test_control.py` closes its loops on it (NMPC, replay, the model twin) and
 # `test_identification.py` judges it against ARX. Built once a session (`shared_workspace`):
-# 36 s of CPU with one BLAS thread, 121 s with two.
+# 36 s of CPU with one BLAS thread (121 s with two, as measured for issue 23).
 P753_NARMAX = (
     ("acquire", "--plant", "p753", "--excitation", "multisine", "--band", "1:200",
      "--duration", "6", "--rate", "10000", "--seed", "11", "--out", "runs/id.mcap"),
@@ -184,11 +196,11 @@ P753_NARMAX = (
 )
 
 
-# A file to append each test file's CPU seconds to, as its worker measured them (its own and its
-# reaped children's, setup and teardown included): how COSTLIEST_FIRST is measured. Off unless
+# A file to append each test file's CPU and wall seconds to, as its worker measured them (its own
+# and its reaped children's CPU, setup and teardown included): how COSTLIEST_FIRST is measured. Off unless
 # set: `WORKBENCH_TEST_CPU_LOG=/tmp/cpu.tsv pytest -n 2 --dist loadfile`.
 CPU_LOG_ENV = "WORKBENCH_TEST_CPU_LOG"
-_file_cpu = {"name": None, "start_s": 0.0}
+_file_cpu = {"name": None, "start_s": 0.0, "wall_s": 0.0}
 
 
 def _cpu_s() -> float:
@@ -201,16 +213,23 @@ def _log_file_cpu(next_name) -> None:
     if _file_cpu["name"] is not None:
         with open(os.environ[CPU_LOG_ENV], "a") as log:
             log.write(f"{_file_cpu['name']}\t{_cpu_s() - _file_cpu['start_s']:.1f}\t"
+                      f"{time.perf_counter() - _file_cpu['wall_s']:.1f}\t"
                       f"{os.environ.get('PYTEST_XDIST_WORKER', 'main')}\n")
-    _file_cpu.update(name=next_name, start_s=_cpu_s())
+    _file_cpu.update(name=next_name, start_s=_cpu_s(), wall_s=time.perf_counter())
+
+
+def _measuring(config) -> bool:
+    """Logging, and not the xdist controller (its workers measure; it only relays)."""
+    worker = hasattr(config, "workerinput")
+    return bool(os.environ.get(CPU_LOG_ENV)) and (worker or not config.option.numprocesses)
 
 
 def pytest_runtest_logstart(nodeid, location):
     name = nodeid.split("::")[0].rpartition("/")[2]
-    if os.environ.get(CPU_LOG_ENV) and name != _file_cpu["name"]:
+    if _file_cpu.get("on") and name != _file_cpu["name"]:
         _log_file_cpu(name)
 
 
 def pytest_sessionfinish(session, exitstatus):
-    if os.environ.get(CPU_LOG_ENV):
+    if _file_cpu.get("on"):
         _log_file_cpu(None)
