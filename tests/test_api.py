@@ -147,3 +147,19 @@ def test_the_api_names_stay_functions_whatever_submodules_were_imported():
     for name in ("acquire", "read_log", "create_dataset", "train", "load_model", "trial",
                  "replay", "compare"):
         assert callable(getattr(wb, name)) and not isinstance(getattr(wb, name), type(wb)), name
+
+
+def test_a_log_gives_its_phases_by_name(flow):
+    ws, acq, ds, trained, tr = flow
+    trial = wb.read_log("runs/t.mcap", workspace=ws)
+    assert set(trial.phases) == {"rest", "settle", "tracking"}
+    tracking = trial.phase("tracking")
+    assert tracking.height == tr.tracking_samples == 1000  # 0.1 s at 10 kHz
+    assert trial.phase("settle").height == 200 and trial.phase("rest").height == 1
+    # the tracking phase is what `workbench metrics` scores: its RMS error is the trial's
+    e = tracking["reference"].to_numpy() - tracking["displacement"].to_numpy()
+    assert tr.metrics["rmse"] == pytest.approx(float(np.sqrt(np.mean(e ** 2))), rel=0.05)
+    excitation = wb.read_log("runs/a.mcap", workspace=ws).phase("excitation")
+    assert excitation.height == acq.excitation_samples == 5000
+    with pytest.raises(wb.errors.LogFormatError, match="no phase 'tracking'.*excitation"):
+        wb.read_log("runs/a.mcap", workspace=ws).phase("tracking")

@@ -191,6 +191,39 @@ class SessionLog:
         t = self.topics[topic]
         return pl.DataFrame({c.name: a for c, a in zip(t.columns, t.arrays)})
 
+    @property
+    def phases(self) -> dict[str, tuple[int, int]]:
+        """The session's phases (``settle``, ``excitation``, ``tracking``, …) by name: the
+        first and last sample time of each, ns since the reset, both included."""
+        spans = self.session.get("phases_ns") or {}
+        return {name: (int(span[0]), int(span[1])) for name, span in spans.items()
+                if isinstance(span, (list, tuple)) and len(span) == 2}
+
+    def phase(self, name: str, topic: str = SAMPLE_TOPIC) -> pl.DataFrame:
+        """The samples of ``topic`` within phase ``name`` (see `phases`), as `frame` gives them.
+
+        Parameters
+        ----------
+        name : str
+            A phase of this session: ``tracking`` and ``settle`` for a trial, ``excitation``
+            and ``settle`` for an acquisition.
+        topic : str
+            A block topic of the log (default ``/samples``).
+
+        Returns
+        -------
+        polars.DataFrame
+            The rows whose ``t_ns`` lies in the phase's span, shape (n_phase, n_columns).
+        """
+        phases = self.phases
+        if name not in phases:
+            raise LogFormatError(f"{self.path}: no phase {name!r}; this "
+                                 f"{self.session.get('kind', 'session')} log has "
+                                 f"{', '.join(phases) or 'none'}")
+        lo, hi = phases[name]
+        frame = self.frame(topic)
+        return frame.filter((pl.col("t_ns") >= lo) & (pl.col("t_ns") <= hi))
+
     def units(self, topic: str = SAMPLE_TOPIC) -> dict[str, str]:
         """Column name -> unit (``"ns"``, ``"V"``, ``"um"``, …) of ``topic``."""
         return {c.name: c.unit for c in self.topics[topic].columns}
