@@ -163,3 +163,24 @@ def test_a_log_gives_its_phases_by_name(flow):
     assert excitation.height == acq.excitation_samples == 5000
     with pytest.raises(wb.errors.LogFormatError, match="no phase 'tracking'.*excitation"):
         wb.read_log("runs/a.mcap", workspace=ws).phase("tracking")
+
+
+def test_evaluate_through_the_api_is_the_clis_evaluate(flow, capsys):
+    ws, acq, ds, trained, tr = flow
+    api = wb.evaluate("models/n", logs=["runs/a.mcap"], workspace=ws)
+    assert main(["evaluate", "models/n", "--log", "runs/a.mcap", "--json",
+                 "--workspace", str(ws)]) == 0
+    cli = json.loads(capsys.readouterr().out)
+    assert api["free_run"] == cli["free_run"] and api["one_step"] == cli["one_step"]
+    assert api["family"] == cli["family"] == "narmax" and api["trained_on"] == "io@v1"
+    # a 3-neuron, 3-iteration model: far from perfect, far from nothing (measured 2026-12-16:
+    # free run 2.8 % of range, one step 0.11 %); the record's own mean as a model scores 17.7 %
+    assert 0 < api["free_run"]["nrmse"] < 0.08 and api["one_step"]["nrmse"] < 0.01
+    version = wb.open_dataset("io", workspace=ws)
+    assert version.id == "io@v1" and set(version.columns) >= {"command", "displacement"}
+    on_test = wb.evaluate("models/n", dataset="io", split="test", workspace=ws)
+    assert on_test["records"][0]["record"].startswith("io@v1:test")
+    with pytest.raises(ConfigError, match="logs or on a dataset"):
+        wb.evaluate("models/n", workspace=ws)
+    with pytest.raises(ConfigError, match="split is train, val or test"):
+        wb.evaluate("models/n", dataset="io", split="validation", workspace=ws)

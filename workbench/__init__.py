@@ -25,8 +25,8 @@ __version__ = "0.1.0"
 
 # public name -> the module that defines it (imported on first access)
 _LAZY = {name: "workbench.api" for name in (
-    "acquire", "read_log", "create_dataset", "train", "load_model", "trial", "replay",
-    "compare", "Workspace", "WorkbenchError")}
+    "acquire", "read_log", "create_dataset", "open_dataset", "train", "load_model", "evaluate",
+    "trial", "replay", "compare", "Workspace", "WorkbenchError")}
 _LAZY |= {"NarmaxRegressor": "workbench.estimators", "ArxRegressor": "workbench.estimators"}
 
 __all__ = ["__version__", *_LAZY]

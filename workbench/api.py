@@ -24,8 +24,8 @@ from typing import Any
 from workbench.errors import ConfigError, WorkbenchError
 from workbench.workspace import Workspace
 
-__all__ = ["acquire", "read_log", "create_dataset", "train", "load_model", "trial", "replay",
-           "compare", "Workspace", "WorkbenchError"]
+__all__ = ["acquire", "read_log", "create_dataset", "open_dataset", "train", "load_model",
+           "evaluate", "trial", "replay", "compare", "Workspace", "WorkbenchError"]
 
 PathLike = str | os.PathLike
 
@@ -163,6 +163,22 @@ def create_dataset(name: str, sources: Iterable[PathLike], *,
     return create(config, _ws(workspace))
 
 
+def open_dataset(ref: str, *, workspace: PathLike | Workspace | None = None):
+    """Open a dataset version by name (``NAME``: the latest, or ``NAME@vN``), checked against
+    its manifest: ``workbench datasets show``.
+
+    Returns
+    -------
+    workbench.datasets.DatasetVersion
+        ``.id``, ``.rate_hz``, ``.columns``; ``.split("train"|"val"|"test")`` gives a split,
+        whose ``.segments([column, …])`` are dicts of (n,) arrays and ``.frame()`` one polars
+        DataFrame.
+    """
+    from workbench.datasets import DatasetVersion
+
+    return DatasetVersion.open(ref, _ws(workspace))
+
+
 def train(family: str, dataset: str, out: PathLike, *, seed: int = 0, force: bool = False,
           workspace: PathLike | Workspace | None = None,
           progress: Callable[[str, int, float, float], None] | None = None,
@@ -212,6 +228,45 @@ def load_model(folder: PathLike, *, workspace: PathLike | Workspace | None = Non
     from workbench.models.artifacts import load
 
     return load(_ws(workspace).input(folder))
+
+
+def evaluate(model: PathLike, *, logs: Iterable[PathLike] | None = None,
+             dataset: str | None = None, split: str = "test", analysis: bool = False,
+             workspace: PathLike | Workspace | None = None) -> dict[str, Any]:
+    """One-step and free-run errors of a model on session logs or a dataset split:
+    ``workbench evaluate``.
+
+    Parameters
+    ----------
+    model : path
+        A model folder (``models/NAME``).
+    logs : iterable of path, optional
+        Session logs, one record each (scored on their excitation phase); or
+    dataset : str, optional
+        A dataset version (``NAME`` or ``NAME@vN``), evaluated on its ``split``.
+    split : str
+        ``train``, ``val`` or ``test``.
+    analysis : bool
+        Add the system-identification analysis (NRMS, residual correlations, BLA, …;
+        docs/analysis.md) under ``"analysis"``.
+
+    Returns
+    -------
+    dict
+        ``free_run`` and ``one_step`` (``rmse``, ``max``, ``nrmse``, ``fit_percent``, in the
+        output's ``unit``) over all records, and ``records``: the same per record — what
+        ``workbench evaluate --json`` prints.
+    """
+    from workbench.datasets import DatasetVersion
+    from workbench.evaluation import evaluate_folder
+
+    if split not in ("train", "val", "test"):
+        raise ConfigError(f"split is train, val or test; got {split!r}")
+    ws = _ws(workspace)
+    return evaluate_folder(ws.input(model),
+                           logs=[ws.input(p) for p in logs] if logs is not None else None,
+                           dataset=DatasetVersion.open(dataset, ws) if dataset else None,
+                           split=split, analysis=analysis)
 
 
 def _reference(kind: str, amplitude_um, offset_um, target_um, shape: dict):

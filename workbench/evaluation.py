@@ -8,6 +8,7 @@ excitation phase; a dataset segment is run from its start and scored after the l
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,3 +120,39 @@ def evaluate(model, records: list[EvalRecord], *, analysis: bool = False,
         out["figures"] = write_figures(figures, records, runs, out["analysis"],
                                        rate_hz=model.rate_hz, unit=unit)
     return out
+
+
+def evaluate_folder(folder: Path, *, logs: list[Path] | None = None,
+                    dataset: DatasetVersion | None = None, split: str = "test",
+                    analysis: bool = False, figures: Path | None = None) -> dict[str, Any]:
+    """The ``evaluate`` verb's stage: the model in ``folder`` on session ``logs`` (one record
+    each) or on ``dataset``'s ``split``; `evaluate`'s result with the model's family, its
+    training dataset and the output's unit in front.
+
+    Parameters
+    ----------
+    folder : Path
+        A model folder (``models/NAME``), checked file by file as it loads.
+    logs : list of Path, optional
+        Session logs with the model's input and output channels (scored on their excitation).
+    dataset : DatasetVersion, optional
+        Evaluated on its ``split`` (``train``, ``val`` or ``test``) instead of logs.
+    analysis, figures
+        As for `evaluate` (the training report is read from the folder's ``report.json``).
+    """
+    from workbench.models.artifacts import load
+
+    if (logs is None) == (dataset is None):
+        raise ConfigError("evaluate a model on session logs or on a dataset split: give one "
+                          "of the two")
+    model = load(folder)
+    records = [from_log(model, p) for p in logs] if logs is not None else \
+        from_dataset(model, dataset, split)
+    if not records:
+        raise ConfigError("no session log to evaluate the model on")
+    trained = json.loads((folder / "report.json").read_text()) if analysis else None
+    result = evaluate(model, records, analysis=analysis, training_report=trained,
+                      figures=figures)
+    unit = model.artifact["dataset"]["columns"].get(roles(model)[1], "")
+    return {"model": str(folder), "family": model.family,
+            "trained_on": model.artifact["dataset"]["id"], "unit": unit, **result}

@@ -37,8 +37,7 @@ def add(sub, parents) -> None:
 def run(args) -> int:
     from workbench.datasets import DatasetVersion
     from workbench.errors import ConfigError
-    from workbench.evaluation import evaluate, from_dataset, from_log
-    from workbench.models.artifacts import load
+    from workbench.evaluation import evaluate_folder
 
     ws = workspace(args)
     if args.figures is not None and not args.analysis:
@@ -48,24 +47,18 @@ def run(args) -> int:
         from workbench.analysis.folder import refuse_existing
 
         refuse_existing(figures, force=args.force)
-    folder = ws.input(args.model)
-    model = load(folder)
-    if args.log:
-        records = [from_log(model, ws.input(p)) for p in args.log]
-    else:
-        records = from_dataset(model, DatasetVersion.open(args.dataset, ws), args.split)
-    trained = json.loads((folder / "report.json").read_text()) if args.analysis else None
-    result = evaluate(model, records, analysis=args.analysis, training_report=trained,
-                      figures=figures)
-    unit = model.artifact["dataset"]["columns"].get(model.config.roles[1], "")
-    result = {"model": str(args.model), "family": model.family,
-              "trained_on": model.artifact["dataset"]["id"], "unit": unit, **result}
+    result = evaluate_folder(
+        ws.input(args.model), logs=[ws.input(p) for p in args.log] if args.log else None,
+        dataset=None if args.log else DatasetVersion.open(args.dataset, ws), split=args.split,
+        analysis=args.analysis, figures=figures)
+    result["model"], unit = str(args.model), result["unit"]
     if figures is not None:
         _write_report(figures, result)
     if args.json:
         print_json(result)
         return 0
-    print(f"{args.model} ({model.family}, trained on {result['trained_on']}); errors in {unit}")
+    print(f"{args.model} ({result['family']}, trained on {result['trained_on']}); errors in "
+          f"{unit}")
     print(f"  {'record':<24} {'signal':<20} {'':<9} {'RMS':>10} {'MAX':>10} {'NRMSE %':>8} "
           f"{'fit %':>7}")
     for row in result["records"] + [{"record": "all", "label": "", **{
