@@ -92,10 +92,10 @@ def test_an_imported_record_in_other_units_is_identified(tmp_path):
                 "time_s", "--command", "drive_n", "--displacement", "pos_mm", "--workspace",
                 tmp_path)
     run_cli("datasets", "create", "ext", "--from", "runs/train.mcap", "--workspace", tmp_path)
-    # a hang guard, not a speed bar: 37 s on a loaded VM, 129 s (over the default 120) on one
-    # loaded twice as much
+    # in this process the hang guard is pytest-timeout's 600 s (pyproject), not a speed bar:
+    # 37 s on a loaded VM with two BLAS threads, 10–25 s of wall in the suite with one
     run_cli("train", "narmax", "--dataset", "ext", "--out", "models/ext", "--creep", "none",
-            "--workspace", tmp_path, timeout=600)
+            "--workspace", tmp_path)
     result = json.loads(run_cli("evaluate", "models/ext", "--log", "runs/test.mcap", "--json",
                                 "--workspace", tmp_path).stdout)
     assert result["unit"] == "mm"
