@@ -34,8 +34,11 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=20
 
 # The torch-free part of the suite in a venv without the `train` extra: how another Python is
-# checked (`make test-core PYTHON=python3.12`) where torch's CPU build exists only for 3.11
-# (CI runs `make test` on 3.11). 150 tests: logs, datasets, plants, metrics, models, rigs.
+# checked quickly (`make test-core PYTHON=python3.13`; 153 passed on 3.13.0, 2026-12-16)
+# without the multi-GB CUDA build of torch that PyPI has for it (this machine's disk has a CPU
+# build for 3.11 only). With that build, `make test PYTHON=python3.12 VENV=.venv-312` installs
+# everything; the torch, ONNX and PIPython test files passed on 3.12.1 (81 tests, 2026-12-16).
+# CI runs `make test` on 3.11.
 CORE_VENV  ?= .venv-core-$(notdir $(PYTHON))
 CORE_TESTS := tests/test_logs.py tests/test_logs_fuzz.py tests/test_logs_interop.py \
 	tests/test_expm.py tests/test_excitation.py tests/test_metrics.py tests/test_kernel_reference.py \
