@@ -1,12 +1,10 @@
 import contextlib
-import fcntl
 import functools
 import hashlib
 import io
 import json
 import os
 import re
-import resource
 import shutil
 import subprocess
 import sys
@@ -45,6 +43,8 @@ CLI_LOG_ENV = "WORKBENCH_TEST_CLI_LOG"
 def run_cli(*args, cwd=None, check=True, timeout=120) -> subprocess.CompletedProcess:
     """``python -m workbench ARGS`` in a process of its own (signals, crashes, import
     isolation, a current directory); `run_main` where a test needs none of these."""
+    import resource  # POSIX, as are the suite's ptys and signals
+
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run(workbench_cmd(*args), cwd=cwd, capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, "PYTHONPATH": str(ROOT)})
@@ -116,6 +116,8 @@ def shared_workspace(tmp_path_factory, name: str, steps) -> Path:
     and fails the same way, in its own test). Each caller gets a fresh copy under
     ``tmp_path_factory.mktemp(name)``: its writes never reach another file.
     """
+    import fcntl  # POSIX, as are the suite's ptys and signals
+
     steps = [[str(a) for a in argv] for argv in steps]
     key = hashlib.sha256(json.dumps([source_hash(), steps]).encode()).hexdigest()[:20]
     root = _cache_root(tmp_path_factory)
@@ -204,6 +206,8 @@ _file_cpu = {"name": None, "start_s": 0.0, "wall_s": 0.0}
 
 
 def _cpu_s() -> float:
+    import resource
+
     me, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
                                                      resource.RUSAGE_CHILDREN))
     return me.ru_utime + me.ru_stime + children.ru_utime + children.ru_stime
