@@ -155,7 +155,7 @@ def _sync_file_range():
 
     try:  # the symbols already loaded into the process, libc's among them
         call = ctypes.CDLL(None, use_errno=True).sync_file_range
-    except (OSError, AttributeError):
+    except (OSError, AttributeError, TypeError):  # not Linux (TypeError: Windows' CDLL(None))
         return None
     call.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint]
     call.restype = ctypes.c_int
