@@ -8,7 +8,7 @@ from pathlib import Path
 
 from workbench.cli.common import positive_float, print_json, workspace
 from workbench.config import parse_assignments
-from workbench.pipeline.recipe import ARGS
+from workbench.pipeline.recipe_model import ARGS
 
 EPILOG = """examples:
   workbench import data.csv --out runs/ext.mcap --time t_s --command force_n \\

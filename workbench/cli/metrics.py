@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.cli.common import print_json, workspace
-from workbench.pipeline.recipe import ARGS
+from workbench.pipeline.recipe_model import ARGS
 
 
 def add(sub, parents) -> None:

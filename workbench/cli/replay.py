@@ -13,7 +13,7 @@ from workbench.cli.common import Progress, print_json, workspace
 from workbench.cli.trial import add_controller_options, controller_options, report
 from workbench.config import parse_assignments
 from workbench.control.base import MODEL_OPTIONS
-from workbench.pipeline.recipe import ARGS
+from workbench.pipeline.recipe_model import ARGS
 
 
 def add(sub, parents) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import difflib
 
-from workbench.pipeline.recipe import Io, Verb
+from workbench.pipeline.recipe_model import Io, Verb
 
 RUNNER_OWNED = frozenset({"help", "workspace", "force"})  # a recipe never sets these itself
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from workbench.cli.common import print_json, workspace
 from workbench.errors import ConfigError
-from workbench.pipeline.recipe import ARGS
+from workbench.pipeline.recipe_model import ARGS
 
 
 def add(sub, parents) -> None:

@@ -1,7 +1,7 @@
 """What each stage reads and writes, and the content hashes that decide whether it re-runs.
 
 A stage's inputs and outputs are read off its own command line through what its command
-declares (`workbench.pipeline.recipe.Io`, beside the command's own arguments): the options (or
+declares (`workbench.pipeline.recipe_model.Io`, beside the command's own arguments): the options (or
 positional arguments, ``ARGS``) that name a file, a folder or a dataset version.
 A file hashes to its SHA-256; a folder (a model) to the hash of its files' names and hashes; a
 dataset ``NAME[@vN]`` to the hash of the version's manifest, which itself lists the SHA-256 of
@@ -17,7 +17,7 @@ from pathlib import Path
 from workbench.composition.plants import MODEL, RIG
 from workbench.datasets.store import Store
 from workbench.errors import ConfigError
-from workbench.pipeline.recipe import ARGS, Io, Stage
+from workbench.pipeline.recipe_model import ARGS, Io, Stage
 from workbench.provenance import sha256_file
 from workbench.workspace import Workspace
 

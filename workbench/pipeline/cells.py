@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from workbench.pipeline.recipe import Recipe
+from workbench.pipeline.recipe_model import Recipe
 from workbench.pipeline.results import StageResult
 from workbench.workspace import Workspace
 

@@ -32,129 +32,16 @@ from __future__ import annotations
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from workbench.config import parse_value
-from workbench.errors import ConfigError
+from workbench.pipeline.matrix import expand
+from workbench.pipeline.recipe_model import VAR, Recipe, RecipeError, Stage, Verb, text
 
 RESERVED = ("verb", "args", "note", "background", "ready", "accept-exit", "matrix", "expect")
 BUILTINS = ("workspace",)  # variables the runner provides: ${workspace} is its absolute root
 STAGE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
-VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
-
-
-class RecipeError(ConfigError):
-    """A recipe refused before anything ran; the message names the file and line."""
-
-
-ARGS = "<args>"  # in an `Io`, the command's positional arguments
-
-
-@dataclass(frozen=True)
-class Io:
-    """What a command reads and writes, declared by the command beside its own arguments
-    (`workbench.cli.verbs.VerbParser.declare`): the options (or `ARGS`) that name files or
-    folders read, dataset versions ``NAME[@vN]`` read, files or folders written, whether its
-    first positional argument names the dataset it writes, and the ``--set KEY=models/NAME``
-    keys that read a model."""
-
-    reads: tuple[str, ...] = ()
-    datasets: tuple[str, ...] = ()
-    writes: tuple[str, ...] = ()
-    dataset_out: bool = False
-    set_models: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class Verb:
-    """What the command line accepts for one command, as its parser recorded it: long options
-    without the dashes, those that take no value, those that repeat, the options the runner
-    owns that it takes (``workspace``, ``force``), and its `Io` (None: an inspection, never
-    cached)."""
-
-    name: str
-    options: frozenset[str]
-    flags: frozenset[str]
-    repeatable: frozenset[str] = frozenset()
-    runner_options: frozenset[str] = frozenset()
-    io: Io | None = None
-
-
-@dataclass(frozen=True)
-class Stage:
-    name: str
-    verb: str
-    args: tuple[str, ...]
-    options: Mapping[str, Any]        # resolved: variables substituted, --set applied
-    note: str = ""
-    line: int = 0
-    background: bool = False
-    ready: str | None = None
-    accept_exit: tuple[int, ...] = (0,)  # e.g. (0, 3): a trial that diverged is a result too
-    expect: tuple[tuple[str, float, float], ...] = ()  # (dotted key of its --json, lo, hi)
-    group: str = ""                   # a matrix cell: the [stage.NAME] it came from
-    cell: Mapping[str, Any] = field(default_factory=dict)  # … and its matrix values
-
-    @property
-    def family(self) -> str:
-        """The [stage.NAME] table this stage came from (itself, outside a matrix)."""
-        return self.group or self.name
-
-    def argv(self) -> list[str]:
-        """The command line this stage runs, e.g. ``["train", "narmax", "--dataset", "d"]``."""
-        out = [*self.verb.split(), *self.args]
-        for key, value in self.options.items():
-            if value is True:
-                out.append(f"--{key}")
-            elif value is False or value is None:
-                continue
-            elif isinstance(value, list):
-                for item in value:
-                    out += [f"--{key}", _text(item)]
-            else:
-                out += [f"--{key}", _text(value)]
-        return out
-
-    def writes(self, io: Io | None) -> list[str]:
-        """What this stage writes, by its command's declaration: paths, and ``dataset:NAME``
-        for a dataset version."""
-        io = io or Io()
-        out = [v for key in io.writes
-               for v in (list(self.args) if key == ARGS else self.values(key))]
-        if io.dataset_out and self.args:
-            out.append(f"dataset:{self.args[0]}")
-        return out
-
-    def values(self, key: str) -> list[str]:
-        value = self.options.get(key)
-        if value is None or isinstance(value, bool):
-            return []
-        return [_text(v) for v in value] if isinstance(value, list) else [_text(value)]
-
-
-@dataclass(frozen=True)
-class Recipe:
-    path: Path
-    name: str
-    description: str
-    stages: tuple[Stage, ...]
-    vars: Mapping[str, Any] = field(default_factory=dict)
-
-    def stage(self, name: str) -> Stage:
-        """The stage called ``name``, or the first cell of the matrix stage ``name``."""
-        for s in self.stages:
-            if s.name == name or s.group == name:
-                return s
-        names = dict.fromkeys(s.family for s in self.stages)
-        raise RecipeError(f"{self.path}: no stage {name!r}; its stages are {', '.join(names)}")
-
-
-def _text(value: Any) -> str:
-    if isinstance(value, float) and value.is_integer():
-        return repr(value)
-    return str(value)
 
 
 class _Lines:
@@ -163,11 +50,11 @@ class _Lines:
     HEADER = re.compile(r"^\s*\[\s*([A-Za-z0-9_.\-\"]+)\s*\]\s*(#.*)?$")
     KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
 
-    def __init__(self, text: str):
+    def __init__(self, source: str):
         self.table: dict[str, int] = {}
         self.keys: dict[tuple[str, str], int] = {}
         current = ""
-        for number, line in enumerate(text.splitlines(), start=1):
+        for number, line in enumerate(source.splitlines(), start=1):
             if m := self.HEADER.match(line):
                 current = m.group(1).replace('"', "")
                 self.table.setdefault(current, number)
@@ -203,9 +90,13 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
     if not tables:
         raise RecipeError(f"{path}: no stages; add a [stage.NAME] table with verb = \"…\"")
     used: set[str] = set()
-    stages = [stage for sname, table in tables.items()
-              for stage in _expand(sname, table, verbs, stage_sets.pop(sname, {}), variables,
-                                   used, where, lines)]
+
+    def stages_of(sname: str, table: Any) -> list[Stage]:
+        sets = stage_sets.pop(sname, {})
+        return expand(sname, table, verbs, sets, variables, used, where,
+                      lambda body, values: _stage(sname, body, verbs, sets, values, used, where,
+                                                  lines))
+    stages = [stage for sname, table in tables.items() for stage in stages_of(sname, table)]
     if stage_sets:
         stage = sorted(stage_sets)[0]
         raise RecipeError(f"--set {stage}.…: {path} has no stage {stage!r}; its stages are "
@@ -220,12 +111,12 @@ def load(path: Path, verbs: Mapping[str, Verb], overrides: Mapping[str, str] | N
 
 def _read(path: Path) -> tuple[dict, _Lines]:
     try:
-        text = path.read_text()
+        source = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise RecipeError(f"cannot read recipe {path}: "
                           f"{getattr(exc, 'strerror', None) or exc}") from exc
     try:
-        return tomllib.loads(text), _Lines(text)
+        return tomllib.loads(source), _Lines(source)
     except tomllib.TOMLDecodeError as exc:
         raise RecipeError(f"{path}: not valid TOML: {exc}") from exc
 
@@ -281,7 +172,7 @@ def _variables(data: dict, overrides: Mapping[str, str], builtins: Mapping[str, 
                 if m.group(1) not in variables or m.group(1) == var:
                     raise RecipeError(f"{where('vars', var)}: variable {var!r} uses "
                                       f"${{{m.group(1)}}}, which is not defined before it")
-                return _text(variables[m.group(1)])
+                return text(variables[m.group(1)])
             variables[var] = VAR.sub(known, value)
     return variables, stage_sets
 
@@ -319,7 +210,7 @@ def _substitute(value: Any, key: str, variables: Mapping[str, Any], used: set[st
     whole = VAR.fullmatch(value)
     if whole:
         return variables[whole.group(1)]
-    return VAR.sub(lambda m: _text(variables[m.group(1)]), value)
+    return VAR.sub(lambda m: text(variables[m.group(1)]), value)
 
 
 def _stage(sname: str, table: Any, verbs: Mapping[str, Verb], sets: Mapping[str, Any],
@@ -354,103 +245,12 @@ def _stage(sname: str, table: Any, verbs: Mapping[str, Verb], sets: Mapping[str,
 
     def sub(value, key):
         return _substitute(value, key, variables, used, sname, tag, where)
-    return Stage(name=sname, verb=verb_name, args=tuple(_text(a) for a in sub(list(args), "args")),
+    return Stage(name=sname, verb=verb_name, args=tuple(text(a) for a in sub(list(args), "args")),
                  options={k: sub(v, k) for k, v in options.items()},
                  note=str(table.get("note", "")), line=lines.of(tag), background=background,
-                 accept_exit=tuple(accept), ready=None if ready is None else _text(sub(ready,
+                 accept_exit=tuple(accept), ready=None if ready is None else text(sub(ready,
                                                                                      "ready")),
                  expect=_expect(sname, table.get("expect", {}), options, tag, where))
-
-
-def _mentions(value: Any) -> set[str]:
-    """The ``${NAME}`` variables a table's values use."""
-    if isinstance(value, dict):
-        return set().union(*map(_mentions, value.values())) if value else set()
-    if isinstance(value, list):
-        return set().union(*map(_mentions, value)) if value else set()
-    return set(VAR.findall(value)) if isinstance(value, str) else set()
-
-
-def _matrix(sname: str, table: dict, variables: Mapping[str, Any], where) -> dict[str, list]:
-    """A stage's [stage.NAME.matrix], checked: each key a new name with a list of distinct
-    scalar values."""
-    tag = f"stage.{sname}.matrix"
-    matrix = table["matrix"]
-    if not isinstance(matrix, dict) or not matrix:
-        raise RecipeError(f"{where(tag)}: stage {sname!r}: [stage.{sname}.matrix] lists values "
-                          "per variable, e.g. f = [1, 10, 50]")
-    for var, values in matrix.items():
-        if not VAR.fullmatch("${" + var + "}"):
-            raise RecipeError(f"{where(tag, var)}: stage {sname!r}: matrix variable {var!r} "
-                              "must be letters, digits or _ (it is used as ${NAME})")
-        if var in variables:
-            raise RecipeError(f"{where(tag, var)}: stage {sname!r}: matrix variable {var!r} is "
-                              "also a [vars] variable (or provided by the runner); name it "
-                              "otherwise")
-        scalar = isinstance(values, list) and values and all(
-            isinstance(v, (str, int, float)) and not isinstance(v, bool) for v in values)
-        if not scalar or len({_text(v) for v in values}) < len(values):
-            raise RecipeError(f"{where(tag, var)}: stage {sname!r}: matrix variable {var!r} "
-                              "takes a list of distinct numbers or strings, e.g. "
-                              f"{var} = [1, 10, 50]")
-    return matrix
-
-
-def _expand(sname: str, table: Any, verbs: Mapping[str, Verb], sets: Mapping[str, Any],
-            variables: Mapping[str, Any], used: set[str], where, lines: _Lines) -> list[Stage]:
-    """A stage, or with a ``matrix`` one stage per cell of the product of its values, named
-    ``NAME[f=1,g=0]``: each a stage of its own (own cache entry, own outputs).
-
-    A matrix key is substituted wherever the stage writes ``${key}``; a key that is also an
-    option of the command the stage does not set otherwise sets it per cell (``seed = [1,
-    2, 3]``).
-    """
-    if not isinstance(table, dict) or "matrix" not in table:
-        return [_stage(sname, table, verbs, sets, variables, used, where, lines)]
-    import itertools
-
-    matrix = _matrix(sname, table, variables, where)
-    verb = verbs.get(table.get("verb"))
-    if verb is None:  # refused, naming the verbs
-        return [_stage(sname, table, verbs, sets, variables, used, where, lines)]
-    mentioned = _mentions({k: v for k, v in table.items() if k != "matrix"})
-    direct = [v for v in matrix if v in verb.options and v not in table and v not in sets]
-    tag = f"stage.{sname}.matrix"
-    for var in matrix:
-        if var in verb.options and var not in direct and var not in _mentions(
-                table.get(var, sets.get(var))):
-            raise RecipeError(f"{where(tag, var)}: stage {sname!r} sets --{var} both in its "
-                              "matrix and as an option; keep one")
-        if var not in direct and var not in mentioned:
-            raise RecipeError(f"{where(tag, var)}: stage {sname!r}: matrix variable {var!r} "
-                              f"is used by no option (write \"${{{var}}}\" where it goes, "
-                              f"e.g. in out) and `workbench {verb.name}` has no option --{var}")
-    cells = []
-    for values in itertools.product(*matrix.values()):
-        cell = dict(zip(matrix, values))
-        body = {**table, **{v: cell[v] for v in direct}}
-        stage = _stage(sname, body, verbs, sets, {**variables, **cell}, used, where, lines)
-        label = ",".join(f"{k}={_text(v)}" for k, v in cell.items())
-        cells.append(replace(stage, name=f"{sname}[{label}]", group=sname, cell=cell))
-    used.difference_update(set(matrix) - set(variables))
-    _distinct_outputs(sname, cells, verb, where)
-    return cells
-
-
-def _distinct_outputs(sname: str, cells: list[Stage], verb: Verb, where) -> None:
-    """Refuse a matrix whose cells would write the same file or dataset."""
-    seen: dict[str, str] = {}
-    for cell in cells:
-        for out in cell.writes(verb.io):
-            if out in seen:
-                key = next((k for k in (verb.io.writes if verb.io else ()) if k in
-                            cell.options), None)
-                raise RecipeError(
-                    f"{where(f'stage.{sname}', key)}: stage {sname!r}: cells {seen[out]} and "
-                    f"{cell.name} both write {out!r}; put the matrix variables in the output, "
-                    f"e.g. out = \"runs/{sname}_" + "_".join(f"${{{v}}}" for v in cell.cell)
-                    + '.mcap"')
-            seen[out] = cell.name
 
 
 def _expect(sname: str, bands: Any, options: Mapping[str, Any], tag: str,

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from workbench.pipeline.cells import matrix_tables
-from workbench.pipeline.recipe import Recipe
+from workbench.pipeline.recipe_model import Recipe
 from workbench.pipeline.results import StageResult
 from workbench.workspace import Workspace
 

@@ -33,7 +33,7 @@ from typing import Any
 from workbench import __version__
 from workbench.executor import CommandPool, ExecutorSpec
 from workbench.pipeline.artifacts import Hasher, cacheable, missing_inputs, outputs
-from workbench.pipeline.recipe import Io, Recipe, RecipeError, Stage, Verb
+from workbench.pipeline.recipe_model import Io, Recipe, RecipeError, Stage, Verb
 from workbench.pipeline.report import write_report
 from workbench.pipeline.results import StageFailed, StageResult
 from workbench.pipeline.schedule import Schedule, command_pool

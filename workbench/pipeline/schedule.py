@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 from workbench.executor import CommandPool, ExecutorSpec, RaySession, check_shared
 from workbench.pipeline.artifacts import dependencies
-from workbench.pipeline.recipe import Stage
+from workbench.pipeline.recipe_model import Stage
 from workbench.pipeline.results import StageFailed, StageResult
 from workbench.workspace import Workspace
 
