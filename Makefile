@@ -26,7 +26,7 @@ demo: $(STAMP)
 	@echo "  $(WB) view runs/pid50.mcap runs/nmpc50.mcap --web --workspace $(DEMO)"
 
 # two workers, one test file each (a file's fixtures are shared by its tests), the costliest
-# files first (tests/conftest.py): 7.7 min on 2 cores
+# files first (tests/conftest.py): 6.6–7.7 min on 2 cores
 test: $(STAMP)
 	@# what pip does at install: with PYTHONDONTWRITEBYTECODE set, every `workbench` process a
 	@# test spawns would compile the package's sources again (0.1 s of CPU each)
