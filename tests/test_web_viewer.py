@@ -226,7 +226,13 @@ def _received(dev, tmp_path, samples, deadline):
         if encoded:
             path = tmp_path / "received.rrd"
             path.write_bytes(base64.b64decode(encoded))
-            store = rc.RrdReader(str(path)).store().stream().collect()
+            try:
+                store = rc.RrdReader(str(path)).store().stream().collect()
+            except ValueError as exc:  # early on the viewer holds the blueprint alone
+                if "No recording store" not in str(exc):
+                    raise
+                time.sleep(2)
+                continue
             paths = set(store.schema().entity_paths())
             if ENTITIES <= paths:
                 df = store.reader(index="sample", contents="/signals/displacement").to_pandas()
