@@ -287,12 +287,13 @@ class _Row:
         self.states = [c.name for c in info.channels]
         self.keys = [c.name[4:] for c in controller.channels]
         self.internals = controller.internals
+        self.zeros = [0.0] * max(len(self.states), len(self.keys))  # `get`'s defaults
 
     def __call__(self, sample, reference, dt_us) -> tuple:
-        st, it = sample.states, self.internals
+        it, zeros = self.internals, self.zeros
         return (sample.t_ns, sample.command_v, sample.displacement_um,
-                *[st.get(n, 0.0) for n in self.states], float(reference),
-                *[it.get(k, 0.0) for k in self.keys], dt_us)
+                *map(sample.states.get, self.states, zeros), float(reference),
+                *map(it.get, self.keys, zeros), dt_us)
 
 
 def _safe_stop(plant, limits: Limits, u: float, buf: list, row: _Row) -> None:

@@ -7,9 +7,10 @@ import json
 import math
 import shlex
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from tqdm import tqdm
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 
 def workspace_parent() -> argparse.ArgumentParser:
@@ -127,6 +128,8 @@ def plant_spec(args):
 
 def progress(total: int, desc: str, unit: str = "sample") -> tqdm:
     """A progress bar on stderr; silent when stderr is not a terminal (logs, CI)."""
+    from tqdm import tqdm  # imported with the first bar: 75 ms that a short verb need not wait
+
     return tqdm(total=total, desc=desc, unit=unit, unit_scale=True, file=sys.stderr,
                 disable=None, dynamic_ncols=True, leave=False)
 
@@ -137,9 +140,14 @@ class Progress:
 
     def __init__(self, desc: str, unit: str = "sample"):
         self.desc, self.unit, self.bar = desc, unit, None
+        self.silent: bool | None = None
 
     def __call__(self, done: int, total: int) -> None:
         if self.bar is None:
+            if self.silent is None:  # as tqdm's disable=None decides, without importing it
+                self.silent = not (hasattr(sys.stderr, "isatty") and sys.stderr.isatty())
+            if self.silent:
+                return
             self.bar = progress(total, self.desc, self.unit)
         self.bar.update(done - self.bar.n)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 
@@ -60,20 +61,26 @@ class StageAim:
         per period (it remembers r(k) for the next)."""
         if not self.active:
             return reference
-        n = reference.size
-        if self.m == 0 and n <= 64:
-            # a latency under one period (p753: 0.16) and a short preview, every period: in
-            # plain floats, 3x cheaper than six numpy calls on 7 values, and the same two
-            # products and sum per value as below, so the same bits
-            f, g = self.f, 1.0 - self.f
-            values = reference.tolist()
-            out = [g * v + f * w for v, w in zip(values, [float(self.past[0])] + values[:-1])]
-            self.past[0] = values[0]
-            return np.array(out)
-        ext = np.concatenate([self.past, reference])
-        out = (1.0 - self.f) * ext[1:n + 1] + self.f * ext[:n]
-        self.past[:] = ext[1:self.m + 2]
+        out = np.empty(len(reference))
+        shift_preview(np.asarray(reference, dtype=np.float64), self.past, self.f, out)
         return out
+
+
+@numba.njit(cache=True)
+def shift_preview(reference, past, f, out):
+    """``out[j]`` ← r(t_{k+j} − L) = (1 − f) ext[j+1] + f ext[j] for j < out.size, with ext =
+    ``past`` ++ ``reference`` (``past`` the m + 1 samples before the preview, r(k−m−1) …
+    r(k−1)); then ``past`` ← ext[1 : m + 2], one period on. Needs reference.size ≥ out.size ≥ 1.
+    A kernel because the NMPC calls it inside its own period (`nmpc_kernels.control_step`),
+    where a Python call and its lists would cost more than the arithmetic."""
+    m1 = past.size
+    g = 1.0 - f
+    for j in range(out.size):
+        a = past[j + 1] if j + 1 < m1 else reference[j + 1 - m1]
+        b = past[j] if j < m1 else reference[j - m1]
+        out[j] = g * a + f * b
+    for i in range(m1):
+        past[i] = past[i + 1] if i + 1 < m1 else reference[i + 1 - m1]
 
 
 def latency_periods(latency_s: float | None, rate_hz: float) -> float:

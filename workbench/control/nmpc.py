@@ -38,7 +38,7 @@ about Table IV's 8.7 nm), where the measured state reaches 0.8 nm unloaded but 2
 
 Aim. A reading with latency L measured the stage at t − L; the predictor's targets are then
 r(t_{k+j} − L), the reference at the instants the predicted readings measure
-(`workbench.control.aim.StageAim`, in Python around the kernel), so that the *stage* follows r.
+(`workbench.control.aim.shift_preview`, inside the kernel's period), so that the *stage* follows r.
 Aimed at r(t_{k+j}) instead, the late reading follows r and the stage runs L ahead of it: on
 `p753` (L = 15.9 µs) at 10 Hz that was 0.70 nm on the reading and 3.05 nm on the stage.
 
@@ -56,7 +56,7 @@ import numpy as np
 
 from workbench.control.aim import StageAim
 from workbench.control.base import ControllerBase, Limits, internal
-from workbench.control.nmpc_filter import ALPHA, DISTURBANCE, state_vector
+from workbench.control.nmpc_filter import state_vector
 from workbench.control.nmpc_kernels import control_step, pack
 from workbench.models.narmax_runtime import NarmaxState
 from workbench.errors import ConfigError
@@ -165,8 +165,12 @@ class NmpcController(ControllerBase):
         self.out = np.zeros(5)
         self.R = np.zeros(config.n2)
         self.channels = CHANNELS + horizon_channels(config.n2)
-        self._horizon_keys = [c.name[4:] for c in self.channels[len(CHANNELS):]]
         self.internals = {c.name[4:]: 0.0 for c in self.channels}
+        self._keys = list(self.internals)  # `control_step` writes them in this order
+        self._values = np.zeros(len(self._keys))
+        # the samples before the preview that aiming the stage keeps (updated in place by
+        # `StageAim.reset` and the kernel); none when the readings are not late
+        self._aim_past = self.aim.past if self.aim.active else np.empty(0)
         st = self.state
         self._ints, self._floats = pack(st, config.n1 - 1, config.max_iter, config.rho,
                                         config.eps, 1e12)
@@ -188,22 +192,13 @@ class NmpcController(ControllerBase):
     def step(self, *, reference, measurement: float) -> float:
         st, o = self.state, self.out
         o[2] = self.lam
-        if self.aim.active:
-            reference = self.aim.shift(np.asarray(reference[:self.preview], dtype=np.float64))
         u = control_step(st.theta, st.Wh, st.ca, st.creep, self._ints, self._floats, self._sf,
-                         st.hist, st.z, st.upast, reference, self.R, self.U, self.yhat, o,
-                         float(measurement), self.u, self._dist)
-        cost, iterations, damping, failures = o[:4].tolist()  # floats: cheaper than numpy's
-        self.lam = min(max(damping, 1e-9), 1e6)
+                         st.hist, st.z, st.upast, reference, self._aim_past, self.aim.f, self.R,
+                         self.U, self.yhat, o, float(measurement), self.u, self._dist,
+                         self._values)
+        self.lam = min(max(float(o[2]), 1e-9), 1e6)
         self.u = u
-        s, it = st.s, self.internals
-        horizon = (self.yhat * s.y_std + s.y_mean).tolist()
-        it["cost"], it["iterations"], it["damping"] = cost, iterations, damping
-        it["cholesky_failures"] = failures
-        it["predicted"], it["predicted_end"] = horizon[0], horizon[-1]
-        it["disturbance"] = float(self._dist[DISTURBANCE]) * s.y_std
-        it["filter_gain"] = float(self._dist[ALPHA])
-        it.update(zip(self._horizon_keys, horizon))
+        self.internals.update(zip(self._keys, self._values.tolist()))
         return u
 
     @property

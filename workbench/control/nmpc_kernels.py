@@ -19,7 +19,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from workbench.control.nmpc_filter import DISTURBANCE, MODE, POLE, PREDICTED, update
+from workbench.control.aim import shift_preview
+from workbench.control.nmpc_filter import ALPHA, DISTURBANCE, MODE, POLE, PREDICTED, update
 from workbench.models.narmax_runtime import invert_creep, predict, workspace
 
 
@@ -181,11 +182,15 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
 
 
 @numba.njit(cache=True)
-def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, reference, R, U, yhat,
-                 out, measurement, u_prev, dist):
-    """One NMPC period in one call: take in y(k−1) (`invert_creep`), solve, clamp u(k) to the command
-    range and slew limit, shift the plan and the command history. Returns u(k).
-    ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step].
+def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, reference, past, aim_f,
+                 R, U, yhat, out, measurement, u_prev, dist, internals):
+    """One NMPC period in one call: take in y(k−1) (`invert_creep`), aim the preview at the
+    stage (`shift_preview`, when ``past`` is not empty), solve, clamp u(k) to the command range
+    and slew limit, shift the plan and the command history, and write the period's internals.
+    Returns u(k). ``sf`` = [y_mean, y_std, den = 1 + Σ c(1 − a), lo, hi, slew per step].
+    ``internals`` (8 + N2,) ← [J, iterations, λ, Cholesky failures, ŷ(k), ŷ(k+N2−1),
+    disturbance, filter gain, ŷ(k) … ŷ(k+N2−1)], outputs in um: `nmpc.CHANNELS` and the
+    horizon's, in their order.
 
     ``dist`` is the state vector `nmpc_filter.state_vector` builds. Mode 0: the predictor starts
     from the measured state (eq. 12 as printed). Mode 1: from the model's own state, run on the
@@ -206,8 +211,13 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
         yn = update(dist, yn)
         d = dist[DISTURBANCE]
     invert_creep(yn, creep, ca, den, hist, z)
-    for j in range(R.size):
-        R[j] = (reference[j] - y_mean) / y_std - d
+    if past.size:
+        shift_preview(reference, past, aim_f, R)
+        for j in range(R.size):
+            R[j] = (R[j] - y_mean) / y_std - d
+    else:
+        for j in range(R.size):
+            R[j] = (reference[j] - y_mean) / y_std - d
     solve(theta, Wh, ca, ints, floats, hist, z, upast, R, U, yhat, out)
     du = U[0]
     if not np.isfinite(du):  # a failed solve holds the command and starts afresh
@@ -236,4 +246,12 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     for i in range(upast.size - 1, 0, -1):
         upast[i] = upast[i - 1]
     upast[0] = u
+    n2 = yhat.size
+    for q in range(4):
+        internals[q] = out[q]
+    for j in range(n2):
+        internals[8 + j] = yhat[j] * y_std + y_mean
+    internals[4], internals[5] = internals[8], internals[8 + n2 - 1]
+    internals[6] = dist[DISTURBANCE] * y_std
+    internals[7] = dist[ALPHA]
     return u

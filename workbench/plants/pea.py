@@ -39,6 +39,7 @@ class KernelPlant(PlantBase):
         self._n_sub, self._dt = fine_grid(params, self._period_ns * 1e-9)
         self._cmd = np.zeros(1)
         self._out1 = np.zeros((1, 2 + len(self._channels)))
+        self._state_names = [c.name for c in self._channels]
 
     def _run(self, commands: np.ndarray, out: np.ndarray) -> None:
         raise NotImplementedError
@@ -81,8 +82,7 @@ class KernelPlant(PlantBase):
 
     # -- helpers --------------------------------------------------------------------------
     def _sample(self, t_ns: int, row: list[float]) -> Sample:
-        states = {c.name: row[2 + i] for i, c in enumerate(self._channels)}
-        return Sample(t_ns, row[0], row[1], states)
+        return Sample(t_ns, row[0], row[1], dict(zip(self._state_names, row[2:])))
 
     def _sensor_offsets(self) -> list[tuple[int, int]]:
         return [(K.PEA_P, K.PEA_S)]

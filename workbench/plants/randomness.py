@@ -29,6 +29,10 @@ class RandomStreams:
     def reserve(self, n_normal: int, n_uniform: int) -> None:
         """Make at least ``n_normal`` normals and ``n_uniform`` uniforms readable from the
         cursor on (drawn in blocks of `BLOCK`, so chunking does not change the sequence)."""
+        normal_at, uniform_at = self.cursor.tolist()
+        if (self.normal.shape[0] - normal_at >= n_normal
+                and self.uniform.shape[0] - uniform_at >= n_uniform):
+            return  # the common case, once per simulated step: nothing to draw
         self.normal = self._refill(self.normal, 0, n_normal, self._normal_gen.standard_normal)
         self.uniform = self._refill(self.uniform, 1, n_uniform, self._uniform_gen.random)
 
