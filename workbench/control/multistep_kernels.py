@@ -20,6 +20,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from workbench.control.cholesky import chol_solve, cholesky
+
 
 @numba.njit(cache=True)
 def forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, static,
@@ -67,7 +69,9 @@ def forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute
         for h in range(H):
             s += W2[i, h] * a[h]
         f[i] = yh[0] + s * t_std[i]
-    Jf[:, :] = 0.0
+    for i in range(n_out):
+        for j in range(Jf.shape[1]):
+            Jf[i, j] = 0.0
     g = 1.0
     for h in range(H):
         for m in range(d):
@@ -105,17 +109,48 @@ def _residual(f, first, R, U, u_prev, sqrt_b, h):
 
 
 @numba.njit(cache=True)
+def _normal_equations(G, h, A, grad):
+    """A ← GᵀG, grad ← −Gᵀh (Algorithm 1's system; G (rows, nU), h (rows,))."""
+    rows, nU = G.shape
+    for a in range(nU):
+        for b in range(nU):
+            v = 0.0
+            for i in range(rows):
+                v += G[i, a] * G[i, b]
+            A[a, b] = v
+        v = 0.0
+        for i in range(rows):
+            v += G[i, a] * h[i]
+        grad[a] = -v
+
+
+@numba.njit(cache=True)
+def _linearised_cost(G, h, trial, U):
+    """‖h + G m‖², m = trial − U: the Gauss–Newton model's J at the step."""
+    rows, nU = G.shape
+    total = 0.0
+    for i in range(rows):
+        v = h[i]
+        for j in range(nU):
+            v += G[i, j] * (trial[j] - U[j])
+        total += v * v
+    return total
+
+
+@numba.njit(cache=True)
 def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, static,
           equilibrium, yh, uh, U, R, first, u_prev, sqrt_b, tau, lo, hi, max_iter, eps, out):
     """Algorithm 1 on U in place, on the outputs ``first`` … np−1 against R. ``out`` ← [J
-    before, J after, iterations, λ]."""
+    before, J after, iterations, λ]. The step solves (GᵀG + λI) m = −Gᵀh by Cholesky; where
+    rounding defeats it (λ tiny against a singular GᵀG) λ is doubled until it succeeds."""
     n_all = W2.shape[0]
     n = n_all - first
     nU = U.size
+    rows = n + nU
     f = np.empty(n_all)
     Jf = np.empty((n_all, nU))
-    hvec = np.empty(n + nU)
-    G = np.zeros((n + nU, nU))
+    hvec = np.empty(rows)
+    G = np.zeros((rows, nU))
     for j in range(nU):  # the ΔU rows of G are constant
         G[n + j, j] = sqrt_b
         if j > 0:
@@ -129,32 +164,49 @@ def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, 
     trial = np.empty(nU)
     f2 = np.empty(n_all)
     Jf2 = np.empty((n_all, nU))
-    h2 = np.empty(n + nU)
+    h2 = np.empty(rows)
+    A = np.empty((nU, nU))
+    M = np.empty((nU, nU))
+    L = np.zeros((nU, nU))
+    grad = np.empty(nU)
+    step = np.empty(nU)
     while it < max_iter:
-        G[:n, :] = Jf[first:, :]
-        A = G.T @ G
-        grad = G.T @ hvec
+        for i in range(n):
+            for j in range(nU):
+                G[i, j] = Jf[first + i, j]
+        _normal_equations(G, hvec, A, grad)
         if lam < 0.0:  # λ0 = τ·max diag(GᵀG)
-            lam = tau * max(np.max(np.diag(A)), 1e-300)
+            top = A[0, 0]
+            for a in range(1, nU):
+                top = max(top, A[a, a])
+            lam = tau * max(top, 1e-300)
         it += 1
-        step = -np.linalg.solve(A + lam * np.eye(nU), grad)
+        while True:
+            for a in range(nU):
+                for b in range(nU):
+                    M[a, b] = A[a, b] + (lam if a == b else 0.0)
+            if cholesky(M, L) or not lam < 1e300:
+                break
+            lam *= 2.0
+        chol_solve(L, grad, step)  # m = −(GᵀG + λI)⁻¹ Gᵀh
         norm = 0.0
         for j in range(nU):
             trial[j] = min(hi, max(lo, U[j] + step[j]))  # clip to the command range
-            norm += (trial[j] - U[j]) ** 2
-        if norm == 0.0:
+            d = trial[j] - U[j]
+            norm += d * d
+        if not norm > 0.0:  # no move, or a step that is not a number
             break
         forward(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, static,
                 equilibrium, yh, uh, trial, f2, Jf2)
         J2 = _residual(f2, first, R, trial, u_prev, sqrt_b, h2)
-        m = trial - U
-        predicted = J - np.sum((hvec + G @ m) ** 2)  # ΔL of the Gauss–Newton model (eq. 17)
+        predicted = J - _linearised_cost(G, hvec, trial, U)  # ΔL (eq. 17)
         ratio = (J - J2) / predicted if predicted > 0.0 else -1.0  # eq. 16
-        if J2 < J:
-            U[:] = trial
-            f[:] = f2
-            Jf[:, :] = Jf2
-            hvec[:] = h2
+        if J2 < J:  # accepted: the trial point's arrays become the current ones
+            for j in range(nU):
+                U[j] = trial[j]
+            f, f2 = f2, f
+            Jf, Jf2 = Jf2, Jf
+            hvec, h2 = h2, hvec
             J = J2
         if ratio < 0.25:
             lam *= 2.0
@@ -162,7 +214,8 @@ def solve(W1, b1, W2, b2, t_std, x_mean, x_std, lags, is_y, pos, neg, absolute, 
             lam /= 3.0
         err = 0.0
         for i in range(n):
-            err += (f[first + i] - R[i]) ** 2
+            e = f[first + i] - R[i]
+            err += e * e
         if err < eps:
             break
     out[1] = J

@@ -17,6 +17,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from workbench.models.zeroing import zero1, zero2
+
 
 @numba.njit(cache=True)
 def _net(theta, H, D, x, h, g):
@@ -93,8 +95,8 @@ def simulate(theta, H, D, na, A, skip, eq, static, oscale, ca, X, Yinit, Zinit, 
             hist[i] = v
         for q in range(nc):
             z[q] = Zinit[s0 + na - 1, q]
-        S[:, :] = 0.0
-        SZ[:, :] = 0.0
+        zero2(S, S.shape[0])
+        zero2(SZ, SZ.shape[0])
         for i in range(na):  # the initial history y − Σ c z depends on the creep gains
             for q in range(nc):
                 S[i, pm + q] = -Zinit[s0 + na - 1 - i, q]
@@ -105,7 +107,7 @@ def simulate(theta, H, D, na, A, skip, eq, static, oscale, ca, X, Yinit, Zinit, 
                                h, g, hr, gr)
             yhat[row] = yk
             if want_jac:
-                s[:] = 0.0
+                zero1(s, s.size)
                 for j in range(H):
                     for m in range(D):
                         s[j * D + m] = oscale * g[j] * x[m]

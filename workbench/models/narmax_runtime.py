@@ -20,6 +20,7 @@ import numba
 import numpy as np
 
 from workbench.errors import ConfigError
+from workbench.models.zeroing import zero1, zero2, zero3
 
 PAPER, INCREMENT, HYSTERETIC = 0, 1, 2
 FORMS = {"paper": PAPER, "increment": INCREMENT, "hysteretic": HYSTERETIC}
@@ -86,20 +87,20 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
     for q in range(nc):
         z[q] = z0[q]
     if want:
-        dh[:, :] = 0.0
-        dz[:, :] = 0.0
-        dY[:N2, :] = 0.0
+        zero2(dh, dh.shape[0])
+        zero2(dz, dz.shape[0])
+        zero2(dY, N2)
         if want > 1:
-            d2h[:, :, :] = 0.0
-            d2z[:, :, :] = 0.0
-            d2Y[:N2, :, :] = 0.0
+            zero3(d2h, d2h.shape[0])
+            zero3(d2z, d2z.shape[0])
+            zero3(d2Y, N2)
     x = np.empty(D - na)
     vq = np.zeros(max(na, 1))
     for j in range(N2):
         nl = min(j + 1, Nu)  # the decisions that can reach ŷ(k+j)
         # exogenous columns: linear in U except |Δu| (derivative sign, curvature 0)
         if want:
-            dx[:, :] = 0.0
+            zero2(dx, dx.shape[0])
         if form == PAPER:
             for m in range(nb + 1):
                 i = j - nk - m
@@ -129,9 +130,9 @@ def predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_s
         # the net with gradient and curvature, minus the same at the rest point (eq)
         out = 0.0
         if want:
-            dn[:] = 0.0
+            zero1(dn, dn.size)
             if want > 1:
-                d2n[:, :] = 0.0
+                zero2(d2n, d2n.shape[0])
         for rest in range(2 if eq else 1):
             sign = 1.0 if rest == 0 else -1.0
             acc = theta[W2 + H]
