@@ -1,9 +1,9 @@
 """Cholesky factorisation and solve for the small dense systems of the predictive controllers'
 Levenberg–Marquardt steps (H + λI, GᵀG + λI: n = the control horizon, under 64).
 
-Plain loops, not ``np.linalg``: numba compiles its LAPACK bindings in tens of seconds (the
-multi-step NMPC's first trial waited 33 s for them), these in well under one; and the
-factorisation's success is the positive-definiteness test Algorithm 2 asks for.
+Plain loops, not ``np.linalg``: numba's LAPACK and matrix-product bindings added ≈ 5 s to the
+multi-step solve's compile (23 → 17–19 s), these well under one; and the factorisation's
+success is the positive-definiteness test Algorithm 2 asks for.
 """
 
 from __future__ import annotations
