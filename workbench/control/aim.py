@@ -61,6 +61,8 @@ class StageAim:
         per period (it remembers r(k) for the next)."""
         if not self.active:
             return reference
+        if len(reference) < 1:  # the kernel would read r(k) past the end
+            raise ValueError("a reference preview has at least one sample, r(k)")
         out = np.empty(len(reference))
         shift_preview(np.asarray(reference, dtype=np.float64), self.past, self.f, out)
         return out
