@@ -175,6 +175,30 @@ def pytest_configure(config):
     _file_cpu["on"] = _measuring(config)
     if getattr(config.option, "loadscopereorder", False):
         config.option.loadscopereorder = False  # keep the order set below
+    _warm_kernels(config)
+
+
+def _warm_kernels(config) -> None:
+    """With two or more xdist workers, compile the costliest numba kernels once before they
+    start, one group per core (`tests/warm_kernels.py`): on a clean clone both workers compiled
+    the same kernels at once. ≈ 2 s when numba's cache is warm; WORKBENCH_WARM_KERNELS=0 skips
+    it. A group that fails is reported and the suite goes on (its tests compile for themselves)."""
+    workers = getattr(config.option, "numprocesses", None)
+    if (hasattr(config, "workerinput") or not isinstance(workers, int) or workers < 2
+            or os.environ.get("WORKBENCH_WARM_KERNELS", "1") == "0"):
+        return
+    start = time.monotonic()
+    script = Path(__file__).with_name("warm_kernels.py")
+    groups = {g: subprocess.Popen([sys.executable, str(script), g], stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, text=True)
+              for g in ("control", "models")}
+    failed = []
+    for name, proc in groups.items():
+        _, err = proc.communicate(timeout=900)
+        if proc.returncode:
+            failed.append(f"{name}: {(err.strip().splitlines() or ['?'])[-1]}")
+    sys.stderr.write(f"numba kernels warmed in {time.monotonic() - start:.0f} s"
+                     + (f" (failed: {'; '.join(failed)})" if failed else "") + "\n")
 
 
 def pytest_collection_modifyitems(session, config, items):
