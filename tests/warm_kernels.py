@@ -46,7 +46,8 @@ def control() -> None:
 
 
 def models() -> None:
-    """NARMAX free run (the fitting recursion), the multi-step NMPC, the stick–slip plant."""
+    """NARMAX and multi-step free runs, the multi-step NMPC, the stick–slip plant, the
+    Bouc–Wen integrator and the robust tuner's ensemble IAE."""
     from workbench.composition import make_plant
     from workbench.control.base import Limits
     from workbench.control.multistep import MultistepConfig, MultistepNmpc
@@ -64,9 +65,16 @@ def models() -> None:
     ctl.reset(measurement=5.0, command=20.0)
     for _ in range(3):
         ctl.step(reference=np.array([5.1, 5.2]), measurement=5.0)
+    lagged.simulate(np.full(50, 20.0), y_init=np.full(config.span + 1, 5.0))
     stage = make_plant("passd")
     stage.reset(1)
     stage.simulate(np.full(20, 10.0))
+    from workbench import boucwen
+    from workbench.tuning import ensemble
+
+    boucwen.simulate(np.zeros((8 + 16) * boucwen.UPSAMPLE), keep=8)
+    ensemble._pid_arx_iae(np.array([0.5]), np.array([0.1, 0.05]), 1.0, 10.0, 0.0, 10.0, 1e-3,
+                          np.linspace(0.0, 1.0, 50), np.zeros(50), 10)
 
 
 if __name__ == "__main__":
