@@ -26,8 +26,9 @@ demo: $(STAMP)
 	@echo "  $(WB) view runs/pid50.mcap runs/nmpc50.mcap --web --workspace $(DEMO)"
 
 # two workers, one test file each (a file's fixtures are shared by its tests), the costliest
-# files first (tests/conftest.py): 5.1 min on 2 cores with numba's cache warm, 6.6 min on a
-# clean clone, which compiles the kernels first (2026-12-17)
+# files first (tests/conftest.py), after compiling the costliest numba kernels once, one group
+# per core (tests/warm_kernels.py): 5.1 min on 2 cores with numba's cache warm, 5.9 min on a
+# clean clone (2026-12-17)
 test: $(STAMP)
 	@# what pip does at install: with PYTHONDONTWRITEBYTECODE set, every `workbench` process a
 	@# test spawns would compile the package's sources again (0.1 s of CPU each)
