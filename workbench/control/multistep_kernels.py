@@ -20,7 +20,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from workbench.control.cholesky import chol_solve, cholesky
+from workbench.control.nmpc_kernels import _chol_solve as chol_solve, _cholesky as cholesky
 
 
 @numba.njit(cache=True)

@@ -20,10 +20,41 @@ import numba
 import numpy as np
 
 from workbench.control.aim import shift_preview
-from workbench.control.cholesky import chol_solve, cholesky
 from workbench.control.nmpc_filter import ALPHA, DISTURBANCE, MODE, POLE, PREDICTED, update
 from workbench.models.narmax_runtime import invert_creep, predict, workspace
-from workbench.models.zeroing import zero1
+
+
+@numba.njit(cache=True)
+def _cholesky(M, L):
+    """L Lᵀ = M; False when M is not positive definite (Algorithm 2, step 2)."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            s = M[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not s > 0.0:
+                    return False
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    return True
+
+
+@numba.njit(cache=True)
+def _chol_solve(L, b, out):
+    n = b.size
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * out[k]
+        out[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * out[k]
+        out[i] = s / L[i, i]
 
 
 @numba.njit(cache=True)
@@ -99,7 +130,7 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
             for l in range(Nu):
                 for m in range(Nu):
                     M[l, m] = Hm[l, m] + (lam if l == m else 0.0)
-            if cholesky(M, L):
+            if _cholesky(M, L):
                 break
             fails += 1
             lam *= 4.0
@@ -109,7 +140,7 @@ def solve(theta, Wh, ca, ints, floats, hist0, z0, upast, R, U, yhat, out):
             break
         for l in range(Nu):
             Ut[l] = -G[l]
-        chol_solve(L, Ut, mu)  # step 3
+        _chol_solve(L, Ut, mu)  # step 3
         for l in range(Nu):
             Ut[l] = U[l] + mu[l]
         # the trial point, with derivatives when another iteration may follow: most trials
@@ -190,7 +221,7 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
     solve(theta, Wh, ca, ints, floats, hist, z, upast, R, U, yhat, out)
     du = U[0]
     if not np.isfinite(du):  # a failed solve holds the command and starts afresh
-        zero1(U, U.size)
+        U[:] = 0.0
         du = 0.0
     u = u_prev + du
     if u - u_prev > slew:
@@ -205,11 +236,10 @@ def control_step(theta, Wh, ca, creep, ints, floats, sf, hist, z, upast, referen
             H, D, na_, eq, form, nk, nb = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5], \
                 ints[6]
             y1 = np.empty(1)
-            one = np.int64(1)  # not the literal 1, which would compile `predict` once more (6 s)
             predict(theta, H, D, na_, Wh, floats[0], eq != 0, floats[1], ca, form, nk, nb,
-                    floats[2], floats[3], floats[4], hist, z, upast, np.array([u - u_prev]),
-                    one, one - 1, y1, np.empty((1, 1)), np.empty((1, 1, 1)),
-                    workspace(na_, nc, D, one, one, upast.size))
+                    floats[2], floats[3], floats[4], hist, z, upast, np.array([u - u_prev]), 1,
+                    0, y1, np.empty((1, 1)), np.empty((1, 1, 1)),
+                    workspace(na_, nc, D, 1, 1, upast.size))
             dist[PREDICTED] = y1[0]
     for l in range(U.size - 1):  # warm start: the rest of this plan, one period on
         U[l] = U[l + 1]
