@@ -20,6 +20,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+# the NMPC-LM's own factorisation (Algorithm 2 tests positive definiteness with it), shared
 from workbench.control.nmpc_kernels import _chol_solve as chol_solve, _cholesky as cholesky
 
 
