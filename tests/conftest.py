@@ -194,7 +194,13 @@ def _warm_kernels(config) -> None:
               for g in ("control", "models")}
     failed = []
     for name, proc in groups.items():
-        _, err = proc.communicate(timeout=900)
+        try:
+            _, err = proc.communicate(timeout=900)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            failed.append(f"{name}: still compiling after 900 s, stopped")
+            continue
         if proc.returncode:
             failed.append(f"{name}: {(err.strip().splitlines() or ['?'])[-1]}")
     sys.stderr.write(f"numba kernels warmed in {time.monotonic() - start:.0f} s"

@@ -46,9 +46,8 @@ def _ync(m, creep, den, hist, z, upast, du0, work):
     theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std = m
     U = np.array([du0])
     y = np.empty(1)
-    one = np.int64(1)  # not the literal 1, which would compile `predict` once more (6 s)
     predict(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std,
-            hist, z, upast, U, one, one - 1, y, np.empty((1, 1)), np.empty((1, 1, 1)), work)
+            hist, z, upast, U, 1, 0, y, np.empty((1, 1)), np.empty((1, 1, 1)), work)
     return creep_free(y[0], creep, ca, den, z)
 
 
@@ -61,8 +60,7 @@ def linearise(theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u
     model's |Δu| input makes the map non-smooth at Δu = 0, and a central difference there
     averages the loading and unloading slopes — a gain error that makes the closed-form
     minimiser overshoot every step."""
-    one = np.int64(1)  # not the literal 1, which would compile `workspace` once more
-    work = workspace(na, ca.size, D, one, one, upast.size)
+    work = workspace(na, ca.size, D, 1, 1, upast.size)
     args = (theta, H, D, na, Wh, skip, eq, oscale, ca, form, nk, nb, u_mean, u_std, du_std)
     h = 1e-6
     hp = hist.copy()

@@ -1,9 +1,8 @@
 """Zero the leading rows of a kernel's scratch array, in loops.
 
 Numba compiles a slice assignment such as ``d2Y[:N2, :, :] = 0.0`` through its general
-broadcasting setitem, seconds of compile time each: the multi-step NMPC's solve compiled in
-17–19 s with five slice copies and in 4.7 s with loops and buffer swaps instead. The kernels
-call these.
+broadcasting setitem, seconds of compile time each (the multi-step NMPC's solve, rid of five
+slice copies, went from 17–19 s to 4.7 s). The NARMAX kernels call these instead.
 """
 
 from __future__ import annotations
