@@ -56,7 +56,7 @@ def from_log(model, path: Path) -> EvalRecord:
         raise ConfigError(f"{path}: sampled at {rate:.6g} Hz but the model was identified at "
                           f"{model.rate_hz:.6g} Hz; resample the log into a dataset "
                           "(datasets create --resample) or identify at this rate")
-    phases = log.session.get("phases_ns", {}).get("excitation")
+    phases = log.phases.get("excitation")
     start = int(np.searchsorted(t, phases[0])) if phases else 0
     return EvalRecord(path.name, frame[inp].to_numpy(), frame[out].to_numpy(),
                       max(start, _span(model)), _label(log.session), log.session, start)

@@ -34,7 +34,7 @@ def logged_reference(log) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
     frame = log.frame()
     t = frame["t_ns"].to_numpy()
     ref = frame["reference"].to_numpy()
-    phases = session["phases_ns"]
+    phases = log.phases
     settle = phases.get("settle") or []
     lo, hi = phases["tracking"]
     s_sel = (t >= settle[0]) & (t <= settle[1]) if settle else np.zeros(t.size, bool)

@@ -37,7 +37,7 @@ def log_metrics(path: Path) -> dict:
         raise LogFormatError(f"{path} is not a trial log (no reference channel); "
                              "`workbench trial` writes those")
     t = frame["t_ns"].to_numpy()
-    lo, hi = session["phases_ns"]["tracking"]
+    lo, hi = log.phases["tracking"]
     sel = (t >= lo) & (t <= hi)
     full = frame["reference"].to_numpy()
     ref = full[sel]
