@@ -7,7 +7,9 @@ with the same process model — x⁻ = ŷ⁻ (the network's prediction through t
 F = g, Q = c_Q, H = 1 — and the adaptive R of eq. 27–29 computed here from the logged
 predictions and readings, independently of the controller's buffers. filterpy updates P in
 Joseph form, (1 − KH)P⁻(1 − KH)ᵀ + KRKᵀ; the paper's (1 − K)P⁻ (eq. 24) is the same number
-for the optimal gain, so they agree to rounding.
+for the optimal gain, so they agree to rounding. The bound on stale runs (not in the paper:
+after ``max_stale`` periods in a row with R's stale term above P⁻, the reading is fused as
+fresh) is counted here from filterpy's own P⁻.
 """
 
 import dataclasses
@@ -35,7 +37,7 @@ class _NetworkEkf(ExtendedKalmanFilter):
 class DelayEkfReference:
     """`000_…` eq. 20–29 with filterpy: one scalar state, the displacement the reading lags."""
 
-    def __init__(self, config: MultistepConfig, y0_um: float):
+    def __init__(self, config: MultistepConfig, y0_um: float, horizon: int):
         if config.c_r1 is None:  # R of a fresh reading: the reading's variance, as the NMPC
             config = dataclasses.replace(config, c_r1=config.sigma ** 2)
         c = self.config = config
@@ -45,6 +47,8 @@ class DelayEkfReference:
         self.ekf.Q = np.array([[c.c_q]])
         self.ratios = deque([0.0] * c.n_r, maxlen=c.n_r)
         self.ys_prev = y0_um
+        self.max_stale = c.max_stale if c.max_stale is not None else horizon
+        self.on_model, self.bounded = 0, 0
 
     def noise(self, ys_um: float, prediction_um: float) -> float:
         """Adaptive R (eq. 27–29) [um²]: the ratio of the move the model predicts to the move
@@ -61,6 +65,10 @@ class DelayEkfReference:
         self.ekf.prediction = prediction_um
         self.ekf.F = np.array([[g]])
         self.ekf.predict()                                                        # eq. 20–22
+        self.on_model = self.on_model + 1 if R - self.config.c_r1 > self.ekf.P[0, 0] else 0
+        if self.on_model > self.max_stale:
+            R, self.on_model, self.bounded = self.config.c_r1, 0, self.bounded + 1
+            self.ratios.extend([0.0] * self.config.n_r)
         self.ekf.update(np.array([[ys_um]]), HJacobian=lambda x: np.eye(1), Hx=lambda x: x,
                         R=np.array([[R]]))                                        # eq. 23–26
         return float(self.ekf.x[0, 0]), float(self.ekf.K[0, 0]), float(self.ekf.P[0, 0]), R
@@ -101,19 +109,22 @@ def _run(steps: int = 400, delay: int = 3):
 
 def test_the_controllers_ekf_matches_filterpys_step_for_step():
     seen, made = _run()
-    ref = DelayEkfReference(MultistepConfig(), 0.0)
+    ref = DelayEkfReference(MultistepConfig(), 0.0, horizon=3)
     expected = np.array([ref.step(*row) for row in seen])
     np.testing.assert_allclose(made, expected, rtol=1e-9, atol=1e-12)
     gains = made[:, 1]
-    # the run exercised both regimes: a stale reading (large R, small K) and a fresh one
-    assert gains.min() < 0.05 and gains.max() > 0.5
+    # the run exercised both regimes: a stale reading (large R, small K) and a fresh one,
+    # and the bound on a stale run
+    assert gains.min() < 0.05 and gains.max() > 0.5 and ref.bounded > 0
     assert np.ptp(made[:, 3]) > 0.5  # R adapted (c_R2 = 1 um² of range)
 
 
 def test_the_comparison_sees_a_wrong_filter():
-    """A reference with another process noise disagrees: the test above can fail."""
-    seen, made = _run(steps=100)
-    ref = DelayEkfReference(MultistepConfig(c_q=2e-3), 0.0)
-    expected = np.array([ref.step(*row) for row in seen])
-    with pytest.raises(AssertionError):
-        np.testing.assert_allclose(made, expected, rtol=1e-9, atol=1e-12)
+    """A reference with another process noise, or without the bound on stale runs,
+    disagrees: the test above can fail."""
+    seen, made = _run()
+    for wrong in (MultistepConfig(c_q=2e-3), MultistepConfig(max_stale=10**6)):
+        ref = DelayEkfReference(wrong, 0.0, horizon=3)
+        expected = np.array([ref.step(*row) for row in seen])
+        with pytest.raises(AssertionError):
+            np.testing.assert_allclose(made, expected, rtol=1e-9, atol=1e-12)

@@ -1,7 +1,7 @@
 """The delay-robust multi-step NMPC of `000_…` on the delayed 250 Hz preset: the reading's
 latency and stale samples are found in the record, the kernel is the identified network with
 its exact Jacobian, the causal structure gives the stage's own sensitivities, the EKF trusts
-the model when the reading goes stale, and the controller puts the *stage* on the reference.
+the model when the reading goes stale but not for longer than its horizon, and the controller puts the *stage* on the reference.
 
 One small model serves every test (20 s of the check's multisine, 60 LM iterations: seconds).
 Bounds carry the value measured when they were written."""
@@ -123,6 +123,25 @@ def test_the_ekf_trusts_the_model_when_the_reading_goes_stale(model):
     ctl.pred = 5.1
     fused = ctl._fuse(5.13)  # it moved, 30 nm more than predicted: believed, mostly
     assert ctl.internals["r_noise"] < 1e-3 and 5.11 < fused < 5.13
+
+
+def test_a_model_that_drifted_is_pulled_back_to_the_readings(model):
+    """The stage sits still at 5.0 µm; the model's estimate has drifted to 5.4 µm. Eq. 27 reads
+    the gap as a missing move, so every reading looks stale: without the bound the estimate
+    stays on the model for good (at 1 Hz on the check's model: a 0.4 µm offset for 60
+    periods). With it, the reading is fused after the horizon's 3 periods."""
+    def estimates(**options):
+        ctl = MultistepNmpc(model, Limits(0.0, 60.0), MultistepConfig(noise_um=0.003, **options))
+        ctl.reset(measurement=5.0, command=20.0)
+        out = []
+        for _ in range(8):
+            ctl.pred = 5.4  # the model's one-step prediction: where it believes the stage is
+            out.append(ctl._fuse(5.0))
+        return np.array(out)
+
+    bounded, unbounded = estimates(), estimates(max_stale=10**6)
+    assert np.all(np.abs(unbounded - 5.4) < 1e-3)
+    assert np.all(np.abs(bounded[:3] - 5.4) < 1e-3) and abs(bounded[3] - 5.0) < 0.05
 
 
 def _track(model, f_hz: float, **options) -> float:

@@ -38,7 +38,7 @@ controllers:
           beta= p= q= feedforward=false equivalent=false
   nmpc-multistep  delay-robust multi-step NMPC with EKF fusion (000_…); --model
           (multistep); --set b= gc= ekf=false interpolate=false mfnn2=models/NAME c_q= c_r1=
-          c_r2= a= b_s= n_r= max_iter=
+          c_r2= a= b_s= n_r= max_stale= max_iter=
   passd   stick–slip positioning (004_…): sawtooth steps, then sub-steps; tracks the
           end-effector (--reference step --target 30); --model (inverse) for F⁻¹,
           --set pea_model=models/NAME for its DL-MPC, step_hz= high_v= substep_um_per_s=

@@ -19,7 +19,14 @@ decisions U = [u(k) … u(k+np−nk−1)] move, and those are put on r(k), r(k+1
    the command's move Δu² over Δy_s² + 0.1 in units the paper does not give; here the move is
    the model's predicted move of the reading and 0.1 is the variance of a difference of two
    readings, 2σ² (σ the sensor noise, c_R1 = σ² by default), so that ρ is about 1 for a fresh
-   reading at any speed.
+   reading at any speed. **Bounded staleness** (not in the paper): the estimate may lean on
+   the model (R's stale term above P⁻, so K < ½) for at most ``max_stale`` periods in a row
+   (default np, the horizon the network was trained to predict open loop); the next reading
+   is then fused as fresh. Eq. 27
+   reads a gap between the model and the last reading as a missing move, so once the
+   estimate has drifted from the readings, ρ stays high near every turning point and the
+   filter would follow the model alone (measured: a 0.4 µm offset for 60 periods at 1 Hz).
+   A sensor that is late by a period or two cannot explain a longer run; drift does.
 2. **Multi-step prediction** (eq. 2): one call of the network gives the horizon from the fused
    history and U.
 3. **Reference** (eq. 9): R_i = r(k) + i·2(r(k+1) − r(k))/(np − 1) for the decisions' outputs
@@ -75,16 +82,19 @@ class MultistepConfig:
     a: float = 1.0             # sigmoid slope on ρ
     b_s: float = 10.0          # sigmoid threshold on max ρ
     n_r: int = 1               # ratios kept
+    max_stale: int | None = None  # periods on the model alone (default: the horizon np)
     interpolate: bool = True
     mfnn2: str = ""            # models/NAME of a `feedforward` model
 
     def __post_init__(self) -> None:
         if not (self.b >= 0 and self.tau > 0 and self.max_iter >= 1 and self.n_r >= 1
+                and (self.max_stale is None or self.max_stale >= 1)
                 and min(self.c_q, self.c_r2, self.a, self.b_s, self.gc) >= 0
                 and (self.c_r1 is None or self.c_r1 >= 0)
                 and (self.noise_um is None or self.noise_um > 0)):
             raise ConfigError("nmpc-multistep needs b ≥ 0, τ > 0, max_iter ≥ 1, n_r ≥ 1, "
-                              "noise_um > 0 and non-negative gc, c_q, c_r1, c_r2, a, b_s")
+                              "noise_um > 0, max_stale ≥ 1 and non-negative gc, c_q, c_r1, c_r2, a, "
+                              "b_s")
 
     @property
     def sigma(self) -> float:
@@ -143,6 +153,7 @@ class MultistepNmpc(ControllerBase):
         if self.nU < 1:
             raise ConfigError("this multi-step model sees no future command: it cannot plan")
         self.first = self.np - self.nU  # outputs fixed by applied commands: the latency
+        self.max_stale = config.max_stale if config.max_stale is not None else self.np
         self.na = int(lags[is_y].max()) + 1
         self.nu_past = int(max(lags[~is_y].max(), 0)) + 1
         self._f = np.empty(self.np)
@@ -162,6 +173,7 @@ class MultistepNmpc(ControllerBase):
         self.g = 1.0
         self.P = self.config.c_q
         self.ratios = np.zeros(self.config.n_r)
+        self.on_model = 0             # periods in a row the estimate followed the model
         self.acc = 0.0
         self.r_hist = np.full(self.first + 1, measurement)  # r(k−1) … r(k−1−nk)
 
@@ -173,6 +185,10 @@ class MultistepNmpc(ControllerBase):
         top = float(self.ratios.max())
         R = c.c_r1 + c.c_r2 / (1.0 + math.exp(-min(c.a * (top - c.b_s), 700.0)))  # eq. 28–29
         p_minus = self.g * self.P * self.g + c.c_q                                # eq. 23
+        self.on_model = self.on_model + 1 if R - c.c_r1 > p_minus else 0
+        if self.on_model > self.max_stale:  # drift, not a late sensor: fuse it as fresh
+            R, self.on_model = c.c_r1, 0
+            self.ratios[:] = 0.0
         K = p_minus / (p_minus + R)                                               # eq. 24
         self.P = (1.0 - K) * p_minus                                              # eq. 25
         fused = self.pred + K * (ys - self.pred)                                  # eq. 26
