@@ -92,9 +92,10 @@ def add(sub, parents) -> None:
     t.add_argument("--batch", type=count(1),
                    help="Adam: windows per batch (default: the family's, 64 for narmax)")
     t.add_argument("--sections", type=count(1),
-                   help="ss: steps per truncated-simulation section T (default 40)")
+                   help="ss: steps per truncated-simulation section T (default 100)")
     t.add_argument("--stride", type=count(1),
-                   help="ss (lbfgs): a section starts every N samples (default 40)")
+                   help="ss (lbfgs): a section starts every N samples (default T: back to "
+                        "back)")
     t.add_argument("--time-budget", type=positive_float, metavar="S",
                    help="ss: wall-clock training budget in s; the best model so far is kept "
                         "(default 420)")

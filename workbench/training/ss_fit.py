@@ -38,8 +38,8 @@ from workbench.training.records import Records
 @dataclass(frozen=True)
 class SsFitConfig:
     algorithm: str = "lbfgs"  # or "adam", the papers' optimiser (slower to converge on a CPU)
-    sections: int = 40  # T: steps simulated per section (the truncated loss's horizon)
-    stride: int = 40  # lbfgs: a section starts every `stride` samples (one full batch)
+    sections: int = 100  # T: steps simulated per section (the truncated loss's horizon)
+    stride: int | None = None  # lbfgs: a section starts every `stride` samples (default T)
     batch: int = 256  # adam: random sections per step
     lr: float | None = None  # default 1 (lbfgs, scaled by its line search) or 2e-3 (adam)
     max_iter: int = 100_000  # loss evaluations (lbfgs) or steps (adam)
@@ -52,7 +52,7 @@ class SsFitConfig:
         if self.algorithm not in ("lbfgs", "adam"):
             raise ConfigError(f"ss: --algorithm is lbfgs or adam, got {self.algorithm!r}")
         for name in ("sections", "stride", "batch", "max_iter", "eval_every", "patience"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ConfigError(f"ss: --{name.replace('_', '-')} must be ≥ 1, got "
                                   f"{getattr(self, name)}")
         if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
@@ -169,7 +169,7 @@ def _stepper(net: TorchSs, fit: SsFitConfig, data, gen: torch.Generator):
     U, Y, starts = data
     cfg, T = net.config, fit.sections
     if fit.algorithm == "lbfgs":
-        batch = _gather(U, Y, starts[::fit.stride], cfg, T)
+        batch = _gather(U, Y, starts[::fit.stride or T], cfg, T)
         opt = torch.optim.LBFGS(net.parameters(), lr=fit.lr or 1.0, max_iter=fit.eval_every,
                                 history_size=50, line_search_fn="strong_wolfe",
                                 tolerance_grad=1e-12, tolerance_change=1e-15)
