@@ -29,7 +29,7 @@ MAX_ROWS = 400_000  # Jacobian rows per LM stage (memory: rows × parameters × 
 @dataclass(frozen=True)
 class NarmaxFitConfig:
     windows: tuple[int, ...] = (200, 2000, 20000)  # simulation-error stages; () for one-step only
-    max_iter: int = 100  # per stage
+    max_iter: int = 1000  # per stage: a cap; the validation error stops a stage (`patience`)
     patience: int = 15  # iterations without a better validation score
     val_window: int = 2000  # validation simulation windows (at least this, else the stage's)
     seed: int = 0
