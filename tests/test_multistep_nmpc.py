@@ -1,7 +1,8 @@
 """The delay-robust multi-step NMPC of `000_…` on the delayed 250 Hz preset: the reading's
 latency and stale samples are found in the record, the kernel is the identified network with
 its exact Jacobian, the causal structure gives the stage's own sensitivities, the EKF trusts
-the model when the reading goes stale but not for longer than its horizon, and the controller puts the *stage* on the reference.
+the model when the reading goes stale but not for longer than its horizon, and the controller
+puts the *stage* on the reference.
 
 One small model serves every test (20 s of the check's multisine, 60 LM iterations: seconds).
 Bounds carry the value measured when they were written."""
@@ -177,6 +178,7 @@ def test_a_trial_logs_the_stage_estimate_and_refuses_a_missing_model(model, tmp_
     result = json.loads(out.stdout)
     assert result["status"] == "completed" and result["controller"]["latency_periods"] == 1
     assert result["controller"]["config"]["c_r1"] == pytest.approx(0.003 ** 2 + 1e-6 / 12)
+    assert result["controller"]["config"]["max_stale"] == 3  # the horizon, resolved
     assert result["metrics_true"]["rmse"] < 0.03  # measured 0.012 µm
     bad = run_cli("trial", "--plant", "selfsensing250", "--controller", "nmpc-multistep",
                   "--reference", "sine", "--frequency", "1", "--amplitude", "4", "--offset",

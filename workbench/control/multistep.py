@@ -22,11 +22,11 @@ decisions U = [u(k) … u(k+np−nk−1)] move, and those are put on r(k), r(k+1
    reading at any speed. **Bounded staleness** (not in the paper): the estimate may lean on
    the model (R's stale term above P⁻, so K < ½) for at most ``max_stale`` periods in a row
    (default np, the horizon the network was trained to predict open loop); the next reading
-   is then fused as fresh. Eq. 27
-   reads a gap between the model and the last reading as a missing move, so once the
-   estimate has drifted from the readings, ρ stays high near every turning point and the
-   filter would follow the model alone (measured: a 0.4 µm offset for 60 periods at 1 Hz).
-   A sensor that is late by a period or two cannot explain a longer run; drift does.
+   is then fused as fresh. Eq. 27 reads a gap between the model and the last reading as a
+   missing move, so once the estimate has drifted from the readings, ρ stays high near every
+   turning point and the filter would follow the model alone (measured: a 0.4 µm offset for
+   60 periods at 1 Hz). A sensor late by a period or two cannot explain a longer run; drift
+   can.
 2. **Multi-step prediction** (eq. 2): one call of the network gives the horizon from the fused
    history and U.
 3. **Reference** (eq. 9): R_i = r(k) + i·2(r(k+1) − r(k))/(np − 1) for the decisions' outputs
@@ -82,7 +82,7 @@ class MultistepConfig:
     a: float = 1.0             # sigmoid slope on ρ
     b_s: float = 10.0          # sigmoid threshold on max ρ
     n_r: int = 1               # ratios kept
-    max_stale: int | None = None  # periods on the model alone (default: the horizon np)
+    max_stale: int | None = None  # periods in a row leaning on the model (default: np)
     interpolate: bool = True
     mfnn2: str = ""            # models/NAME of a `feedforward` model
 
@@ -93,8 +93,8 @@ class MultistepConfig:
                 and (self.c_r1 is None or self.c_r1 >= 0)
                 and (self.noise_um is None or self.noise_um > 0)):
             raise ConfigError("nmpc-multistep needs b ≥ 0, τ > 0, max_iter ≥ 1, n_r ≥ 1, "
-                              "noise_um > 0, max_stale ≥ 1 and non-negative gc, c_q, c_r1, c_r2, a, "
-                              "b_s")
+                              "max_stale ≥ 1, noise_um > 0 and non-negative gc, c_q, c_r1, "
+                              "c_r2, a, b_s")
 
     @property
     def sigma(self) -> float:
@@ -153,7 +153,8 @@ class MultistepNmpc(ControllerBase):
         if self.nU < 1:
             raise ConfigError("this multi-step model sees no future command: it cannot plan")
         self.first = self.np - self.nU  # outputs fixed by applied commands: the latency
-        self.max_stale = config.max_stale if config.max_stale is not None else self.np
+        if config.max_stale is None:  # the horizon the network was trained to predict
+            self.config = config = replace(config, max_stale=self.np)
         self.na = int(lags[is_y].max()) + 1
         self.nu_past = int(max(lags[~is_y].max(), 0)) + 1
         self._f = np.empty(self.np)
@@ -186,7 +187,7 @@ class MultistepNmpc(ControllerBase):
         R = c.c_r1 + c.c_r2 / (1.0 + math.exp(-min(c.a * (top - c.b_s), 700.0)))  # eq. 28–29
         p_minus = self.g * self.P * self.g + c.c_q                                # eq. 23
         self.on_model = self.on_model + 1 if R - c.c_r1 > p_minus else 0
-        if self.on_model > self.max_stale:  # drift, not a late sensor: fuse it as fresh
+        if self.on_model > c.max_stale:  # drift, not a late sensor: fuse it as fresh
             R, self.on_model = c.c_r1, 0
             self.ratios[:] = 0.0
         K = p_minus / (p_minus + R)                                               # eq. 24
