@@ -251,3 +251,14 @@ def test_loss_is_refused_with_a_reason_where_it_has_no_meaning(ws, family, loss,
     with pytest.raises(ConfigError, match=message):
         train(TrainConfig(family, "id", ws / "models" / "bad", {"loss": loss}),
               Workspace.resolve(ws))
+
+
+def test_the_runtimes_tanh_is_exact_to_rounding():
+    """The free run's tanh builds e^x from its exponent bits and a series: against numpy's,
+    across saturation beyond ±20 and at tiny arguments."""
+    from workbench.models.ss import _tanh_inplace
+
+    x = np.concatenate([np.linspace(-25, 25, 200_001), [0.0, 1e-300, -1e-12, 700.0, -700.0]])
+    h, work = x.copy(), np.empty_like(x)
+    _tanh_inplace(h, work, work.view(np.int64))
+    assert np.abs(h - np.tanh(x)).max() < 1e-15

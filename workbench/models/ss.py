@@ -107,22 +107,55 @@ class SsScales:
 FAST = {"contract", "reassoc", "arcp"}  # fused multiply-adds; no assumption about inf or NaN
 
 
-@numba.njit(cache=True, fastmath=FAST)
-def _tanh(a):
-    """tanh(a) = 1 − 2/(e^{2a} + 1), exact to rounding (3e-16 measured) and four times faster
-    than libm's tanh here (11 vs 42 ns), which dominates a free-run step; |a| ≤ 20 keeps e^{2a}
-    finite (tanh(20) rounds to 1)."""
-    return 1.0 - 2.0 / (np.exp(2.0 * min(max(a, -20.0), 20.0)) + 1.0)
+_SHIFTER = 6755399441055744.0  # 1.5·2⁵²: x + it rounds x to an integer held in the low bits
+_SHIFTER_BITS = np.int64(0x4338000000000000)  # its bit pattern
+
+
+@numba.njit(cache=True, fastmath={"contract"})  # no reassociation: it would cancel _SHIFTER
+def _tanh_inplace(h, work, bits):
+    """h ← tanh(h) = 1 − 2/(e^{2h} + 1), |h| clipped to 20 (tanh(20) rounds to 1); ``work``
+    is float64 scratch of h's size and ``bits`` its int64 view. e^x = 2^k e^r with k the
+    integer nearest x/ln 2 and |r| ≤ ln 2/2, e^r by its Taylor series to r¹³ (remainder
+    < 1e-17) and 2^k written into the exponent bits: loops of plain arithmetic the compiler
+    can vectorise, where libm's exp is a call per neuron. Exact to rounding (3e-16 absolute
+    against numpy's tanh over ±25)."""
+    for i in range(h.size):
+        x = 2.0 * min(max(h[i], -20.0), 20.0)
+        t = x * 1.4426950408889634 + _SHIFTER  # x·log2(e), rounded to an integer k
+        work[i] = t
+        r = x - (t - _SHIFTER) * 0.6931471805599453
+        p = 1.6059043836821613e-10  # 1/13!: Taylor coefficients, Horner order
+        p = p * r + 2.08767569878681e-09
+        p = p * r + 2.505210838544172e-08
+        p = p * r + 2.755731922398589e-07
+        p = p * r + 2.7557319223985893e-06
+        p = p * r + 2.48015873015873e-05
+        p = p * r + 0.0001984126984126984
+        p = p * r + 0.001388888888888889
+        p = p * r + 0.008333333333333333
+        p = p * r + 0.041666666666666664
+        p = p * r + 0.16666666666666666
+        p = p * r + 0.5
+        p = p * r + 1.0
+        p = p * r + 1.0
+        h[i] = p
+    for i in range(h.size):
+        bits[i] = (bits[i] - _SHIFTER_BITS + 1023) << 52  # 2^k: k + bias in the exponent
+    for i in range(h.size):
+        h[i] = 1.0 - 2.0 / (h[i] * work[i] + 1.0)
 
 
 @numba.njit(cache=True, fastmath=FAST)
-def _mlp(W1, b1, W2, b2, L, z, hid, out):
-    """out = L z + W2 tanh(W1 z + b1) + b2, into preallocated ``hid`` and ``out``."""
-    for i in range(W1.shape[0]):
-        a = b1[i]
-        for j in range(z.size):
-            a += W1[i, j] * z[j]
-        hid[i] = _tanh(a)
+def _mlp(W1t, b1, W2, b2, L, z, hid, work, bits, out):
+    """out = L z + W2 tanh(W1 z + b1) + b2 with W1t = W1ᵀ (C-contiguous, so that the hidden
+    layer accumulates a column at a time in vector loops), into preallocated ``hid``, ``out``
+    and the scratch ``work`` (hid's size) with its int64 view ``bits``."""
+    hid[:] = b1
+    for j in range(z.size):
+        zj = z[j]
+        for i in range(hid.size):
+            hid[i] += W1t[j, i] * zj
+    _tanh_inplace(hid, work, bits)
     for i in range(W2.shape[0]):
         a = b2[i]
         for j in range(hid.size):
@@ -134,22 +167,36 @@ def _mlp(W1, b1, W2, b2, L, z, hid, out):
 
 @numba.njit(cache=True, fastmath=FAST)
 def _simulate(fW1, fb1, fW2, fb2, fL, hW1, hb1, hW2, hb2, hL, x0, u):
-    """Free run from the state x0 over normalised inputs u (n,) -> normalised outputs (n,)."""
-    nx = x0.size
+    """Free run from the state x0 over normalised inputs u (n,) -> normalised outputs (n,);
+    fW1 and hW1 transposed (`_transposed`).
+    The states come first, in one recursion; the outputs after, each from its own state, so
+    the output map's neurons are off the recursion's critical path. With `_tanh_inplace` and
+    W1ᵀ this runs 1.3–1.4× faster than one libm exp a neuron in a single loop did (in-process
+    A/B, best of 9 runs of 300 k steps)."""
+    nx, n = x0.size, u.size
+    X = np.empty((n, nx))
     z = np.empty(nx + 1)
     x = x0.copy()
-    hf = np.empty(fW1.shape[0])
-    hh = np.empty(hW1.shape[0])
-    yo = np.empty(1)
-    out = np.empty(u.size)
-    for k in range(u.size):
-        _mlp(hW1, hb1, hW2, hb2, hL, x, hh, yo)
-        out[k] = yo[0]
-        for j in range(nx):
-            z[j] = x[j]
+    hf, wf = np.empty(fW1.shape[1]), np.empty(fW1.shape[1])
+    bf = wf.view(np.int64)
+    for k in range(n):
+        X[k] = x
+        z[:nx] = x
         z[nx] = u[k]
-        _mlp(fW1, fb1, fW2, fb2, fL, z, hf, x)
+        _mlp(fW1, fb1, fW2, fb2, fL, z, hf, wf, bf, x)
+    hh, wh = np.empty(hW1.shape[1]), np.empty(hW1.shape[1])
+    bh = wh.view(np.int64)
+    yo = np.empty(1)
+    out = np.empty(n)
+    for k in range(n):
+        _mlp(hW1, hb1, hW2, hb2, hL, X[k], hh, wh, bh, yo)
+        out[k] = yo[0]
     return out
+
+
+def _transposed(w: dict[str, np.ndarray], net: str) -> list[np.ndarray]:
+    """A net's layers in LAYERS order for `_mlp`, W1 as a C-contiguous W1ᵀ."""
+    return [np.ascontiguousarray(w[f"{net}.W1"].T), *(w[f"{net}.{p}"] for p in LAYERS[1:])]
 
 
 def _tanh_mlp(w: dict[str, np.ndarray], net: str, Z: np.ndarray) -> np.ndarray:
@@ -228,7 +275,7 @@ class SsModel:
         un, yn = self._norm(u, y_init[:n])
         w = self.weights
         x0 = self.encode(un, yn, n)
-        out = _simulate(*(w[f"f.{p}"] for p in LAYERS), *(w[f"h.{p}"] for p in LAYERS), x0,
+        out = _simulate(*_transposed(w, "f"), *_transposed(w, "h"), x0,
                         np.ascontiguousarray(un[n:]))
         y = np.empty(np.size(u))
         y[:n] = y_init[:n]
