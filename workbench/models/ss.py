@@ -150,7 +150,8 @@ def _mlp(W1t, b1, W2, b2, L, z, hid, work, bits, out):
     """out = L z + W2 tanh(W1 z + b1) + b2 with W1t = W1ᵀ (C-contiguous, so that the hidden
     layer accumulates a column at a time in vector loops), into preallocated ``hid``, ``out``
     and the scratch ``work`` (hid's size) with its int64 view ``bits``."""
-    hid[:] = b1
+    for i in range(hid.size):
+        hid[i] = b1[i]
     for j in range(z.size):
         zj = z[j]
         for i in range(hid.size):
@@ -179,9 +180,9 @@ def _simulate(fW1, fb1, fW2, fb2, fL, hW1, hb1, hW2, hb2, hL, x0, u):
     x = x0.copy()
     hf, wf = np.empty(fW1.shape[1]), np.empty(fW1.shape[1])
     bf = wf.view(np.int64)
-    for k in range(n):
-        X[k] = x
-        z[:nx] = x
+    for k in range(n):  # element loops: a slice assignment costs more than these few numbers
+        for j in range(nx):
+            X[k, j] = z[j] = x[j]
         z[nx] = u[k]
         _mlp(fW1, fb1, fW2, fb2, fL, z, hf, wf, bf, x)
     hh, wh = np.empty(hW1.shape[1]), np.empty(hW1.shape[1])
@@ -189,7 +190,9 @@ def _simulate(fW1, fb1, fW2, fb2, fL, hW1, hb1, hW2, hb2, hL, x0, u):
     yo = np.empty(1)
     out = np.empty(n)
     for k in range(n):
-        _mlp(hW1, hb1, hW2, hb2, hL, X[k], hh, wh, bh, yo)
+        for j in range(nx):
+            x[j] = X[k, j]
+        _mlp(hW1, hb1, hW2, hb2, hL, x, hh, wh, bh, yo)
         out[k] = yo[0]
     return out
 
