@@ -111,7 +111,8 @@ _SHIFTER = 6755399441055744.0  # 1.5·2⁵²: x + it rounds x to an integer held
 _SHIFTER_BITS = np.int64(0x4338000000000000)  # its bit pattern
 
 
-@numba.njit(cache=True, fastmath={"contract"})  # no reassociation: it would cancel _SHIFTER
+@numba.njit(cache=True, fastmath={"contract"}, error_model="numpy")  # no reassociation:
+# it would cancel _SHIFTER; numpy's error model: no zero-division branch to block vectorising
 def _tanh_inplace(h, work, bits):
     """h ← tanh(h) = 1 − 2/(e^{2h} + 1), |h| clipped to 20 (tanh(20) rounds to 1); ``work``
     is float64 scratch of h's size and ``bits`` its int64 view. e^x = 2^k e^r with k the
@@ -172,8 +173,8 @@ def _simulate(fW1, fb1, fW2, fb2, fL, hW1, hb1, hW2, hb2, hL, x0, u):
     fW1 and hW1 transposed (`_transposed`).
     The states come first, in one recursion; the outputs after, each from its own state, so
     the output map's neurons are off the recursion's critical path. With `_tanh_inplace` and
-    W1ᵀ this runs 1.3–1.4× faster than one libm exp a neuron in a single loop did (in-process
-    A/B, best of 9 runs of 300 k steps)."""
+    W1ᵀ this runs 1.7× faster than one libm exp a neuron in a single loop did (in-process A/B,
+    best of 9 runs of 300 k steps: 1.29 against 0.74 M steps/s)."""
     nx, n = x0.size, u.size
     X = np.empty((n, nx))
     z = np.empty(nx + 1)
