@@ -40,17 +40,21 @@ def _model(seed=0, config=SMALL):
     return net, SsModel(config, SsScales(0.1, 2.0, -0.3, 0.5), 100.0, net.weights())
 
 
-def test_runtime_reproduces_the_torch_twin():
-    net, model = _model()
+LINEAR_H = SsConfig(nx=2, na=4, nb=4, hidden=8, encoder_hidden=8, output_hidden=0)
+
+
+@pytest.mark.parametrize("config", [SMALL, LINEAR_H], ids=["tanh-h", "linear-h"])
+def test_runtime_reproduces_the_torch_twin(config):
+    net, model = _model(config=config)
     with torch.no_grad():  # pre-activations well beyond ±3, so tanh's saturation is exercised
         for mlp in (net.enc, net.f, net.h):
             mlp.inner.weight.mul_(8.0)
-    model = SsModel(SMALL, model.scales, model.rate_hz, net.weights())
-    u, y = _system(80, 1)
+    model = SsModel(config, model.scales, model.rate_hz, net.weights())
+    u, y = _system(300, 1)  # 296 steps: the output map's blocks of 128 and a partial one
     free = model.simulate(u, y_init=y)
-    n = SMALL.span
+    n = config.span
     un, yn = (u - 0.1) / 2.0, (y + 0.3) / 0.5
-    past = torch.as_tensor(np.concatenate([un[:n][-SMALL.nb:], yn[:n][-SMALL.na:]]))[None]
+    past = torch.as_tensor(np.concatenate([un[:n][-config.nb:], yn[:n][-config.na:]]))[None]
     with torch.no_grad():
         ref = net(past, torch.as_tensor(un[n:])[None])[0].numpy() * 0.5 - 0.3
     np.testing.assert_allclose(free[n:], ref, rtol=1e-9, atol=1e-9)
@@ -58,8 +62,8 @@ def test_runtime_reproduces_the_torch_twin():
     one = model.predict(u, y)
     with torch.no_grad():
         k = np.arange(n, u.size)
-        X = np.concatenate([un[k[:, None] - np.arange(SMALL.nb, 0, -1)],
-                            yn[k[:, None] - np.arange(SMALL.na, 0, -1)]], axis=1)
+        X = np.concatenate([un[k[:, None] - np.arange(config.nb, 0, -1)],
+                            yn[k[:, None] - np.arange(config.na, 0, -1)]], axis=1)
         ref1 = net.h(net.enc(torch.as_tensor(X)))[:, 0].numpy() * 0.5 - 0.3
     np.testing.assert_allclose(one[n:], ref1, rtol=1e-9, atol=1e-9)
 
