@@ -170,3 +170,25 @@ def test_a_foreign_stage_end_to_end_through_the_emulator(emulated_pi_stage, tmp_
     assert pid["status"] == nmpc["status"] == "completed"
     assert pid["controller"]["tuning"]["verified"]["passed"]
     assert nmpc["rmse"] * 3 <= pid["rmse"]
+
+
+def test_a_multistep_model_records_the_latency_it_was_identified_with(tmp_path):
+    """`train multistep` finds the reading's latency in the record (its nk) on a stage that
+    declares none; the artifact records it as the NARMAX's does, so a trial run with that
+    model aligns readings by it instead of saying no model identified one."""
+    from workbench.composition.latency import reading_latency
+    from workbench.models import artifacts
+
+    ws, spec = tmp_path / "ws", "py:lagged_stage:LaggedStage"
+    run_cli("acquire", "--plant", spec, "--rate", "250", "--excitation", "multisine", "--band",
+            "0.2:20", "--duration", "8", "--seed", "3", "--out", "runs/a.mcap", "--workspace",
+            ws)
+    run_cli("datasets", "create", "a", "--from", "runs/a.mcap", "--workspace", ws)
+    out = run_cli("train", "multistep", "--dataset", "a", "--out", "models/ms", "--max-iter",
+                  "5", "--json", "--workspace", ws)
+    latency = json.loads(out.stdout)["latency"]
+    assert (latency["source"], latency["nk"]) == ("identified", 1)
+    assert latency["s"] == pytest.approx(1 / 250)
+    model = artifacts.load(ws / "models" / "ms")
+    found = reading_latency(make_plant(spec, rate_hz=250.0).info, model)
+    assert (found.source, found.periods(250.0)) == ("identified", pytest.approx(1.0))

@@ -371,6 +371,8 @@ def train(config: TrainConfig, workspace: Workspace, *, progress: Progress | Non
             model, report = _fit_once(config, ds, options, records, record, workspace)
             return model, {**report, "history": list(history)}  # this candidate's curves
         model, report = run_search(config.family, options, search, one, records[1])
+    if config.family == "multistep":  # its nk was resolved while fitting
+        latency = _multistep_latency(model, ds)
     train_records, val_records = records
     report = {**report, "history": report.get("history", history),
               "seconds": time.perf_counter() - started,
@@ -396,14 +398,36 @@ def _narmax_delay(options: dict, ds, train_records) -> tuple[dict, dict]:
     if nk is None:
         nk, residuals = input_delay(list(zip(train_records.inputs, train_records.outputs)))
         options = {**options, "nk": nk}
-    declared = {s.get("session", {}).get("plant", {}).get("latency_s")
-                for s in ds.manifest.get("sources", [])}
-    if len(declared) == 1 and None not in declared:
-        seconds = float(declared.pop())
-        return options, {"s": seconds, "source": "declared", "nk": nk,
-                         "detail": "declared by the plant the dataset was acquired on"}
+    declared = _declared_latency(ds, nk)
+    if declared is not None:
+        return options, declared
     how = (f"prewhitened response of lags 0…{len(residuals) - 1}: "
            f"{', '.join(f'{r:.2f}' for r in residuals)} of its peak" if residuals
            else "--nk given")
     return options, {"s": nk / ds.rate_hz, "source": "identified", "nk": nk,
                      "detail": f"input delay nk = {nk} taken as the reading's latency ({how})"}
+
+
+def _multistep_latency(model, ds) -> dict:
+    """The reading latency a multi-step model is identified with: the one the dataset's plant
+    declared, else its latency nk in periods (found by `train multistep` from the record, or
+    given with ``--nk``), taken as the reading's — as `_narmax_delay` does for the NARMAX."""
+    nk = int(model.config.meta.get("nk", 0))
+    declared = _declared_latency(ds, nk)
+    if declared is not None:
+        return declared
+    how = ("the peak of the reading's correlation with the command's increments"
+           if model.config.meta.get("nk_identified") else "--nk given")
+    return {"s": nk / ds.rate_hz, "source": "identified", "nk": nk,
+            "detail": f"latency nk = {nk} periods taken as the reading's ({how})"}
+
+
+def _declared_latency(ds, nk: int) -> dict | None:
+    """The latency record of the one reading latency every source of ``ds`` declared, or
+    None."""
+    declared = {s.get("session", {}).get("plant", {}).get("latency_s")
+                for s in ds.manifest.get("sources", [])}
+    if len(declared) == 1 and None not in declared:
+        return {"s": float(declared.pop()), "source": "declared", "nk": nk,
+                "detail": "declared by the plant the dataset was acquired on"}
+    return None
