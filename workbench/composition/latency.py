@@ -1,11 +1,11 @@
 """Which latency a run's readings have: declared by the plant, or identified with the model.
 
 A plant declares its reading latency in `PlantInfo.latency_s` (the presets from their
-sensors, a plugin that fills the field); a NARMAX or multi-step model identified on a plant
-that does not records the delay it found (`workbench train narmax` its input delay, `train
-multistep` its nk; ``latency`` in the artifact). The
-declared value wins: it is a property of the stage, where an identified delay is only what an
-input–output record shows. Without either the latency is taken as 0, and the run says so.
+sensors, a plugin that fills the field). Where it does not, a NARMAX or multi-step model
+identified on it records the delay it found (`workbench train narmax` its input delay, `train
+multistep` its nk; ``latency`` in the artifact). The declared value wins: it is a property of
+the stage, where an identified delay is only what an input–output record shows. Without either
+the latency is taken as 0, and the run says so.
 """
 
 from __future__ import annotations
