@@ -44,6 +44,7 @@ LINEAR_H = SsConfig(nx=2, na=4, nb=4, hidden=8, encoder_hidden=8, output_hidden=
 
 
 @pytest.mark.parametrize("config", [SMALL, LINEAR_H], ids=["tanh-h", "linear-h"])
+@pytest.mark.filterwarnings("ignore:Initializing zero-element tensors")  # h's empty layer
 def test_runtime_reproduces_the_torch_twin(config):
     net, model = _model(config=config)
     with torch.no_grad():  # pre-activations well beyond ±3, so tanh's saturation is exercised
