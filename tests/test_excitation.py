@@ -83,3 +83,58 @@ def test_bad_parameters_are_refused():
 def test_multisine_periods_stay_bounded_for_long_runs():
     lines_period, _ = Multisine(band_hz=(1.0, 10.0))._lines(10_000.0, 3600.0)
     assert lines_period <= 60 * 10_000
+
+
+@pytest.mark.parametrize("kind", ["multisine", "sine", "aprbs", "step"])
+def test_a_dither_adds_bounded_alternation_inside_the_range_and_streams_like_the_whole(kind):
+    from workbench.excitation import Dithered
+
+    e = prepare(Dithered(base=make_excitation(kind), dither=2.0), limits=P753, rate_hz=RATE,
+                duration_s=DURATION, seed=3, plant="p753")
+    x = e.render(rate_hz=RATE, duration_s=DURATION, seed=3)
+    lo, hi = e.bounds()
+    margin = 0.05 * (140 - 2 * 2.0)  # a default amplitude gives up the dither's room
+    assert lo == pytest.approx(P753.lo + margin) and hi == pytest.approx(P753.hi - margin)
+    assert lo <= x.min() and x.max() <= hi
+    base = e.base.render(rate_hz=RATE, duration_s=DURATION, seed=3)
+    d = x - base
+    assert np.abs(d).max() <= 2.0 and np.std(d) == pytest.approx(2.0 / np.sqrt(3), rel=0.05)
+    assert np.mean(d[1:] * d[:-1] < 0) == pytest.approx(0.5, abs=0.05)  # sign flips each period
+    src = e.source(rate_hz=RATE, duration_s=DURATION, seed=3)
+    parts = [src.take(777) for _ in range(-(-src.total // 777))]
+    assert np.array_equal(np.concatenate(parts), x)
+    assert e.describe()["dither"] == 2.0 and e.describe()["kind"] == kind
+
+
+def test_a_dither_that_does_not_fit_is_refused_naming_it():
+    from workbench.excitation import Dithered
+
+    with pytest.raises(ConfigError, match="--dither"):
+        prepare(Dithered(base=make_excitation("sine", frequency_hz=1.0), dither=80.0),
+                limits=P753, rate_hz=RATE, duration_s=DURATION, seed=3, plant="p753")
+    with pytest.raises(LimitError, match="dithered excitation reaches"):
+        prepare(Dithered(base=make_excitation("sine", frequency_hz=1.0, amplitude=69.0,
+                                              offset=50.0), dither=2.0),
+                limits=P753, rate_hz=RATE, duration_s=DURATION, seed=3, plant="p753")
+    with pytest.raises(LimitError, match="--dither 2 V"):
+        prepare(Dithered(base=make_excitation("multisine", rms=30.0), dither=2.0),
+                limits=P753, rate_hz=RATE, duration_s=DURATION, seed=3, plant="p753")
+
+
+def test_acquire_takes_a_dither_and_logs_it(tmp_path):
+    from conftest import run_main
+
+    from workbench.excitation import Dithered
+    from workbench.logs import read_log
+
+    run_main("acquire", "--plant", "p753", "--excitation", "sine", "--frequency", "5",
+             "--duration", "0.2", "--dither", "1.5", "--settle", "0", "--seed", "4", "--out",
+             "runs/d.mcap", "--workspace", tmp_path)
+    log = read_log(tmp_path / "runs" / "d.mcap")
+    assert log.session["excitation"]["dither"] == 1.5
+    u = log.frame()["command"].to_numpy()[1:]  # the rest row first
+    e = prepare(Dithered(base=make_excitation("sine", frequency_hz=5.0), dither=1.5),
+                limits=P753, rate_hz=10000.0, duration_s=0.2, seed=4, plant="p753")
+    assert np.array_equal(u, e.render(rate_hz=10000.0, duration_s=0.2, seed=4))
+    assert np.std(u - e.base.render(rate_hz=10000.0, duration_s=0.2, seed=4)) == \
+        pytest.approx(1.5 / np.sqrt(3), rel=0.05)

@@ -414,6 +414,54 @@ class MixedSines(Excitation):
         return Source(fn, samples_for(rate_hz, duration_s))
 
 
+DITHER_STREAM = 0xD1  # the dither's random stream, apart from the signal's own (same seed)
+
+
+@dataclass(frozen=True)
+class Dithered(Excitation):
+    """``base`` plus an independent random offset, uniform in ±``dither`` (V), on every sample.
+
+    A smooth signal never moves the stage in alternating steps from one period to the next, and
+    a model identified on it only extrapolates there; a predictive controller that then
+    produces such steps can be led into a period-2 oscillation it cannot see
+    (docs/control.md, the multi-step NMPC on two foreign stages). A dither puts that motion in
+    the record. A signal whose amplitude fills the range by default is scaled to leave the
+    dither room."""
+
+    kind: ClassVar[str] = "dithered"
+    base: Excitation | None = None
+    dither: float = 0.0
+
+    def validate(self, rate_hz, duration_s):
+        self.base.validate(rate_hz, duration_s)
+        if not (math.isfinite(self.dither) and self.dither > 0):
+            raise ConfigError(f"--dither must be a positive number of V, got {self.dither}")
+
+    def resolved(self, limits):
+        room = Range(limits.lo + self.dither, limits.hi - self.dither)
+        if not room.span > 0:
+            raise ConfigError(f"--dither {self.dither:g} V leaves no room in the "
+                              f"{limits.lo:g}…{limits.hi:g} V command range; use a dither of "
+                              "a few % of it")
+        return dataclasses.replace(self, base=self.base.resolved(room))
+
+    def bounds(self):
+        lo, hi = self.base.bounds()
+        return lo - self.dither, hi + self.dither
+
+    def source(self, *, rate_hz, duration_s, seed):
+        signal = self.base.source(rate_hz=rate_hz, duration_s=duration_s, seed=seed)
+        rng = np.random.default_rng(None if seed is None else [DITHER_STREAM, seed])
+        d = self.dither
+
+        def fn(s, n):  # blocks are taken in order, so the stream splits like one call
+            return signal.take(n) + rng.uniform(-d, d, n)
+        return Source(fn, signal.total)
+
+    def describe(self) -> dict[str, Any]:
+        return {**self.base.describe(), "dither": self.dither}
+
+
 EXCITATIONS: dict[str, type[Excitation]] = {
     cls.kind: cls for cls in (Sine, Multisine, Chirp, Triangle, Sawtooth, Step, Staircase, APRBS,
                               MixedSines)
@@ -438,13 +486,17 @@ def prepare(excitation: Excitation, *, limits: Range, rate_hz: float, duration_s
     """Validate, scale into ``limits`` and check the result stays inside them."""
     excitation.validate(rate_hz, duration_s)
     resolved = excitation.resolved(limits)
-    if isinstance(resolved, Multisine) and resolved.rms is not None:
-        lo, hi = resolved.bounds_for(rate_hz, duration_s, seed)
+    signal, dither = ((resolved.base, resolved.dither) if isinstance(resolved, Dithered)
+                      else (resolved, 0.0))
+    if isinstance(signal, Multisine) and signal.rms is not None:
+        lo, hi = signal.bounds_for(rate_hz, duration_s, seed)
+        lo, hi = lo - dither, hi + dither
         if hi > limits.hi + 1e-9 or lo < limits.lo - 1e-9:
             over = max(hi - limits.hi, limits.lo - lo)
-            raise LimitError(f"multisine with --rms {resolved.rms:g} V peaks at {lo:.4g}…{hi:.4g} V, "
-                             f"{over:.4g} V outside {plant}'s {limits.lo:g}…{limits.hi:g} V; "
-                             "lower --rms or move --offset")
+            with_dither = f" and --dither {dither:g} V" if dither else ""
+            raise LimitError(f"multisine with --rms {signal.rms:g} V{with_dither} peaks at "
+                             f"{lo:.4g}…{hi:.4g} V, {over:.4g} V outside {plant}'s "
+                             f"{limits.lo:g}…{limits.hi:g} V; lower --rms or move --offset")
     else:
         resolved.check(limits, plant=plant)
     return resolved

@@ -12,7 +12,7 @@ from workbench.cli.common import (LiveView, Progress, add_plant_options, add_vie
                                   settle_seconds, workspace)
 from workbench.config import parse_assignments
 from workbench.errors import ConfigError
-from workbench.excitation import EXCITATIONS, make_excitation
+from workbench.excitation import EXCITATIONS, Dithered, make_excitation
 
 # command-line flag -> excitation field
 FLAGS = {"amplitude": "amplitude", "offset": "offset", "frequency": "frequency_hz",
@@ -28,7 +28,7 @@ EPILOG = """excitations (defaults fill the plant's command range, 5 % clear at e
   step         --offset (before), --amplitude (height), --delay
   staircase    --levels (up then down)     aprbs      --hold, --max-hold (random hold times)
   mixed-sines  random sines of 000_…: --band (default 0.5:5), --components
-  all take --amplitude (peak deviation, V) and --offset (V).
+  all take --amplitude (peak deviation, V), --offset (V) and --dither (V).
 
 example:
   workbench acquire --plant p753 --excitation multisine --band 1:200 --duration 10 \\
@@ -89,6 +89,12 @@ def add(sub, parents) -> None:
                    help="aprbs: longest hold in s")
     g.add_argument("--components", type=int, metavar="N",
                    help="mixed-sines: number of random sines")
+    g.add_argument("--dither", type=positive_float, metavar="V",
+                   help="any excitation: add a random offset, uniform in ±V, to every sample "
+                        "(its own seeded stream), so the record holds the period-to-period "
+                        "alternation a smooth signal lacks; a model for predictive control "
+                        "should have seen it (docs/control.md). A default amplitude leaves "
+                        "the dither room")
     p.declare(writes=("out",))
     p.set_defaults(run=run)
 
@@ -104,7 +110,9 @@ def excitation_from(args) -> object:
                  if field in accepted]
         raise ConfigError(f"{', '.join('--' + w.replace('_', '-') for w in wrong)} does not "
                           f"apply to --excitation {args.excitation}; it takes {', '.join(takes)}")
-    return make_excitation(args.excitation, **given)
+    signal = make_excitation(args.excitation, **given)
+    dither = getattr(args, "dither", None)  # `trial` shapes its reference here, with no dither
+    return signal if dither is None else Dithered(base=signal, dither=dither)
 
 
 def run(args) -> int:
@@ -137,7 +145,8 @@ def run(args) -> int:
     s = summary
     print(f"acquired {s.path}")
     print(f"  plant         {args.plant}, {s.rate_hz:g} Hz control")
-    print(f"  excitation    {args.excitation}, seed {config.seed}")
+    dither = f", dither ±{args.dither:g} V" if args.dither is not None else ""
+    print(f"  excitation    {args.excitation}{dither}, seed {config.seed}")
     print(f"  samples       {s.samples}: rest, {args.settle:g} s settling, {s.excitation_samples} "
           f"of excitation ({s.duration_s:.3f} s); {s.elapsed_s:.2f} s "
           f"({s.samples / max(s.elapsed_s, 1e-9) / 1e3:.0f} k samples/s)")
